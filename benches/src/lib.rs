@@ -1,0 +1,1 @@
+//! Criterion benches of octoskill-core live in `benches/`.

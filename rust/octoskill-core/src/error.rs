@@ -1,0 +1,60 @@
+//! Errors of the numerical core.
+//!
+//! Every fallible path returns [`Error`]; the Python binding maps
+//! [`Error::InvalidArgument`] to `ValueError` and the rest to `RuntimeError`,
+//! so nothing in the core needs to panic on bad input.
+
+/// Error returned by the kernels of octoskill-core.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// An argument has the wrong size or an impossible value.
+    #[error("{name}: {reason}")]
+    InvalidArgument {
+        /// Name of the argument, as the Python API spells it.
+        name: &'static str,
+        /// What was expected.
+        reason: String,
+    },
+    /// A covariance matrix is not positive definite.
+    #[error("{name}: component {component} is not positive definite ({reason})")]
+    NotPositiveDefinite {
+        /// Name of the argument holding the covariances.
+        name: &'static str,
+        /// Index of the offending component.
+        component: usize,
+        /// Which block failed.
+        reason: String,
+    },
+}
+
+/// Result alias of the core.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Build an [`Error::InvalidArgument`].
+pub(crate) fn invalid(name: &'static str, reason: impl Into<String>) -> Error {
+    Error::InvalidArgument {
+        name,
+        reason: reason.into(),
+    }
+}
+
+/// Check that a buffer holds exactly `expected` values.
+pub(crate) fn check_len(name: &'static str, len: usize, expected: usize) -> Result<()> {
+    if len == expected {
+        Ok(())
+    } else {
+        Err(invalid(
+            name,
+            format!("expected {expected} values, got {len}"),
+        ))
+    }
+}
+
+/// Check that every value is finite.
+pub(crate) fn check_finite(name: &'static str, values: &[f64]) -> Result<()> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(invalid(name, "must be finite (no NaN or inf)"))
+    }
+}

@@ -1,0 +1,698 @@
+//! Gaussian mixture regression (GMR).
+//!
+//! For a GMM over `[input; output]` with priors `pi_k`, means `mu_k` and
+//! covariances `S_k`, the conditional density of the output given a query
+//! `q` is again a mixture:
+//!
+//! ```text
+//! h_k(q)  = pi_k N(q | mu_k^I, S_k^II) / sum_j pi_j N(q | mu_j^I, S_j^II)
+//! m_k(q)  = mu_k^O + S_k^OI (S_k^II)^-1 (q - mu_k^I)
+//! C_k     = S_k^OO - S_k^OI (S_k^II)^-1 S_k^IO
+//! mean(q) = sum_k h_k m_k
+//! cov(q)  = sum_k h_k (C_k + (m_k - mean)(m_k - mean)^T)   (moment matching)
+//!         | sum_k h_k^2 C_k                                 (the paper's form)
+//! ```
+//!
+//! Everything that depends only on the model (Cholesky factors, regression
+//! matrices, conditional covariances, log normalisers) is computed once in
+//! [`Conditional::new`]; evaluation then costs `O(K (d_in^2 + d_out d_in))`
+//! per query, independent of the training-set size.
+//!
+//! Evaluation works on blocks of [`BLOCK`] queries stored as structure of
+//! arrays, with the point loop innermost so that it vectorises (including the
+//! exponential, see [`exp_nonpositive`]). Responsibilities are computed in the
+//! log domain and shifted by their maximum: a query far from every component
+//! still gets finite weights that sum to one.
+
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+use crate::error::{check_finite, check_len, invalid, Error, Result};
+
+/// Queries processed together; the inner loops run over this many points.
+pub const BLOCK: usize = 32;
+/// Queries per parallel task; smaller inputs run on the calling thread.
+const CHUNK: usize = 4096;
+
+/// How the output covariance is combined from the components.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CovarianceMode {
+    /// Law of total covariance: exact covariance of the conditional mixture.
+    MomentMatching,
+    /// `sum_k h_k^2 C_k`, the form used by Malekzadeh et al. (2014).
+    SquaredWeights,
+}
+
+/// A GMM conditioned on a subset of its dimensions, ready for evaluation.
+#[derive(Debug, Clone)]
+pub struct Conditional {
+    k: usize,
+    d_in: usize,
+    d_out: usize,
+    /// `ln pi_k - ln det(L_k) - d_in/2 ln(2 pi)` with normalised priors.
+    log_norm: Vec<f64>,
+    /// `mu_k^I`, shape (K, d_in).
+    mu_in: Vec<f64>,
+    /// Inverse Cholesky factor of `S_k^II` (lower triangular), (K, d_in, d_in).
+    chol_inv: Vec<f64>,
+    /// Regression matrix `S_k^OI (S_k^II)^-1`, (K, d_out, d_in).
+    regression: Vec<f64>,
+    /// Intercept `mu_k^O - A_k mu_k^I`, (K, d_out).
+    intercept: Vec<f64>,
+    /// Conditional covariance `C_k`, (K, d_out, d_out).
+    cond_cov: Vec<f64>,
+}
+
+impl Conditional {
+    /// Precompute the conditional model.
+    ///
+    /// `priors` has K values, `means` K x D, `covariances` K x D x D (row
+    /// major); `in_dims` and `out_dims` index into the D dimensions and must
+    /// be disjoint.
+    pub fn new(
+        priors: &[f64],
+        means: &[f64],
+        covariances: &[f64],
+        in_dims: &[usize],
+        out_dims: &[usize],
+    ) -> Result<Self> {
+        let k = priors.len();
+        if k == 0 {
+            return Err(invalid("priors", "needs at least one component"));
+        }
+        if means.len() % k != 0 || means.is_empty() {
+            return Err(invalid(
+                "means",
+                format!("expected K x D values with K = {k}, got {}", means.len()),
+            ));
+        }
+        let d = means.len() / k;
+        check_len("covariances", covariances.len(), k * d * d)?;
+        check_finite("priors", priors)?;
+        check_finite("means", means)?;
+        check_finite("covariances", covariances)?;
+        if priors.iter().any(|&p| p < 0.0) {
+            return Err(invalid("priors", "must be non-negative"));
+        }
+        let total: f64 = priors.iter().sum();
+        if total <= 0.0 {
+            return Err(invalid("priors", "must not all be zero"));
+        }
+        if in_dims.is_empty() {
+            return Err(invalid("in_dims", "needs at least one input dimension"));
+        }
+        if out_dims.is_empty() {
+            return Err(invalid("out_dims", "needs at least one output dimension"));
+        }
+        for (name, dims) in [("in_dims", in_dims), ("out_dims", out_dims)] {
+            if let Some(&bad) = dims.iter().find(|&&i| i >= d) {
+                return Err(invalid(
+                    name,
+                    format!("index {bad} out of range for D = {d}"),
+                ));
+            }
+            for (a, &i) in dims.iter().enumerate() {
+                if dims[..a].contains(&i) {
+                    return Err(invalid(name, format!("index {i} repeated")));
+                }
+            }
+        }
+        if let Some(&i) = in_dims.iter().find(|i| out_dims.contains(i)) {
+            return Err(invalid(
+                "out_dims",
+                format!("index {i} is also an input dimension"),
+            ));
+        }
+        let (d_in, d_out) = (in_dims.len(), out_dims.len());
+        let mut c = Conditional {
+            k,
+            d_in,
+            d_out,
+            log_norm: Vec::with_capacity(k),
+            mu_in: Vec::with_capacity(k * d_in),
+            chol_inv: Vec::with_capacity(k * d_in * d_in),
+            regression: Vec::with_capacity(k * d_out * d_in),
+            intercept: Vec::with_capacity(k * d_out),
+            cond_cov: Vec::with_capacity(k * d_out * d_out),
+        };
+        let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+        for comp in 0..k {
+            let mu = &means[comp * d..(comp + 1) * d];
+            let cov = &covariances[comp * d * d..(comp + 1) * d * d];
+            let block = |rows: &[usize], cols: &[usize]| {
+                DMatrix::from_fn(rows.len(), cols.len(), |r, q| cov[rows[r] * d + cols[q]])
+            };
+            let s_ii = block(in_dims, in_dims);
+            let s_io = block(in_dims, out_dims);
+            let s_oo = block(out_dims, out_dims);
+            let asym = (&s_ii - s_ii.transpose()).amax();
+            if asym > 1e-8 * s_ii.amax().max(f64::MIN_POSITIVE) {
+                return Err(invalid(
+                    "covariances",
+                    format!("component {comp} is not symmetric"),
+                ));
+            }
+            let chol = s_ii
+                .clone()
+                .cholesky()
+                .ok_or_else(|| Error::NotPositiveDefinite {
+                    name: "covariances",
+                    component: comp,
+                    reason: "input block".into(),
+                })?;
+            let l = chol.l();
+            let log_det_half: f64 = (0..d_in).map(|i| l[(i, i)].ln()).sum();
+            let l_inv = l
+                .clone()
+                .try_inverse()
+                .ok_or_else(|| Error::NotPositiveDefinite {
+                    name: "covariances",
+                    component: comp,
+                    reason: "input block".into(),
+                })?;
+            // A^T = S_II^-1 S_IO, so A = S_OI S_II^-1.
+            let a_t = chol.solve(&s_io);
+            let a = a_t.transpose();
+            let cc = &s_oo - &a * &s_io;
+            let cc = (&cc + cc.transpose()) * 0.5;
+            let mu_i = DVector::from_iterator(d_in, in_dims.iter().map(|&i| mu[i]));
+            let mu_o = DVector::from_iterator(d_out, out_dims.iter().map(|&i| mu[i]));
+            let b = &mu_o - &a * &mu_i;
+
+            c.log_norm
+                .push((priors[comp] / total).ln() - log_det_half - d_in as f64 * half_log_2pi);
+            c.mu_in.extend(mu_i.iter());
+            for r in 0..d_in {
+                for q in 0..d_in {
+                    c.chol_inv.push(if q <= r { l_inv[(r, q)] } else { 0.0 });
+                }
+            }
+            for r in 0..d_out {
+                for q in 0..d_in {
+                    c.regression.push(a[(r, q)]);
+                }
+            }
+            c.intercept.extend(b.iter());
+            for r in 0..d_out {
+                for q in 0..d_out {
+                    c.cond_cov.push(cc[(r, q)]);
+                }
+            }
+        }
+        Ok(c)
+    }
+
+    /// Number of components.
+    pub fn n_components(&self) -> usize {
+        self.k
+    }
+
+    /// Number of input dimensions.
+    pub fn n_inputs(&self) -> usize {
+        self.d_in
+    }
+
+    /// Number of output dimensions.
+    pub fn n_outputs(&self) -> usize {
+        self.d_out
+    }
+
+    /// Evaluate the conditional mean (and optionally covariance) at `x`.
+    ///
+    /// `x` holds N x d_in queries (row major); `mean` receives N x d_out
+    /// values and `cov`, when given, N x d_out x d_out.
+    pub fn predict(
+        &self,
+        x: &[f64],
+        mean: &mut [f64],
+        cov: Option<(&mut [f64], CovarianceMode)>,
+    ) -> Result<()> {
+        if x.len() % self.d_in != 0 {
+            return Err(invalid(
+                "x",
+                format!("expected N x {} values, got {}", self.d_in, x.len()),
+            ));
+        }
+        let n = x.len() / self.d_in;
+        check_len("mean", mean.len(), n * self.d_out)?;
+        check_finite("x", x)?;
+        let (d_in, d_out) = (self.d_in, self.d_out);
+        let kernel = block_kernel();
+        match cov {
+            None => {
+                if n <= CHUNK {
+                    self.run_chunk(kernel, x, mean, None);
+                } else {
+                    x.par_chunks(CHUNK * d_in)
+                        .zip(mean.par_chunks_mut(CHUNK * d_out))
+                        .for_each(|(xc, mc)| self.run_chunk(kernel, xc, mc, None));
+                }
+            }
+            Some((cov, mode)) => {
+                check_len("cov", cov.len(), n * d_out * d_out)?;
+                if n <= CHUNK {
+                    self.run_chunk(kernel, x, mean, Some((cov, mode)));
+                } else {
+                    x.par_chunks(CHUNK * d_in)
+                        .zip(mean.par_chunks_mut(CHUNK * d_out))
+                        .zip(cov.par_chunks_mut(CHUNK * d_out * d_out))
+                        .for_each(|((xc, mc), cc)| {
+                            self.run_chunk(kernel, xc, mc, Some((cc, mode)))
+                        });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Responsibilities `h_k(q)` for N queries, written as N x K.
+    pub fn responsibilities(&self, x: &[f64], out: &mut [f64]) -> Result<()> {
+        if x.len() % self.d_in != 0 {
+            return Err(invalid(
+                "x",
+                format!("expected N x {} values, got {}", self.d_in, x.len()),
+            ));
+        }
+        let n = x.len() / self.d_in;
+        check_len("out", out.len(), n * self.k)?;
+        check_finite("x", x)?;
+        let mut s = Scratch::new(self);
+        for (xb, ob) in x
+            .chunks(BLOCK * self.d_in)
+            .zip(out.chunks_mut(BLOCK * self.k))
+        {
+            let nb = xb.len() / self.d_in;
+            s.load(self, xb, nb);
+            log_weights::<false>(self, &mut s);
+            normalise::<false>(&mut s);
+            for b in 0..nb {
+                for comp in 0..self.k {
+                    ob[b * self.k + comp] = s.h[comp][b];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn run_chunk(
+        &self,
+        kernel: BlockFn,
+        x: &[f64],
+        mean: &mut [f64],
+        mut cov: Option<(&mut [f64], CovarianceMode)>,
+    ) {
+        let mut s = Scratch::new(self);
+        let (d_in, d_out) = (self.d_in, self.d_out);
+        for (i, xb) in x.chunks(BLOCK * d_in).enumerate() {
+            let nb = xb.len() / d_in;
+            let mb = &mut mean[i * BLOCK * d_out..i * BLOCK * d_out + nb * d_out];
+            let cb = cov.as_mut().map(|(c, mode)| {
+                let w = d_out * d_out;
+                (&mut c[i * BLOCK * w..i * BLOCK * w + nb * w], *mode)
+            });
+            // SAFETY: `block_kernel` only returns the AVX2/FMA variant after
+            // checking at run time that the CPU supports those features.
+            unsafe { kernel(self, &mut s, xb, nb, mb, cb) };
+        }
+    }
+}
+
+/// Per-thread buffers for one block, allocated once per chunk.
+struct Scratch {
+    q: Vec<[f64; BLOCK]>,
+    h: Vec<[f64; BLOCK]>,
+    acc: Vec<[f64; BLOCK]>,
+    mk: Vec<[f64; BLOCK]>,
+    cov: Vec<[f64; BLOCK]>,
+}
+
+impl Scratch {
+    fn new(c: &Conditional) -> Self {
+        Scratch {
+            q: vec![[0.0; BLOCK]; c.d_in],
+            h: vec![[0.0; BLOCK]; c.k],
+            acc: vec![[0.0; BLOCK]; c.d_out],
+            mk: vec![[0.0; BLOCK]; c.d_out],
+            cov: vec![[0.0; BLOCK]; c.d_out * c.d_out],
+        }
+    }
+
+    /// Transpose `nb` queries into structure-of-arrays form; padding lanes
+    /// repeat the first query so that they stay finite.
+    fn load(&mut self, c: &Conditional, xb: &[f64], nb: usize) {
+        for (i, qi) in self.q.iter_mut().enumerate() {
+            for b in 0..BLOCK {
+                qi[b] = xb[b.min(nb - 1) * c.d_in + i];
+            }
+        }
+    }
+}
+
+type BlockFn = unsafe fn(
+    &Conditional,
+    &mut Scratch,
+    &[f64],
+    usize,
+    &mut [f64],
+    Option<(&mut [f64], CovarianceMode)>,
+);
+
+fn block_kernel() -> BlockFn {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return block_avx2;
+        }
+    }
+    block_portable
+}
+
+unsafe fn block_portable(
+    c: &Conditional,
+    s: &mut Scratch,
+    xb: &[f64],
+    nb: usize,
+    mean: &mut [f64],
+    cov: Option<(&mut [f64], CovarianceMode)>,
+) {
+    block::<false>(c, s, xb, nb, mean, cov)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn block_avx2(
+    c: &Conditional,
+    s: &mut Scratch,
+    xb: &[f64],
+    nb: usize,
+    mean: &mut [f64],
+    cov: Option<(&mut [f64], CovarianceMode)>,
+) {
+    block::<true>(c, s, xb, nb, mean, cov)
+}
+
+/// `a * b + c`, fused where the caller was compiled with FMA.
+#[inline(always)]
+fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// `exp(x)` for `x <= 0`, branch-free so that it vectorises.
+///
+/// Range reduction `x = n ln 2 + r`, `|r| <= ln 2 / 2`, then a degree-12
+/// Taylor polynomial (truncation error below 2e-16 relative) and `2^n` built
+/// from the exponent bits. Arguments below -708 are clamped: their weight
+/// (about 1e-308) is negligible next to the largest term, which is 1.
+#[inline(always)]
+pub fn exp_nonpositive<const FMA: bool>(x: f64) -> f64 {
+    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    // 1.5 * 2^52: adding it rounds to the nearest integer.
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    const C: [f64; 13] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5040.0,
+        1.0 / 40320.0,
+        1.0 / 362880.0,
+        1.0 / 3628800.0,
+        1.0 / 39916800.0,
+        1.0 / 479001600.0,
+    ];
+    let x = if x > -708.0 { x } else { -708.0 };
+    let t = madd::<FMA>(x, std::f64::consts::LOG2_E, SHIFT);
+    let n = t - SHIFT;
+    let r = madd::<FMA>(-n, LN2_LO, madd::<FMA>(-n, LN2_HI, x));
+    let mut p = C[12];
+    for &ci in C[..12].iter().rev() {
+        p = madd::<FMA>(p, r, ci);
+    }
+    let ni = t.to_bits() as i64 - SHIFT.to_bits() as i64;
+    p * f64::from_bits(((ni + 1023) << 52) as u64)
+}
+
+/// Log of `pi_k N(q | mu_k^I, S_k^II)` for every component and lane, into `s.h`.
+#[inline(always)]
+fn log_weights<const FMA: bool>(c: &Conditional, s: &mut Scratch) {
+    let d_in = c.d_in;
+    for comp in 0..c.k {
+        let mu = &c.mu_in[comp * d_in..(comp + 1) * d_in];
+        let li = &c.chol_inv[comp * d_in * d_in..(comp + 1) * d_in * d_in];
+        let mut sq = [0.0f64; BLOCK];
+        for r in 0..d_in {
+            let mut z = [0.0f64; BLOCK];
+            for q in 0..=r {
+                let (l, m, qq) = (li[r * d_in + q], mu[q], &s.q[q]);
+                for b in 0..BLOCK {
+                    z[b] = madd::<FMA>(l, qq[b] - m, z[b]);
+                }
+            }
+            for b in 0..BLOCK {
+                sq[b] = madd::<FMA>(z[b], z[b], sq[b]);
+            }
+        }
+        let ln = c.log_norm[comp];
+        let h = &mut s.h[comp];
+        for b in 0..BLOCK {
+            // Cap the distance so that absurdly far queries stay finite.
+            h[b] = madd::<FMA>(-0.5, sq[b].min(1e300), ln);
+        }
+    }
+}
+
+/// Turn the log weights in `s.h` into responsibilities that sum to one.
+#[inline(always)]
+fn normalise<const FMA: bool>(s: &mut Scratch) {
+    let mut max = [f64::NEG_INFINITY; BLOCK];
+    for h in &s.h {
+        for b in 0..BLOCK {
+            max[b] = if h[b] > max[b] { h[b] } else { max[b] };
+        }
+    }
+    let mut sum = [0.0f64; BLOCK];
+    for h in s.h.iter_mut() {
+        for b in 0..BLOCK {
+            h[b] = exp_nonpositive::<FMA>(h[b] - max[b]);
+            sum[b] += h[b];
+        }
+    }
+    for b in 0..BLOCK {
+        sum[b] = 1.0 / sum[b];
+    }
+    for h in s.h.iter_mut() {
+        for b in 0..BLOCK {
+            h[b] *= sum[b];
+        }
+    }
+}
+
+/// Component mean `m_k(q)` for every lane, into `out` (d_out rows).
+#[inline(always)]
+fn component_mean<const FMA: bool>(
+    c: &Conditional,
+    comp: usize,
+    q: &[[f64; BLOCK]],
+    out: &mut [[f64; BLOCK]],
+) {
+    let (d_in, d_out) = (c.d_in, c.d_out);
+    for (o, row) in out.iter_mut().enumerate() {
+        let a = &c.regression[(comp * d_out + o) * d_in..(comp * d_out + o + 1) * d_in];
+        let b0 = c.intercept[comp * d_out + o];
+        *row = [b0; BLOCK];
+        for (i, qi) in q.iter().enumerate() {
+            for b in 0..BLOCK {
+                row[b] = madd::<FMA>(a[i], qi[b], row[b]);
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn block<const FMA: bool>(
+    c: &Conditional,
+    s: &mut Scratch,
+    xb: &[f64],
+    nb: usize,
+    mean: &mut [f64],
+    cov: Option<(&mut [f64], CovarianceMode)>,
+) {
+    let d_out = c.d_out;
+    s.load(c, xb, nb);
+    log_weights::<FMA>(c, s);
+    normalise::<FMA>(s);
+
+    for row in s.acc.iter_mut() {
+        *row = [0.0; BLOCK];
+    }
+    for comp in 0..c.k {
+        component_mean::<FMA>(c, comp, &s.q, &mut s.mk);
+        let h = &s.h[comp];
+        for (acc, mk) in s.acc.iter_mut().zip(&s.mk) {
+            for b in 0..BLOCK {
+                acc[b] = madd::<FMA>(h[b], mk[b], acc[b]);
+            }
+        }
+    }
+    for b in 0..nb {
+        for o in 0..d_out {
+            mean[b * d_out + o] = s.acc[o][b];
+        }
+    }
+
+    let Some((cov, mode)) = cov else { return };
+    for row in s.cov.iter_mut() {
+        *row = [0.0; BLOCK];
+    }
+    for comp in 0..c.k {
+        let cc = &c.cond_cov[comp * d_out * d_out..(comp + 1) * d_out * d_out];
+        let h = &s.h[comp];
+        match mode {
+            CovarianceMode::MomentMatching => {
+                component_mean::<FMA>(c, comp, &s.q, &mut s.mk);
+                // Centre on the mixture mean: no cancellation in the spread term.
+                for (mk, m) in s.mk.iter_mut().zip(&s.acc) {
+                    for b in 0..BLOCK {
+                        mk[b] -= m[b];
+                    }
+                }
+                for o1 in 0..d_out {
+                    for o2 in o1..d_out {
+                        let (c12, m1, m2) = (cc[o1 * d_out + o2], &s.mk[o1], &s.mk[o2]);
+                        let row = &mut s.cov[o1 * d_out + o2];
+                        for b in 0..BLOCK {
+                            row[b] = madd::<FMA>(h[b], madd::<FMA>(m1[b], m2[b], c12), row[b]);
+                        }
+                    }
+                }
+            }
+            CovarianceMode::SquaredWeights => {
+                for o1 in 0..d_out {
+                    for o2 in o1..d_out {
+                        let c12 = cc[o1 * d_out + o2];
+                        let row = &mut s.cov[o1 * d_out + o2];
+                        for b in 0..BLOCK {
+                            row[b] = madd::<FMA>(h[b] * h[b], c12, row[b]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let w = d_out * d_out;
+    for b in 0..nb {
+        for o1 in 0..d_out {
+            for o2 in o1..d_out {
+                let v = s.cov[o1 * d_out + o2][b];
+                cov[b * w + o1 * d_out + o2] = v;
+                cov[b * w + o2 * d_out + o1] = v;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_matches_std() {
+        for i in 0..20000 {
+            let x = -745.0 * (i as f64 / 20000.0);
+            let want = x.max(-708.0).exp();
+            for got in [exp_nonpositive::<false>(x), exp_nonpositive::<true>(x)] {
+                assert!(
+                    ((got - want) / want).abs() < 4e-16,
+                    "x={x} got={got} want={want}"
+                );
+            }
+        }
+        assert_eq!(exp_nonpositive::<false>(0.0), 1.0);
+    }
+
+    fn one_d_model() -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        // Two components over [x, y] with y = 2x + 1 and y = -x.
+        let priors = vec![0.3, 0.7];
+        let means = vec![0.0, 1.0, 3.0, -3.0];
+        let covs = vec![1.0, 2.0, 2.0, 4.5, 0.5, -0.5, -0.5, 1.0];
+        (priors, means, covs)
+    }
+
+    #[test]
+    fn single_component_is_linear_regression() {
+        let c = Conditional::new(&[1.0], &[0.0, 1.0], &[1.0, 2.0, 2.0, 4.5], &[0], &[1]).unwrap();
+        let x = [-2.0, 0.5, 3.0];
+        let mut m = [0.0; 3];
+        let mut v = [0.0; 3];
+        c.predict(&x, &mut m, Some((&mut v, CovarianceMode::MomentMatching)))
+            .unwrap();
+        for (xi, mi) in x.iter().zip(m) {
+            assert!((mi - (1.0 + 2.0 * xi)).abs() < 1e-14);
+        }
+        for vi in v {
+            assert!((vi - 0.5).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn responsibilities_sum_to_one_far_away() {
+        let (p, m, s) = one_d_model();
+        let c = Conditional::new(&p, &m, &s, &[0], &[1]).unwrap();
+        let x = [1e6, -1e8, 0.0, 1e150];
+        let mut h = [0.0; 8];
+        c.responsibilities(&x, &mut h).unwrap();
+        for row in h.chunks(2) {
+            assert!(row.iter().all(|v| v.is_finite() && *v >= 0.0));
+            assert!((row[0] + row[1] - 1.0).abs() < 1e-15);
+        }
+        let mut mean = [0.0; 4];
+        c.predict(&x, &mut mean, None).unwrap();
+        assert!(mean.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn parallel_and_sequential_paths_agree() {
+        let (p, m, s) = one_d_model();
+        let c = Conditional::new(&p, &m, &s, &[0], &[1]).unwrap();
+        let n = CHUNK * 3 + 17;
+        let x: Vec<f64> = (0..n).map(|i| (i as f64 / n as f64) * 10.0 - 5.0).collect();
+        let mut big = vec![0.0; n];
+        c.predict(&x, &mut big, None).unwrap();
+        for (i, xi) in x.iter().enumerate().step_by(97) {
+            let mut one = [0.0];
+            c.predict(&[*xi], &mut one, None).unwrap();
+            assert_eq!(one[0], big[i]);
+        }
+    }
+
+    #[test]
+    fn bad_arguments_are_errors() {
+        let (p, m, s) = one_d_model();
+        assert!(Conditional::new(&p, &m, &s, &[0], &[0]).is_err());
+        assert!(Conditional::new(&p, &m, &s, &[2], &[1]).is_err());
+        assert!(Conditional::new(&[], &m, &s, &[0], &[1]).is_err());
+        let bad = vec![1.0, 2.0, 2.0, 1.0, 0.5, -0.5, -0.5, 1.0];
+        assert!(matches!(
+            Conditional::new(&p, &m, &bad, &[0, 1], &[]),
+            Err(Error::InvalidArgument { .. })
+        ));
+        let neg = vec![-1.0, 0.0, 0.0, 1.0, 0.5, -0.5, -0.5, 1.0];
+        assert!(matches!(
+            Conditional::new(&p, &m, &neg, &[0], &[1]),
+            Err(Error::NotPositiveDefinite { component: 0, .. })
+        ));
+        let c = Conditional::new(&p, &m, &s, &[0], &[1]).unwrap();
+        let mut out = [0.0; 1];
+        assert!(c.predict(&[f64::NAN], &mut out, None).is_err());
+        assert!(c.predict(&[1.0, 2.0], &mut out, None).is_err());
+    }
+}

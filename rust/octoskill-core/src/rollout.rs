@@ -1,0 +1,377 @@
+//! Batched rollouts of robot policies for self-refinement (DESIGN step 11).
+//!
+//! A policy is the GMM of a robot DS-GMR model over `[s, t, y]`, where `y`
+//! holds the singularity-free module parameters
+//! `(beta cos(alpha), beta sin(alpha), L/L0 - 1)` of the module that arm
+//! index `s` belongs to. Its vector is the K centres followed by the K first
+//! eigencomponents `sqrt(lambda_1) v_1` of the covariances; the rest of each
+//! covariance is fixed by the problem. One rollout:
+//!
+//! policy -> covariances rebuilt -> GMR on the (t, s) grid -> module average
+//! -> attractor integration over t -> module parameters -> hardware limits
+//! (projection) -> constant-curvature forward kinematics -> tip at the
+//! evaluation times -> reward `mean_t exp(-gamma |x_robot(t) - x_target(t)|)`.
+//!
+//! Averaging over a module's links commutes with the (linear) integration,
+//! so the attractor is averaged first and only n_modules x 3 channels are
+//! integrated.
+
+use rayon::prelude::*;
+
+use crate::attractor::{integrate_unchecked, Gains};
+use crate::constant_curvature::tip;
+use crate::error::{check_finite, check_len, invalid, Result};
+use crate::gmr::Conditional;
+
+/// Hardware limits of a constant-curvature module.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Rest (minimum) length L0.
+    pub l0: f64,
+    /// Maximum length as a multiple of L0 (1.8 for STIFF-FLOP).
+    pub max_stretch: f64,
+    /// Maximum bending angle (2 pi / 3 for STIFF-FLOP).
+    pub max_beta: f64,
+}
+
+impl Limits {
+    /// Project `[u, v, e]` onto the limits, returning `[alpha, beta, L]` and
+    /// whether anything had to move.
+    #[inline]
+    pub fn project(&self, u: f64, v: f64, e: f64) -> ([f64; 3], bool) {
+        let mut beta = u.hypot(v);
+        let mut moved = false;
+        if beta > self.max_beta {
+            beta = self.max_beta;
+            moved = true;
+        }
+        let mut len = self.l0 * (1.0 + e);
+        if len < self.l0 {
+            len = self.l0;
+            moved = true;
+        } else if len > self.max_stretch * self.l0 {
+            len = self.max_stretch * self.l0;
+            moved = true;
+        }
+        // atan2(0, 0) = 0: at beta = 0 the direction is irrelevant and finite.
+        ([v.atan2(u), beta, len], moved)
+    }
+
+    /// Whether `[alpha, beta, L]` is within the limits (with round-off slack).
+    #[inline]
+    pub fn contains(&self, m: &[f64]) -> bool {
+        let eps = 1e-12;
+        m[1] >= 0.0
+            && m[1] <= self.max_beta * (1.0 + eps)
+            && m[2] >= self.l0 * (1.0 - eps)
+            && m[2] <= self.max_stretch * self.l0 * (1.0 + eps)
+    }
+}
+
+/// Everything a rollout needs besides the policy vector.
+#[derive(Debug, Clone)]
+pub struct Problem {
+    /// Number of GMM components K.
+    pub n_components: usize,
+    /// Number of modules.
+    pub n_modules: usize,
+    /// Priors of the policy GMM (fixed), K values.
+    pub priors: Vec<f64>,
+    /// Covariances minus their first eigencomponent, K x D x D, D = 5.
+    pub residual_cov: Vec<f64>,
+    /// Arm index of every link of the grid, n_links values.
+    pub s: Vec<f64>,
+    /// Module of every link, n_links values in `0..n_modules`.
+    pub module_of_link: Vec<usize>,
+    /// Number of time steps of the grid (t = j / (n_t - 1)).
+    pub n_t: usize,
+    /// Spring-damper gains, in normalised time.
+    pub gains: Gains,
+    /// Hardware limits.
+    pub limits: Limits,
+    /// Evaluation times in [0, 1].
+    pub eval_times: Vec<f64>,
+    /// Target tip positions at the evaluation times, n_eval x 3.
+    pub targets: Vec<f64>,
+    /// Reward bandwidth gamma (1/m).
+    pub gamma: f64,
+}
+
+/// Dimension of the policy GMM: `[s, t, u, v, e]`.
+pub const DIM: usize = 5;
+
+/// Result of one rollout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    /// `mean_t exp(-gamma E_t)`.
+    pub reward: f64,
+    /// Mean tip distance over the evaluation times (m).
+    pub error: f64,
+    /// Tip positions at the evaluation times, n_eval x 3.
+    pub tips: Vec<f64>,
+    /// Whether the policy asked for parameters outside the limits (and was projected).
+    pub projected: bool,
+    /// Executed configurations outside the limits after projection (always 0
+    /// unless the projection is broken; counted, not assumed).
+    pub violations: usize,
+}
+
+impl Problem {
+    /// Length of a policy vector, `2 K D`.
+    pub fn policy_len(&self) -> usize {
+        2 * self.n_components * DIM
+    }
+
+    /// Check the problem once before many rollouts.
+    pub fn validate(&self) -> Result<()> {
+        let k = self.n_components;
+        if k == 0 {
+            return Err(invalid("n_components", "needs at least one component"));
+        }
+        if self.n_modules == 0 {
+            return Err(invalid("n_modules", "needs at least one module"));
+        }
+        check_len("priors", self.priors.len(), k)?;
+        check_len("residual_cov", self.residual_cov.len(), k * DIM * DIM)?;
+        check_finite("residual_cov", &self.residual_cov)?;
+        if self.s.is_empty() {
+            return Err(invalid("s", "needs at least one link"));
+        }
+        check_len("module_of_link", self.module_of_link.len(), self.s.len())?;
+        if let Some(m) = self.module_of_link.iter().find(|&&m| m >= self.n_modules) {
+            return Err(invalid(
+                "module_of_link",
+                format!("module {m} out of range"),
+            ));
+        }
+        for m in 0..self.n_modules {
+            if !self.module_of_link.contains(&m) {
+                return Err(invalid("module_of_link", format!("module {m} has no link")));
+            }
+        }
+        if self.n_t < 2 {
+            return Err(invalid("n_t", "needs at least 2 time steps"));
+        }
+        let l = self.limits;
+        if !(l.l0 > 0.0 && l.max_stretch >= 1.0 && l.max_beta > 0.0)
+            || !(l.l0.is_finite() && l.max_stretch.is_finite() && l.max_beta.is_finite())
+        {
+            return Err(invalid(
+                "limits",
+                "need L0 > 0, max_stretch >= 1, max_beta > 0",
+            ));
+        }
+        if self.eval_times.is_empty() || self.eval_times.iter().any(|t| !(0.0..=1.0).contains(t)) {
+            return Err(invalid(
+                "eval_times",
+                "need at least one time, each in [0, 1]",
+            ));
+        }
+        check_len("targets", self.targets.len(), self.eval_times.len() * 3)?;
+        check_finite("targets", &self.targets)?;
+        if !(self.gamma.is_finite() && self.gamma > 0.0) {
+            return Err(invalid("gamma", "must be a finite number > 0"));
+        }
+        Ok(())
+    }
+
+    /// GMM means and covariances of a policy vector.
+    fn gmm(&self, policy: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let k = self.n_components;
+        let (means, comps) = policy.split_at(k * DIM);
+        let mut cov = self.residual_cov.clone();
+        for c in 0..k {
+            let w = &comps[c * DIM..(c + 1) * DIM];
+            for i in 0..DIM {
+                for j in 0..DIM {
+                    cov[c * DIM * DIM + i * DIM + j] += w[i] * w[j];
+                }
+            }
+        }
+        (means.to_vec(), cov)
+    }
+
+    /// Module parameters `[alpha, beta, L]` over the grid, (n_t, n_modules, 3),
+    /// after projection onto the limits; also whether anything was projected.
+    pub fn motion(&self, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
+        check_len("policy", policy.len(), self.policy_len())?;
+        check_finite("policy", policy)?;
+        let (means, cov) = self.gmm(policy);
+        let cond = Conditional::new(&self.priors, &means, &cov, &[0, 1], &[2, 3, 4])?;
+        let (n_t, n_l, n_m) = (self.n_t, self.s.len(), self.n_modules);
+        let mut q = Vec::with_capacity(n_t * n_l * 2);
+        for j in 0..n_t {
+            let t = j as f64 / (n_t - 1) as f64;
+            for &s in &self.s {
+                q.push(s);
+                q.push(t);
+            }
+        }
+        let mut y = vec![0.0; n_t * n_l * 3];
+        cond.predict(&q, &mut y, None)?;
+        // Module averages of the attractor: (n_t, n_modules * 3).
+        let mut counts = vec![0.0; n_m];
+        for &m in &self.module_of_link {
+            counts[m] += 1.0;
+        }
+        let mut ym = vec![0.0; n_t * n_m * 3];
+        for j in 0..n_t {
+            for (i, &m) in self.module_of_link.iter().enumerate() {
+                for c in 0..3 {
+                    ym[(j * n_m + m) * 3 + c] += y[(j * n_l + i) * 3 + c] / counts[m];
+                }
+            }
+        }
+        let dt = 1.0 / (n_t - 1) as f64;
+        let nc = n_m * 3;
+        let mut x = vec![0.0; ym.len()];
+        let mut v = vec![0.0; nc];
+        let x0 = ym[..nc].to_vec();
+        integrate_unchecked(
+            &ym,
+            nc,
+            dt,
+            self.gains,
+            self.gains.substeps(dt),
+            &x0,
+            &mut v,
+            &mut x,
+        );
+        let mut projected = false;
+        let mut params = vec![0.0; x.len()];
+        for (xm, pm) in x.chunks_exact(3).zip(params.chunks_exact_mut(3)) {
+            let (p, moved) = self.limits.project(xm[0], xm[1], xm[2]);
+            pm.copy_from_slice(&p);
+            projected |= moved;
+        }
+        Ok((params, projected))
+    }
+
+    /// One rollout.
+    pub fn rollout(&self, policy: &[f64]) -> Result<Outcome> {
+        let (params, projected) = self.motion(policy)?;
+        let n_m = self.n_modules;
+        let violations = params
+            .chunks_exact(3)
+            .filter(|m| !self.limits.contains(m))
+            .count();
+        let mut tips = Vec::with_capacity(self.eval_times.len() * 3);
+        let (mut reward, mut error) = (0.0, 0.0);
+        let mut cfg = vec![0.0; n_m * 3];
+        for (e, &t) in self.eval_times.iter().enumerate() {
+            // Interpolate (u, v, L) linearly: the limits are convex in them.
+            let pos = t * (self.n_t - 1) as f64;
+            let j = (pos.floor() as usize).min(self.n_t - 2);
+            let w = pos - j as f64;
+            for m in 0..n_m {
+                let a = &params[(j * n_m + m) * 3..(j * n_m + m + 1) * 3];
+                let b = &params[((j + 1) * n_m + m) * 3..((j + 1) * n_m + m + 1) * 3];
+                let (ua, va) = (a[1] * a[0].cos(), a[1] * a[0].sin());
+                let (ub, vb) = (b[1] * b[0].cos(), b[1] * b[0].sin());
+                let (u, v) = (ua + w * (ub - ua), va + w * (vb - va));
+                cfg[m * 3] = v.atan2(u);
+                cfg[m * 3 + 1] = u.hypot(v);
+                cfg[m * 3 + 2] = a[2] + w * (b[2] - a[2]);
+            }
+            let p = tip(&cfg);
+            let target = &self.targets[e * 3..e * 3 + 3];
+            let d = ((p[0] - target[0]).powi(2)
+                + (p[1] - target[1]).powi(2)
+                + (p[2] - target[2]).powi(2))
+            .sqrt();
+            reward += (-self.gamma * d).exp();
+            error += d;
+            tips.extend_from_slice(&p);
+        }
+        let n_eval = self.eval_times.len() as f64;
+        Ok(Outcome {
+            reward: reward / n_eval,
+            error: error / n_eval,
+            tips,
+            projected,
+            violations,
+        })
+    }
+
+    /// Rollouts of many policies (n_policies x policy_len, row major), in parallel.
+    pub fn rollouts(&self, policies: &[f64]) -> Result<Vec<Outcome>> {
+        self.validate()?;
+        let p = self.policy_len();
+        if policies.is_empty() || policies.len() % p != 0 {
+            return Err(invalid(
+                "policies",
+                format!("expected n x {p} values, got {}", policies.len()),
+            ));
+        }
+        policies
+            .par_chunks(p)
+            .map(|pol| self.rollout(pol))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn limits() -> Limits {
+        Limits {
+            l0: 0.05,
+            max_stretch: 1.8,
+            max_beta: 2.0 * std::f64::consts::PI / 3.0,
+        }
+    }
+
+    #[test]
+    fn projection_lands_inside() {
+        let l = limits();
+        for &(u, v, e) in &[(3.0, 4.0, 2.0), (0.0, 0.0, -0.5), (0.1, -0.2, 0.3)] {
+            let (m, _) = l.project(u, v, e);
+            assert!(l.contains(&m), "{m:?}");
+        }
+        assert!(!l.project(0.1, -0.2, 0.3).1);
+        assert!(l.project(3.0, 4.0, 0.3).1);
+    }
+
+    /// One component per module, constant in time: the robot holds a pose.
+    #[test]
+    fn constant_policy_holds_its_pose() {
+        let n_l = 10;
+        let s: Vec<f64> = (0..n_l).map(|i| i as f64 / (n_l - 1) as f64).collect();
+        let module_of_link: Vec<usize> = (0..n_l).map(|i| i * 2 / n_l).collect();
+        let mut residual = vec![0.0; 2 * DIM * DIM];
+        for c in 0..2 {
+            for i in 0..DIM {
+                residual[c * DIM * DIM + i * DIM + i] = if i == 0 { 1e-3 } else { 1.0 };
+            }
+        }
+        let cfg = [0.3, 0.5, 0.06, -1.0, 0.8, 0.07];
+        let targets: Vec<f64> = (0..3).flat_map(|_| tip(&cfg)).collect();
+        let prob = Problem {
+            n_components: 2,
+            n_modules: 2,
+            priors: vec![0.5, 0.5],
+            residual_cov: residual,
+            s,
+            module_of_link,
+            n_t: 20,
+            gains: Gains::critical(100.0).unwrap(),
+            limits: limits(),
+            eval_times: vec![0.2, 0.5, 1.0],
+            targets,
+            gamma: 30.0,
+        };
+        let mut policy = vec![0.0; prob.policy_len()];
+        for (m, c) in cfg.chunks(3).enumerate() {
+            let y = [c[1] * c[0].cos(), c[1] * c[0].sin(), c[2] / 0.05 - 1.0];
+            let mean = [0.25 + 0.5 * m as f64, 0.5, y[0], y[1], y[2]];
+            policy[m * DIM..(m + 1) * DIM].copy_from_slice(&mean);
+        }
+        let out = prob.rollouts(&policy).unwrap();
+        // Module boundaries blur a little through GMR; the error stays tiny.
+        assert!(out[0].error < 1e-4, "error {}", out[0].error);
+        assert!(out[0].reward > 0.99);
+        assert_eq!(out[0].violations, 0);
+        assert!(!out[0].projected);
+    }
+}

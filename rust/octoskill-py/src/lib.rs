@@ -1,0 +1,429 @@
+//! Python binding of octoskill-core: the private module `octoskill._core`.
+//!
+//! This crate only converts arrays, releases the GIL around the kernels and
+//! maps errors: core errors become `ValueError`, and a panic (which the core
+//! should never raise) becomes `RuntimeError` instead of aborting Python.
+//! The public, validated API is the Python package `octoskill`.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use numpy::ndarray::{Array1, Array2, Array3, Array4};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadonlyArray3, PyUntypedArrayMethods,
+};
+use octoskill_core::attractor::{self as dynamics, Gains};
+use octoskill_core::gmr::{Conditional, CovarianceMode};
+use octoskill_core::rollout::{Limits, Problem};
+use octoskill_core::{constant_curvature, link_chain, Error};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+
+fn to_py(err: Error) -> PyErr {
+    PyValueError::new_err(err.to_string())
+}
+
+/// Run `f` without the GIL; a panic becomes `RuntimeError`.
+fn run<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, Error> + Send) -> PyResult<T> {
+    match py.detach(|| catch_unwind(AssertUnwindSafe(f))) {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(e)) => Err(to_py(e)),
+        Err(panic) => {
+            let msg = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(PyRuntimeError::new_err(format!(
+                "internal error in octoskill's native core: {msg}"
+            )))
+        }
+    }
+}
+
+/// A contiguous view of a numpy array, or `TypeError`.
+fn slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    a: &'a numpy::PyReadonlyArray<'_, T, D>,
+    name: &str,
+) -> PyResult<&'a [T]> {
+    a.as_slice()
+        .map_err(|_| PyTypeError::new_err(format!("{name} must be a C-contiguous array")))
+}
+
+fn shape_err(name: &str, want: &str, got: &[usize]) -> PyErr {
+    PyValueError::new_err(format!("{name} must have shape {want}, got {got:?}"))
+}
+
+fn parse_cov_mode(name: &str) -> PyResult<CovarianceMode> {
+    match name {
+        "moment" => Ok(CovarianceMode::MomentMatching),
+        "weighted" => Ok(CovarianceMode::SquaredWeights),
+        other => Err(PyValueError::new_err(format!(
+            "cov_mode must be 'moment' or 'weighted', got {other:?}"
+        ))),
+    }
+}
+
+/// GMR mean (N, d_out) and, if `return_cov`, covariance (N, d_out, d_out).
+#[pyfunction]
+#[pyo3(signature = (priors, means, covariances, x, in_dims, out_dims, return_cov=false, cov_mode="moment"))]
+#[allow(clippy::too_many_arguments)]
+fn gmr<'py>(
+    py: Python<'py>,
+    priors: PyReadonlyArray1<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    covariances: PyReadonlyArray3<'py, f64>,
+    x: PyReadonlyArray2<'py, f64>,
+    in_dims: Vec<usize>,
+    out_dims: Vec<usize>,
+    return_cov: bool,
+    cov_mode: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let k = priors.len();
+    let d = means.shape()[1];
+    if means.shape()[0] != k {
+        return Err(shape_err("means", "(K, D)", means.shape()));
+    }
+    if covariances.shape() != [k, d, d] {
+        return Err(shape_err("covariances", "(K, D, D)", covariances.shape()));
+    }
+    if x.shape()[1] != in_dims.len() {
+        return Err(shape_err("x", "(N, len(in_dims))", x.shape()));
+    }
+    let mode = parse_cov_mode(cov_mode)?;
+    let n = x.shape()[0];
+    let d_out = out_dims.len();
+    let (p, m, c, q) = (
+        slice(&priors, "priors")?,
+        slice(&means, "means")?,
+        slice(&covariances, "covariances")?,
+        slice(&x, "x")?,
+    );
+    let (mean, cov) = run(py, || {
+        let cond = Conditional::new(p, m, c, &in_dims, &out_dims)?;
+        let mut mean = vec![0.0; n * d_out];
+        if return_cov {
+            let mut cov = vec![0.0; n * d_out * d_out];
+            cond.predict(q, &mut mean, Some((&mut cov, mode)))?;
+            Ok((mean, Some(cov)))
+        } else {
+            cond.predict(q, &mut mean, None)?;
+            Ok((mean, None))
+        }
+    })?;
+    let mean = Array2::from_shape_vec((n, d_out), mean)
+        .expect("shape matches length")
+        .into_pyarray(py);
+    match cov {
+        None => Ok(mean.into_any()),
+        Some(cov) => {
+            let cov = Array3::from_shape_vec((n, d_out, d_out), cov)
+                .expect("shape matches length")
+                .into_pyarray(py);
+            Ok((mean, cov).into_pyobject(py)?.into_any())
+        }
+    }
+}
+
+/// GMR responsibilities h_k(x), shape (N, K).
+#[pyfunction]
+fn gmr_responsibilities<'py>(
+    py: Python<'py>,
+    priors: PyReadonlyArray1<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    covariances: PyReadonlyArray3<'py, f64>,
+    x: PyReadonlyArray2<'py, f64>,
+    in_dims: Vec<usize>,
+    out_dims: Vec<usize>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let k = priors.len();
+    let n = x.shape()[0];
+    let (p, m, c, q) = (
+        slice(&priors, "priors")?,
+        slice(&means, "means")?,
+        slice(&covariances, "covariances")?,
+        slice(&x, "x")?,
+    );
+    let h = run(py, || {
+        let cond = Conditional::new(p, m, c, &in_dims, &out_dims)?;
+        let mut h = vec![0.0; n * k];
+        cond.responsibilities(q, &mut h)?;
+        Ok(h)
+    })?;
+    Ok(Array2::from_shape_vec((n, k), h)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// Attractor of a motion x (n_steps, n_channels) on a uniform grid.
+#[pyfunction]
+fn attractor<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArray2<'py, f64>,
+    dt: f64,
+    kp: f64,
+    kv: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (n, nc) = (x.shape()[0], x.shape()[1]);
+    let xs = slice(&x, "x")?;
+    let y = run(py, || {
+        let g = Gains::new(kp, kv)?;
+        let mut y = vec![0.0; n * nc];
+        dynamics::attractor(xs, n, nc, dt, g, &mut y)?;
+        Ok(y)
+    })?;
+    Ok(Array2::from_shape_vec((n, nc), y)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// Double integration of the system driven by y (n_steps, n_channels).
+#[pyfunction]
+#[pyo3(signature = (y, dt, kp, kv, x0, v0, substeps=None))]
+#[allow(clippy::too_many_arguments)]
+fn integrate<'py>(
+    py: Python<'py>,
+    y: PyReadonlyArray2<'py, f64>,
+    dt: f64,
+    kp: f64,
+    kv: f64,
+    x0: PyReadonlyArray1<'py, f64>,
+    v0: PyReadonlyArray1<'py, f64>,
+    substeps: Option<usize>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (n, nc) = (y.shape()[0], y.shape()[1]);
+    let (ys, x0s, v0s) = (slice(&y, "y")?, slice(&x0, "x0")?, slice(&v0, "v0")?);
+    let x = run(py, || {
+        let g = Gains::new(kp, kv)?;
+        let sub = substeps.unwrap_or_else(|| g.substeps(dt));
+        let mut x = vec![0.0; n * nc];
+        dynamics::integrate(ys, n, nc, dt, g, sub, x0s, v0s, &mut x)?;
+        Ok(x)
+    })?;
+    Ok(Array2::from_shape_vec((n, nc), x)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// Number of Euler sub-steps the integrator takes per grid step.
+#[pyfunction]
+fn substeps(kp: f64, dt: f64) -> PyResult<usize> {
+    Ok(Gains::critical(kp).map_err(to_py)?.substeps(dt))
+}
+
+/// Link-chain forward kinematics: points (n_t, n_links + 1, 3) [, frames].
+#[pyfunction]
+#[pyo3(signature = (x, base, return_frames=false))]
+fn chain_positions<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArray3<'py, f64>,
+    base: PyReadonlyArray2<'py, f64>,
+    return_frames: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let s = x.shape();
+    let (nt, nl) = (s[0], s[1]);
+    if s[2] != 4 {
+        return Err(shape_err("x", "(n_t, n_links, 4)", s));
+    }
+    if base.shape() != [3, 3] {
+        return Err(shape_err("base", "(3, 3)", base.shape()));
+    }
+    let (xs, bs) = (slice(&x, "x")?, slice(&base, "base")?);
+    let (pts, frames) = run(py, || {
+        let mut pts = vec![0.0; nt * (nl + 1) * 3];
+        if return_frames {
+            let mut f = vec![0.0; nt * nl * 9];
+            link_chain::forward_kinematics(xs, nl, bs, &mut pts, Some(&mut f))?;
+            Ok((pts, Some(f)))
+        } else {
+            link_chain::forward_kinematics(xs, nl, bs, &mut pts, None)?;
+            Ok((pts, None))
+        }
+    })?;
+    let pts: Bound<'py, PyArray3<f64>> = Array3::from_shape_vec((nt, nl + 1, 3), pts)
+        .expect("shape matches length")
+        .into_pyarray(py);
+    match frames {
+        None => Ok(pts.into_any()),
+        Some(f) => {
+            let f: Bound<'py, PyArray4<f64>> = Array4::from_shape_vec((nt, nl, 3, 3), f)
+                .expect("shape matches length")
+                .into_pyarray(py);
+            Ok((pts, f).into_pyobject(py)?.into_any())
+        }
+    }
+}
+
+/// Constant-curvature module transforms, (n, 4, 4), from three (n,) arrays.
+#[pyfunction]
+fn cc_transforms<'py>(
+    py: Python<'py>,
+    alpha: PyReadonlyArray1<'py, f64>,
+    beta: PyReadonlyArray1<'py, f64>,
+    length: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let n = alpha.len();
+    let (a, b, l) = (
+        slice(&alpha, "alpha")?,
+        slice(&beta, "beta")?,
+        slice(&length, "length")?,
+    );
+    let out = run(py, || {
+        let mut out = vec![0.0; n * 16];
+        constant_curvature::transforms(a, b, l, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(Array3::from_shape_vec((n, 4, 4), out)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// Points along chains of modules: params (n, n_modules, 3) -> (n, n_modules * per_module + 1, 3).
+#[pyfunction]
+fn cc_backbone<'py>(
+    py: Python<'py>,
+    params: PyReadonlyArray3<'py, f64>,
+    per_module: usize,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let s = params.shape();
+    let (n, nm) = (s[0], s[1]);
+    if s[2] != 3 {
+        return Err(shape_err("params", "(n, n_modules, 3)", s));
+    }
+    let ps = slice(&params, "params")?;
+    let n_pts = nm * per_module + 1;
+    let out = run(py, || {
+        let mut out = vec![0.0; n * n_pts * 3];
+        constant_curvature::backbone(ps, nm, per_module, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(Array3::from_shape_vec((n, n_pts, 3), out)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// A rollout problem: everything but the policy vectors (see octoskill-core's `rollout`).
+#[pyclass(module = "octoskill._core", frozen)]
+struct RolloutProblem {
+    inner: Problem,
+}
+
+#[pymethods]
+impl RolloutProblem {
+    #[new]
+    #[pyo3(signature = (priors, residual_cov, s, module_of_link, n_t, kp, kv, l0, max_stretch, max_beta, eval_times, targets, gamma))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        priors: PyReadonlyArray1<'_, f64>,
+        residual_cov: PyReadonlyArray3<'_, f64>,
+        s: PyReadonlyArray1<'_, f64>,
+        module_of_link: Vec<usize>,
+        n_t: usize,
+        kp: f64,
+        kv: f64,
+        l0: f64,
+        max_stretch: f64,
+        max_beta: f64,
+        eval_times: Vec<f64>,
+        targets: PyReadonlyArray2<'_, f64>,
+        gamma: f64,
+    ) -> PyResult<Self> {
+        let n_modules = module_of_link.iter().max().map_or(0, |m| m + 1);
+        let inner = Problem {
+            n_components: priors.len(),
+            n_modules,
+            priors: slice(&priors, "priors")?.to_vec(),
+            residual_cov: slice(&residual_cov, "residual_cov")?.to_vec(),
+            s: slice(&s, "s")?.to_vec(),
+            module_of_link,
+            n_t,
+            gains: Gains::new(kp, kv).map_err(to_py)?,
+            limits: Limits {
+                l0,
+                max_stretch,
+                max_beta,
+            },
+            eval_times,
+            targets: slice(&targets, "targets")?.to_vec(),
+            gamma,
+        };
+        inner.validate().map_err(to_py)?;
+        Ok(RolloutProblem { inner })
+    }
+
+    /// Length of a policy vector.
+    #[getter]
+    fn policy_len(&self) -> usize {
+        self.inner.policy_len()
+    }
+
+    /// Roll out policies (n, policy_len): (reward, error, tips, projected, violations).
+    #[allow(clippy::type_complexity)]
+    fn rollouts<'py>(
+        &self,
+        py: Python<'py>,
+        policies: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray3<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<u64>>,
+    )> {
+        let p = self.inner.policy_len();
+        if policies.shape()[1] != p {
+            return Err(shape_err(
+                "policies",
+                &format!("(n, {p})"),
+                policies.shape(),
+            ));
+        }
+        let ps = slice(&policies, "policies")?;
+        let prob = &self.inner;
+        let outs = run(py, || prob.rollouts(ps))?;
+        let n = outs.len();
+        let n_eval = prob.eval_times.len();
+        let reward = Array1::from_iter(outs.iter().map(|o| o.reward)).into_pyarray(py);
+        let error = Array1::from_iter(outs.iter().map(|o| o.error)).into_pyarray(py);
+        let tips = Array3::from_shape_vec(
+            (n, n_eval, 3),
+            outs.iter().flat_map(|o| o.tips.iter().copied()).collect(),
+        )
+        .expect("shape matches length")
+        .into_pyarray(py);
+        let projected = Array1::from_iter(outs.iter().map(|o| o.projected)).into_pyarray(py);
+        let violations =
+            Array1::from_iter(outs.iter().map(|o| o.violations as u64)).into_pyarray(py);
+        Ok((reward, error, tips, projected, violations))
+    }
+
+    /// Module parameters [alpha, beta, L] of one policy over the grid, (n_t, n_modules, 3).
+    fn motion<'py>(
+        &self,
+        py: Python<'py>,
+        policy: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray3<f64>>, bool)> {
+        let ps = slice(&policy, "policy")?;
+        let prob = &self.inner;
+        let (params, projected) = run(py, || prob.motion(ps))?;
+        let arr = Array3::from_shape_vec((prob.n_t, prob.n_modules, 3), params)
+            .expect("shape matches length")
+            .into_pyarray(py);
+        Ok((arr, projected))
+    }
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(gmr, m)?)?;
+    m.add_function(wrap_pyfunction!(gmr_responsibilities, m)?)?;
+    m.add_function(wrap_pyfunction!(attractor, m)?)?;
+    m.add_function(wrap_pyfunction!(integrate, m)?)?;
+    m.add_function(wrap_pyfunction!(substeps, m)?)?;
+    m.add_function(wrap_pyfunction!(chain_positions, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_transforms, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_backbone, m)?)?;
+    m.add_class::<RolloutProblem>()?;
+    m.add("MAX_STEP", dynamics::MAX_STEP)?;
+    Ok(())
+}
