@@ -15,7 +15,7 @@ import numpy as np
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
-from ._validation import check_choice, check_float, check_int
+from ._validation import as_float_array, check_choice, check_float, check_int
 from .attractor import attractor as attractor_of, critical_damping, integrate
 from .gmr import gmr
 from .link_chain import LinkChain
@@ -70,7 +70,7 @@ class DSGMR:
         BIC per K tried.
     """
 
-    def __init__(self, n_components=10, kp: float = 400.0, kv: float | None = None, *,
+    def __init__(self, n_components=15, kp: float = 400.0, kv: float | None = None, *,
                  initial: str = "attractor", n_init: int = 1, max_components: int = 30,
                  reg_covar: float = 1e-6, random_state=None):
         self.n_components = n_components
@@ -99,25 +99,27 @@ class DSGMR:
         if self.random_state is not None and not isinstance(self.random_state, (numbers.Integral, np.random.RandomState)):
             raise TypeError(f"random_state must be an int or None, got {self.random_state!r}")
 
-    def training_data(self, chain: LinkChain) -> np.ndarray:
-        """The joint data ``[s, t, y]`` of a chain, shape (n_t * n_links, 6)."""
+    def training_data(self, x) -> np.ndarray:
+        """The joint data ``[s, t, y]`` of surfaces ``x`` (n_t, n_s, d), shape (n_t * n_s, 2 + d)."""
+        x = _surfaces(x)
+        n_t, n_s, d = x.shape
         kv = critical_damping(self.kp) if self.kv is None else self.kv
-        y = attractor_of(chain.x, 1.0 / (chain.n_t - 1), self.kp, kv)
-        tt, ss = np.meshgrid(chain.t, chain.s, indexing="ij")
-        return np.column_stack([ss.ravel(), tt.ravel(), y.reshape(-1, 4)])
+        y = attractor_of(x, 1.0 / (n_t - 1), self.kp, kv)
+        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
+        return np.column_stack([ss.ravel(), tt.ravel(), y.reshape(-1, d)])
 
-    def fit(self, chain: LinkChain) -> "DSGMR":
-        """Learn the attractor surfaces of a link chain.
+    def fit(self, chain) -> "DSGMR":
+        """Learn the attractor surfaces of a motion.
 
         Parameters
         ----------
-        chain : LinkChain
-            The demonstration, ``x`` of shape (n_t, n_links, 4).
+        chain : LinkChain or ndarray, shape (n_t, n_s, d)
+            The demonstration: a link chain (``x`` of shape (n_t, n_links,
+            4)) or any surfaces over (t, s), e.g. robot module parameters.
         """
         self._check_params()
-        if not isinstance(chain, LinkChain):
-            raise TypeError(f"chain must be a LinkChain (see octoskill.decompose), got {type(chain).__name__}")
-        data = self.training_data(chain)
+        x = _surfaces(chain)
+        data = self.training_data(x)
         n = len(data)
         if isinstance(self.n_components, str):
             ks = range(1, min(self.max_components, n // 7) + 1)
@@ -149,11 +151,13 @@ class DSGMR:
         self.n_components_ = k
         self.priors_ = gm.weights_.copy()
         self.means_ = gm.means_ * scale + centre
-        self.covariances_ = gm.covariances_ * np.outer(scale, scale)
+        cov = gm.covariances_ * np.outer(scale, scale)
+        self.covariances_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
         self.kv_ = critical_damping(self.kp) if self.kv is None else float(self.kv)
-        self.base_rotation_ = chain.base_rotation.copy()
-        self.grid_shape_ = (chain.n_t, chain.n_links)
-        self.duration_ = chain.duration
+        is_chain = isinstance(chain, LinkChain)
+        self.base_rotation_ = chain.base_rotation.copy() if is_chain else None
+        self.grid_shape_ = x.shape[:2]
+        self.duration_ = chain.duration if is_chain else 1.0
         return self
 
     # -- prediction --------------------------------------------------------
@@ -173,21 +177,26 @@ class DSGMR:
 
         Returns
         -------
-        mean : ndarray, shape broadcast(s, t).shape + (4,)
-        cov : ndarray, shape broadcast(s, t).shape + (4, 4)
+        mean : ndarray, shape broadcast(s, t).shape + (d,)
+            ``d = 4`` (the link variables) for a model of a link chain.
+        cov : ndarray, shape broadcast(s, t).shape + (d, d)
             Only if ``return_cov``.
         """
         self._check_fitted()
-        s, t = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(t, dtype=float))
+        try:
+            s, t = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(t, dtype=float))
+        except ValueError:
+            raise ValueError(f"s and t must broadcast together, got shapes {np.shape(s)} and {np.shape(t)}") from None
         q = np.column_stack([s.ravel(), t.ravel()])
-        out = gmr(self.priors_, self.means_, self.covariances_, q, [0, 1], [2, 3, 4, 5],
+        d = self.means_.shape[1] - 2
+        out = gmr(self.priors_, self.means_, self.covariances_, q, [0, 1], list(range(2, 2 + d)),
                   return_cov=return_cov, cov_mode=cov_mode)
         if return_cov:
-            return out[0].reshape(s.shape + (4,)), out[1].reshape(s.shape + (4, 4))
-        return out.reshape(s.shape + (4,))
+            return out[0].reshape(s.shape + (d,)), out[1].reshape(s.shape + (d, d))
+        return out.reshape(s.shape + (d,))
 
     def attractor_surfaces(self) -> np.ndarray:
-        """The attractor on the training grid, shape (n_t, n_links, 4)."""
+        """The attractor on the training grid, shape (n_t, n_s, d)."""
         self._check_fitted()
         n_t, n_l = self.grid_shape_
         tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_l), indexing="ij")
@@ -203,18 +212,20 @@ class DSGMR:
 
         Returns
         -------
-        LinkChain
-            On the training grid, with the training base frame.
+        LinkChain or ndarray, shape (n_t, n_s, d)
+            On the training grid: a link chain with the training base frame
+            if the model was fitted on one, else the surfaces.
         """
         self._check_fitted()
         initial = check_choice(self.initial if initial is None else initial, "initial",
                                ("attractor", "integrate-s"))
-        y = self.attractor_surfaces()
-        return LinkChain(self.integrate_attractor(y, initial), self.base_rotation_,
-                         duration=self.duration_)
+        x = self.integrate_attractor(self.attractor_surfaces(), initial)
+        if self.base_rotation_ is None:
+            return x
+        return LinkChain(x, self.base_rotation_, duration=self.duration_)
 
     def integrate_attractor(self, y: np.ndarray, initial: str = "attractor") -> np.ndarray:
-        """Double integration of attractor surfaces ``y`` (n_t, n_links, 4) over t."""
+        """Double integration of attractor surfaces ``y`` (n_t, n_s, d) over t."""
         n_t, n_l = y.shape[:2]
         if initial == "attractor":
             x0 = y[0]
@@ -222,5 +233,57 @@ class DSGMR:
             x0 = integrate(y[0], 1.0 / (n_l - 1), self.kp, self.kv_)
         return integrate(y, 1.0 / (n_t - 1), self.kp, self.kv_, x0=x0)
 
+    # -- persistence -------------------------------------------------------
+    def save(self, path, *, overwrite: bool = False):
+        """Save the fitted model (format: :mod:`octoskill.persistence`, no pickle)."""
+        from .persistence import save_arrays
+
+        self._check_fitted()
+        arrays = dict(priors=self.priors_, means=self.means_, covariances=self.covariances_,
+                      grid_shape=np.asarray(self.grid_shape_))
+        if self.base_rotation_ is not None:
+            arrays["base_rotation"] = self.base_rotation_
+        meta = dict(n_components=self.n_components, kp=self.kp, kv=self.kv, initial=self.initial,
+                    n_init=self.n_init, max_components=self.max_components,
+                    reg_covar=self.reg_covar, random_state=self.random_state
+                    if self.random_state is None or isinstance(self.random_state, numbers.Integral) else None,
+                    kv_=self.kv_, duration=self.duration_, n_components_=self.n_components_)
+        return save_arrays(path, "DSGMR", arrays, meta, overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path) -> "DSGMR":
+        """Load a model saved by :meth:`save`; refuses corrupted, edited or newer files."""
+        from .persistence import load_arrays
+
+        a, meta = load_arrays(path, "DSGMR")
+        try:
+            m = cls(meta["n_components"], kp=meta["kp"], kv=meta["kv"], initial=meta["initial"],
+                    n_init=meta["n_init"], max_components=meta["max_components"],
+                    reg_covar=meta["reg_covar"], random_state=meta["random_state"])
+            m._check_params()
+            m.priors_, m.means_, m.covariances_ = a["priors"], a["means"], a["covariances"]
+            m.grid_shape_ = tuple(int(v) for v in a["grid_shape"])
+            m.base_rotation_ = a.get("base_rotation")
+            m.kv_, m.duration_, m.n_components_ = meta["kv_"], meta["duration"], meta["n_components_"]
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{path} is not a valid DSGMR file ({exc})") from None
+        k, d = m.means_.shape
+        if m.priors_.shape != (k,) or m.covariances_.shape != (k, d, d) or len(m.grid_shape_) != 2:
+            raise ValueError(f"{path} is not a valid DSGMR file (inconsistent shapes)")
+        return m
+
     def __repr__(self) -> str:
         return f"DSGMR(n_components={self.n_components!r}, kp={self.kp!r}, kv={self.kv!r})"
+
+
+def _surfaces(x) -> np.ndarray:
+    """Surfaces (n_t, n_s, d) of a LinkChain or an array, checked."""
+    if isinstance(x, LinkChain):
+        return x.x
+    if not isinstance(x, np.ndarray):
+        raise TypeError(f"chain must be a LinkChain (see octoskill.decompose) or an array "
+                        f"(n_t, n_s, d), got {type(x).__name__}")
+    x = as_float_array(x, "chain", ndim=3)
+    if x.shape[0] < 3 or x.shape[1] < 1:
+        raise ValueError(f"chain needs at least 3 time steps, got shape {x.shape}")
+    return x

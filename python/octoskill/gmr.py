@@ -49,7 +49,8 @@ def _model(priors, means, covariances, in_dims, out_dims, x):
     out_dims = _dims(out_dims, "out_dims", d)
     if set(in_dims) & set(out_dims):
         raise ValueError(f"in_dims and out_dims must be disjoint, got {in_dims} and {out_dims}")
-    if not np.allclose(covariances, np.swapaxes(covariances, 1, 2), rtol=1e-10, atol=0):
+    asym = np.abs(covariances - np.swapaxes(covariances, 1, 2)).max(axis=(1, 2))
+    if (asym > 1e-10 * np.abs(covariances).max(axis=(1, 2))).any():
         raise ValueError("covariances must be symmetric")
     x = as_float_array(x, "x")
     if x.ndim == 1 and len(in_dims) == 1:

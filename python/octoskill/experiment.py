@@ -1,0 +1,115 @@
+"""The paper's Fig. 6(h) protocol: many independent refinement runs per method.
+
+Runs are split into batches that :func:`joblib.Parallel` executes; inside a
+batch the runs step in lockstep so that each step is one Rust call. Switch
+the joblib backend (``with joblib.parallel_config(backend="dask"): ...``)
+to spread the batches over a cluster; nothing else changes, and each run's
+numbers depend only on the experiment seed and the run's index.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from joblib import Parallel, delayed
+
+from ._validation import check_int
+from .refinement import METHODS, refine, run_seeds
+
+__all__ = ["run_experiment", "ExperimentResult"]
+
+
+@dataclass
+class ExperimentResult:
+    """Tip errors of every run and method.
+
+    Attributes
+    ----------
+    runs : dict of str -> list of RefinementResult
+    n_init, n_iter, seed : int
+    """
+
+    runs: dict
+    n_init: int
+    n_iter: int
+    seed: int
+    extra: dict = field(default_factory=dict)
+
+    def errors(self, method: str) -> np.ndarray:
+        """Best-so-far tip error per run and iteration, % of arm length, (n_runs, n_iter + 1)."""
+        return np.array([r.error_pct for r in self.runs[method]])
+
+    def summary(self) -> dict:
+        """Per method: mean and std over runs per iteration, budget and limit counts."""
+        out = {}
+        for m, runs in self.runs.items():
+            e = self.errors(m)
+            out[m] = dict(tip_error_pct_mean=e.mean(axis=0).tolist(),
+                          tip_error_pct_std=e.std(axis=0).tolist(),
+                          rollouts_per_run=self.n_init + self.n_iter,
+                          projected_rollouts=int(sum(r.n_projected for r in runs)),
+                          violations=int(sum(r.n_violations for r in runs)))
+        return out
+
+
+def _batches(n_runs, n_jobs, batch_size):
+    if batch_size is None:
+        workers = 1 if n_jobs in (None, 1) else max(1, abs(int(n_jobs)))
+        batch_size = -(-n_runs // workers)
+    idx = np.arange(n_runs)
+    return [idx[i:i + batch_size] for i in range(0, n_runs, batch_size)]
+
+
+def run_experiment(problem=None, n_runs: int = 30, n_init: int = 20, n_iter: int = 40, *,
+                   methods=METHODS, random_state=0, n_jobs=None, batch_size=None,
+                   progress=None, **refine_kwargs) -> ExperimentResult:
+    """Run ``n_runs`` independent refinements per method.
+
+    Parameters
+    ----------
+    problem : RefinementProblem, optional
+        Defaults to the transfer of the default pipeline on ``synthetic_reach()``.
+    n_runs, n_init, n_iter : int
+        Runs per method, initial rollouts and iterations per run.
+    methods : sequence of str
+        Any of ``"rwr"``, ``"power"``, ``"cmaes"``.
+    random_state : int
+        Experiment seed; run ``r`` of every method uses the seed sequence
+        ``(random_state, r)``.
+    n_jobs : int, optional
+        joblib workers (``None`` or 1: one batch in this process).
+    batch_size : int, optional
+        Runs per joblib task (default: the runs split evenly over workers).
+    progress : callable, optional
+        Called with the number of rollouts done (in this process) as they finish.
+    **refine_kwargs
+        Passed to :func:`octoskill.refine` (``n_best``, ``sigma_init``, ...).
+    """
+    n_runs = check_int(n_runs, "n_runs", minimum=1)
+    if isinstance(methods, str):
+        methods = (methods,)
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"methods must be among {METHODS}, got {m!r}")
+    if problem is None:
+        from .pipeline import default_transfer
+        problem = default_transfer(random_state=random_state).problem
+    seeds = run_seeds(random_state, n_runs)
+    batches = _batches(n_runs, n_jobs, None if batch_size is None else check_int(batch_size, "batch_size", minimum=1))
+    runs = {}
+    for m in methods:
+        if n_jobs in (None, 1):
+            out = [refine(problem, m, n_init, n_iter, seeds=[seeds[i] for i in b],
+                          progress=(lambda k, n=len(b): progress(k * n)) if progress else None,
+                          **refine_kwargs) for b in batches]
+        else:
+            out = Parallel(n_jobs=n_jobs)(
+                delayed(refine)(problem, m, n_init, n_iter, seeds=[seeds[i] for i in b], **refine_kwargs)
+                for b in batches)
+            if progress:
+                progress(n_runs * (n_init + n_iter))
+        runs[m] = [r for batch in out for r in batch]
+    return ExperimentResult(runs=runs, n_init=n_init, n_iter=n_iter,
+                            seed=0 if random_state is None else int(random_state))
+

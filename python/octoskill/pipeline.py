@@ -1,0 +1,177 @@
+"""The whole paper in one call: imitation, transfer, refinement, report.
+
+:func:`run_demo` is what ``octoskill demo`` runs. Defaults are those
+measured in the README (``DEFAULTS``); every stage is timed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ._validation import check_int
+from .data import Demonstration, load_demonstration, synthetic_reach
+from .dsgmr import DSGMR
+from .experiment import run_experiment
+from .link_chain import decompose
+from .refinement import METHODS
+from .robot import StiffFlop
+from .smoothing import smooth
+from .transfer import transfer
+
+__all__ = ["run_demo", "imitation_errors", "default_transfer", "DEFAULTS", "atomic_write"]
+
+#: Pipeline defaults, chosen by measurement (README, "Choosing the defaults").
+DEFAULTS = dict(n_s=50, n_t=50, degree=7, n_components=15, kp=400.0, robot_components=3,
+                robot_kp=400.0, transfer_method="chord", gamma=30.0)
+
+
+def imitation_errors(chain, reproduction) -> dict:
+    """RMS and max 3-D distance between two link chains' points, % of arm length."""
+    e = np.linalg.norm(reproduction.positions() - chain.positions(), axis=2)
+    length = chain.arm_length
+    return dict(rms_pct=float(100 * np.sqrt((e**2).mean()) / length),
+                max_pct=float(100 * e.max() / length))
+
+
+def default_transfer(demo: Demonstration | None = None, random_state=0):
+    """Smoothing, link chain and transfer with the defaults (for experiments)."""
+    demo = synthetic_reach() if demo is None else demo
+    chain = decompose(smooth(demo, DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"]))
+    return transfer(chain, StiffFlop(), method=DEFAULTS["transfer_method"],
+                    n_components=DEFAULTS["robot_components"], kp=DEFAULTS["robot_kp"],
+                    gamma=DEFAULTS["gamma"], random_state=random_state)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file: never half-written."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int = 40, seed: int = 0,
+             force: bool = False, progress: bool = False, figures: bool = True) -> dict:
+    """Run the whole pipeline and write ``metrics.json`` (and the figures and report) to ``out``.
+
+    Parameters
+    ----------
+    data : path or Demonstration, optional
+        A recording (``.npz``, ``.csv``, ``.mat``); the embedded synthetic
+        reach by default.
+    out : path
+        Output directory; a non-empty one is refused unless ``force``.
+    runs, iterations : int
+        Refinement runs per method and iterations per run.
+    seed : int
+        Seed of every random step.
+    force : bool
+        Write into a non-empty directory (only octoskill's own file names are replaced).
+    progress : bool
+        Show progress bars on stderr.
+    figures : bool
+        Also draw the figures and the HTML report.
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json``.
+    """
+    runs = check_int(runs, "runs", minimum=1)
+    iterations = check_int(iterations, "iterations", minimum=0)
+    seed = check_int(seed, "seed", minimum=0)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise ValueError(f"--out {out} is not empty; use --force to write into it")
+
+    seconds = {}
+    clock = time.perf_counter()
+
+    def lap(stage):
+        nonlocal clock
+        now = time.perf_counter()
+        seconds[stage] = round(now - clock, 4)
+        clock = now
+
+    if data is None:
+        demo = synthetic_reach(seed=seed)
+    elif isinstance(data, Demonstration):
+        demo = data
+    else:
+        demo = load_demonstration(data)
+    lap("data")
+    arm = smooth(demo, DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"])
+    lap("smoothing")
+    chain = decompose(arm)
+    roundtrip = float(np.abs(chain.positions() - arm.positions).max())
+    lap("link_chain")
+    model = DSGMR(DEFAULTS["n_components"], kp=DEFAULTS["kp"], random_state=seed).fit(chain)
+    reproduction = model.reproduce()
+    imitation = imitation_errors(chain, reproduction)
+    imitation["integrate_s"] = imitation_errors(chain, model.reproduce(initial="integrate-s"))
+    lap("dsgmr")
+    tr = transfer(chain, StiffFlop(), method=DEFAULTS["transfer_method"],
+                  n_components=DEFAULTS["robot_components"], kp=DEFAULTS["robot_kp"],
+                  gamma=DEFAULTS["gamma"], random_state=seed)
+    lap("transfer")
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=runs * (20 + iterations) * len(METHODS), desc="refinement rollouts",
+                   unit="rollout", leave=False)
+    exp = run_experiment(tr.problem, n_runs=runs, n_iter=iterations, random_state=seed,
+                         progress=bar.update if bar else None)
+    if bar:
+        bar.close()
+    summary = exp.summary()
+    lap("refinement")
+
+    metrics = {
+        "arm_length_m": float(arm.arm_length),
+        "data": {"name": getattr(demo, "name", None), "n_frames": int(demo.n_frames),
+                 "points_per_frame": [int(np.min(demo.n_points)), int(np.max(demo.n_points))],
+                 "duration_s": float(demo.duration)},
+        "smoothing": {"rms_pct": float(arm.residual_rms_pct), "max_pct": float(arm.residual_max_pct),
+                      "degree": DEFAULTS["degree"], "base": arm.base},
+        "chain_roundtrip_max_m": roundtrip,
+        "imitation": {**imitation, "n_components": model.n_components_, "kp": model.kp},
+        "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
+                     "extraction_tip_error_pct": tr.extraction_error_pct,
+                     "method": tr.method, "scale": tr.scale,
+                     "projected_time_steps": tr.n_projected},
+        "refinement": {m: {k: v for k, v in s.items() if k != "violations"} for m, s in summary.items()},
+        "constraint_violations": int(sum(s["violations"] for s in summary.values())),
+        "n_runs": runs, "n_iterations": iterations, "seed": seed,
+        "versions": _versions(),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    if figures:
+        from .report import write_report
+        write_report(out, metrics, demo=demo, arm=arm, chain=chain, model=model,
+                     reproduction=reproduction, transfer=tr, experiment=exp)
+        lap("report")
+    seconds["total"] = round(sum(seconds.values()), 4)
+    metrics["seconds"] = seconds
+    atomic_write(out / "metrics.json", json.dumps(metrics, indent=2).encode())
+    return metrics
+
+
+def _versions() -> dict:
+    import sklearn
+    from . import __version__
+    return {"octoskill": __version__, "python": platform.python_version(),
+            "numpy": np.__version__, "scikit-learn": sklearn.__version__}

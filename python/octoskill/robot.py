@@ -1,0 +1,155 @@
+"""The STIFF-FLOP robot: a chain of constant-curvature modules (DESIGN step 9).
+
+A module bends by ``beta`` (radians) towards the direction ``alpha`` and has
+length ``L``; its tip frame is (twist-free form, Webster & Jones 2010)
+
+.. math::
+
+    p = L\\,\\mathrm{sinc}(\\beta/2)\\,[\\cos\\alpha \\sin(\\beta/2),\\ \\sin\\alpha \\sin(\\beta/2),\\ \\cos(\\beta/2)],
+    \\qquad R = R_z(\\alpha) R_y(\\beta) R_z(-\\alpha),
+
+so ``beta = 0`` needs no special case. Kernels are in Rust.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _core
+from ._validation import as_float_array, check_float, check_int
+
+__all__ = ["cc_transform", "StiffFlop"]
+
+
+def cc_transform(alpha, beta, length) -> np.ndarray:
+    """Homogeneous transform of constant-curvature modules.
+
+    Parameters
+    ----------
+    alpha, beta, length : array_like
+        Bending direction and angle (radians) and arc length; broadcast
+        against each other, any shape.
+
+    Returns
+    -------
+    T : ndarray, shape broadcast_shape + (4, 4)
+    """
+    a, b, l = (as_float_array(v, n, min_size=0) for v, n in
+               ((alpha, "alpha"), (beta, "beta"), (length, "length")))
+    try:
+        a, b, l = np.broadcast_arrays(a, b, l)
+    except ValueError:
+        raise ValueError(f"alpha, beta and length must broadcast together, got shapes "
+                         f"{np.shape(alpha)}, {np.shape(beta)}, {np.shape(length)}") from None
+    shape = a.shape
+    out = _core.cc_transforms(*(np.ascontiguousarray(v).ravel() for v in (a, b, l)))
+    return out.reshape(shape + (4, 4))
+
+
+class StiffFlop:
+    """A STIFF-FLOP arm: ``n_modules`` constant-curvature modules in series.
+
+    Parameters
+    ----------
+    n_modules : int
+        Number of modules (2 in the paper; any number works).
+    module_length : float
+        Rest (minimum) length L0 of a module, metres (about 0.05 m).
+    max_stretch : float
+        Maximum length as a multiple of L0 (1.8: L0 <= L <= 1.8 L0).
+    max_bending : float
+        Maximum bending angle beta per module, radians (2 pi / 3).
+    diameter : float
+        Module diameter, metres (for drawing; about 0.04 m).
+
+    Notes
+    -----
+    Module parameters are arrays ``params[..., m, :] = [alpha, beta, L]``.
+    """
+
+    def __init__(self, n_modules: int = 2, module_length: float = 0.05, *,
+                 max_stretch: float = 1.8, max_bending: float = 2 * np.pi / 3,
+                 diameter: float = 0.04):
+        self.n_modules = check_int(n_modules, "n_modules", minimum=1)
+        self.module_length = check_float(module_length, "module_length", positive=True)
+        self.max_stretch = check_float(max_stretch, "max_stretch", minimum=1.0)
+        self.max_bending = check_float(max_bending, "max_bending", positive=True, maximum=np.pi)
+        self.diameter = check_float(diameter, "diameter", positive=True)
+
+    @property
+    def min_length(self) -> float:
+        """Shortest total length, ``n_modules L0``."""
+        return self.n_modules * self.module_length
+
+    @property
+    def max_length(self) -> float:
+        """Longest total length, ``n_modules max_stretch L0``."""
+        return self.min_length * self.max_stretch
+
+    def _params(self, params) -> np.ndarray:
+        p = as_float_array(params, "params")
+        if p.ndim < 2 or p.shape[-2:] != (self.n_modules, 3):
+            raise ValueError(f"params must have shape (..., {self.n_modules}, 3) "
+                             f"= [alpha, beta, L] per module, got {p.shape}")
+        return p
+
+    def within_limits(self, params, *, rtol: float = 1e-12) -> np.ndarray:
+        """Whether each configuration respects every module's limits, shape params.shape[:-2]."""
+        p = self._params(params)
+        b, l = p[..., 1], p[..., 2]
+        l0 = self.module_length
+        ok = ((b >= 0) & (b <= self.max_bending * (1 + rtol))
+              & (l >= l0 * (1 - rtol)) & (l <= self.max_stretch * l0 * (1 + rtol)))
+        return ok.all(axis=-1)
+
+    def project(self, params):
+        """Nearest configuration within the limits and whether it moved.
+
+        ``beta`` is clipped to ``[0, max_bending]`` (a negative beta is the
+        same arc as ``|beta|`` towards ``alpha + pi``) and ``L`` to
+        ``[L0, max_stretch L0]``.
+        """
+        clipped, moved = self.clip_modules(self._params(params))
+        return clipped, moved.any(axis=-1)
+
+    def clip_modules(self, params):
+        """:meth:`project` for module parameters of any shape (..., 3), module by module."""
+        p = as_float_array(params, "params").copy()
+        if p.shape[-1:] != (3,):
+            raise ValueError(f"params must have shape (..., 3) = [alpha, beta, L], got {p.shape}")
+        neg = p[..., 1] < 0
+        p[..., 0] = np.where(neg, p[..., 0] + np.pi, p[..., 0])
+        p[..., 1] = np.abs(p[..., 1])
+        clipped = p.copy()
+        clipped[..., 1] = np.minimum(p[..., 1], self.max_bending)
+        clipped[..., 2] = np.clip(p[..., 2], self.module_length, self.max_stretch * self.module_length)
+        moved = (clipped != p).any(axis=-1)
+        return clipped, moved
+
+    def module_frames(self, params) -> np.ndarray:
+        """Frames at the end of each module, shape params.shape[:-1] + (4, 4) (cumulative)."""
+        p = self._params(params)
+        t = cc_transform(p[..., 0], p[..., 1], p[..., 2])
+        out = np.empty_like(t)
+        acc = np.broadcast_to(np.eye(4), t.shape[:-3] + (4, 4))
+        for m in range(self.n_modules):
+            acc = acc @ t[..., m, :, :]
+            out[..., m, :, :] = acc
+        return out
+
+    def tip(self, params) -> np.ndarray:
+        """Tip position, shape params.shape[:-2] + (3,)."""
+        return self.module_frames(params)[..., -1, :3, 3]
+
+    def backbone(self, params, per_module: int = 20) -> np.ndarray:
+        """Points along the backbone, shape params.shape[:-2] + (n_modules * per_module + 1, 3)."""
+        p = self._params(params)
+        per_module = check_int(per_module, "per_module", minimum=1)
+        lead = p.shape[:-2]
+        flat = p.reshape(-1, self.n_modules, 3)
+        pts = _core.cc_backbone(flat, per_module)
+        return pts.reshape(lead + pts.shape[1:])
+
+    def __repr__(self) -> str:
+        return (f"StiffFlop(n_modules={self.n_modules}, module_length={self.module_length}, "
+                f"max_stretch={self.max_stretch}, max_bending={self.max_bending:.4g})")
