@@ -44,7 +44,13 @@ class DSGMR:
         at rest sits on its attractor), or the paper's spring-damper
         integrated along s at t = 0.
     n_init : int
-        EM restarts (scikit-learn keeps the best likelihood).
+        EM restarts, each from its own k-means initialisation.
+    selection : {"reproduction", "likelihood"}
+        Which restart to keep: the one whose reproduction is closest to the
+        demonstration (3-D point error for a link chain, standardised
+        surface error otherwise), or the one of highest likelihood. EM's
+        optima differ little in likelihood but a lot in reproduction
+        (measured in the README), so the default selects by reproduction.
     max_components : int
         Largest K tried by ``n_components="bic"``.
     reg_covar : float
@@ -70,14 +76,16 @@ class DSGMR:
         BIC per K tried.
     """
 
-    def __init__(self, n_components=15, kp: float = 400.0, kv: float | None = None, *,
-                 initial: str = "attractor", n_init: int = 1, max_components: int = 30,
+    def __init__(self, n_components=15, kp: float = 600.0, kv: float | None = None, *,
+                 initial: str = "attractor", n_init: int = 3, selection: str = "reproduction",
+                 max_components: int = 30,
                  reg_covar: float = 1e-6, random_state=None):
         self.n_components = n_components
         self.kp = kp
         self.kv = kv
         self.initial = initial
         self.n_init = n_init
+        self.selection = selection
         self.max_components = max_components
         self.reg_covar = reg_covar
         self.random_state = random_state
@@ -94,6 +102,7 @@ class DSGMR:
             check_float(self.kv, "kv", nonnegative=True)
         check_choice(self.initial, "initial", ("attractor", "integrate-s"))
         check_int(self.n_init, "n_init", minimum=1)
+        check_choice(self.selection, "selection", ("reproduction", "likelihood"))
         check_int(self.max_components, "max_components", minimum=1)
         check_float(self.reg_covar, "reg_covar", positive=True)
         if self.random_state is not None and not isinstance(self.random_state, (numbers.Integral, np.random.RandomState)):
@@ -136,9 +145,7 @@ class DSGMR:
         best, self.bic_ = None, {}
         with threadpool_limits(1):
             for k in ks:
-                gm = GaussianMixture(k, covariance_type="full", init_params="kmeans",
-                                     n_init=self.n_init, reg_covar=self.reg_covar,
-                                     max_iter=500, random_state=self.random_state).fit(z)
+                gm = self._em(z, k, centre, scale, x, chain)
                 if isinstance(self.n_components, str):
                     self.bic_[k] = float(gm.bic(z))
                     if best is None or self.bic_[k] < self.bic_[best[0]]:
@@ -148,17 +155,45 @@ class DSGMR:
         if not isinstance(self.n_components, str):
             del self.bic_
         k, gm = best
+        self._set_gmm(gm, centre, scale)
         self.n_components_ = k
-        self.priors_ = gm.weights_.copy()
-        self.means_ = gm.means_ * scale + centre
-        cov = gm.covariances_ * np.outer(scale, scale)
-        self.covariances_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        self.kv_ = critical_damping(self.kp) if self.kv is None else float(self.kv)
         is_chain = isinstance(chain, LinkChain)
         self.base_rotation_ = chain.base_rotation.copy() if is_chain else None
         self.grid_shape_ = x.shape[:2]
         self.duration_ = chain.duration if is_chain else 1.0
         return self
+
+    def _set_gmm(self, gm, centre, scale):
+        self.priors_ = gm.weights_.copy()
+        self.means_ = gm.means_ * scale + centre
+        cov = gm.covariances_ * np.outer(scale, scale)
+        self.covariances_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        self.kv_ = critical_damping(self.kp) if self.kv is None else float(self.kv)
+
+    def _em(self, z, k, centre, scale, x, chain):
+        """EM restarts on standardised data ``z``; the kept one per ``selection``."""
+        def em(seed, n_init):
+            return GaussianMixture(k, covariance_type="full", init_params="kmeans", n_init=n_init,
+                                   reg_covar=self.reg_covar, max_iter=500, random_state=seed).fit(z)
+
+        if self.selection == "likelihood" or self.n_init == 1:
+            return em(self.random_state, self.n_init)
+        seeds = np.random.RandomState(self.random_state).randint(2**31 - 1, size=self.n_init)
+        base = chain.base_rotation if isinstance(chain, LinkChain) else None
+        target = LinkChain(x, base).positions() if base is not None else None
+        best, best_err = None, np.inf
+        for seed in seeds:
+            gm = em(int(seed), 1)
+            self._set_gmm(gm, centre, scale)
+            self.grid_shape_ = x.shape[:2]
+            rep = self.integrate_attractor(self.attractor_surfaces(), self.initial)
+            if target is not None:
+                err = np.mean(np.sum((LinkChain(rep, base).positions() - target) ** 2, axis=-1))
+            else:
+                err = np.mean(((rep - x) / scale[2:]) ** 2)
+            if err < best_err:
+                best, best_err = gm, err
+        return best
 
     # -- prediction --------------------------------------------------------
     def _check_fitted(self):
@@ -244,7 +279,7 @@ class DSGMR:
         if self.base_rotation_ is not None:
             arrays["base_rotation"] = self.base_rotation_
         meta = dict(n_components=self.n_components, kp=self.kp, kv=self.kv, initial=self.initial,
-                    n_init=self.n_init, max_components=self.max_components,
+                    n_init=self.n_init, selection=self.selection, max_components=self.max_components,
                     reg_covar=self.reg_covar, random_state=self.random_state
                     if self.random_state is None or isinstance(self.random_state, numbers.Integral) else None,
                     kv_=self.kv_, duration=self.duration_, n_components_=self.n_components_)
@@ -258,7 +293,7 @@ class DSGMR:
         a, meta = load_arrays(path, "DSGMR")
         try:
             m = cls(meta["n_components"], kp=meta["kp"], kv=meta["kv"], initial=meta["initial"],
-                    n_init=meta["n_init"], max_components=meta["max_components"],
+                    n_init=meta["n_init"], selection=meta["selection"], max_components=meta["max_components"],
                     reg_covar=meta["reg_covar"], random_state=meta["random_state"])
             m._check_params()
             m.priors_, m.means_, m.covariances_ = a["priors"], a["means"], a["covariances"]

@@ -28,7 +28,7 @@ from .transfer import transfer
 __all__ = ["run_demo", "imitation_errors", "default_transfer", "DEFAULTS", "atomic_write"]
 
 #: Pipeline defaults, chosen by measurement (README, "Choosing the defaults").
-DEFAULTS = dict(n_s=50, n_t=50, degree=7, n_components=15, kp=400.0, robot_components=3,
+DEFAULTS = dict(n_s=50, n_t=50, degree=7, n_components=15, kp=600.0, robot_components=3,
                 robot_kp=400.0, transfer_method="chord", gamma=30.0)
 
 

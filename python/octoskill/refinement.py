@@ -242,19 +242,32 @@ def _cmaes(runs, rngs, sigma_init, budget, progress):
     import cma
 
     n_par = runs.problem.n_params
-    strategies = []
-    for g in rngs:
-        opts = {"seed": int(g.integers(1, 2**31 - 1)), "verbose": -9, "CMA_diagonal": False}
-        strategies.append(cma.CMAEvolutionStrategy(np.zeros(n_par), sigma_init, opts))
-    while runs.count < budget:
-        pops = [np.asarray(es.ask()) for es in strategies]
-        lam = len(pops[0])
-        take = min(lam, budget - runs.count)
-        for j in range(take):
-            runs.evaluate(np.stack([p[j] for p in pops]))
-            if progress:
-                progress(1)
-        if take == lam:
-            start = runs.count - lam
+    # cma samples from NumPy's global generator: give every run its own
+    # state, swapped in around its ask(), so that runs sharing a batch do not
+    # change each other's numbers (and the caller's global state is kept).
+    saved = np.random.get_state()
+    strategies, states = [], []
+    try:
+        for g in rngs:
+            seed = int(g.integers(1, 2**31 - 1))
+            strategies.append(cma.CMAEvolutionStrategy(np.zeros(n_par), sigma_init,
+                                                       {"seed": seed, "verbose": -9}))
+            states.append(np.random.RandomState(seed).get_state())
+        while runs.count < budget:
+            pops = []
             for r, es in enumerate(strategies):
-                es.tell(list(pops[r]), list(runs.error[r, start:runs.count]))
+                np.random.set_state(states[r])
+                pops.append(np.asarray(es.ask()))
+                states[r] = np.random.get_state()
+            lam = len(pops[0])
+            take = min(lam, budget - runs.count)
+            for j in range(take):
+                runs.evaluate(np.stack([p[j] for p in pops]))
+                if progress:
+                    progress(1)
+            if take == lam:
+                start = runs.count - lam
+                for r, es in enumerate(strategies):
+                    es.tell(list(pops[r]), list(runs.error[r, start:runs.count]))
+    finally:
+        np.random.set_state(saved)

@@ -1,0 +1,597 @@
+"""Figures of the paper (Malekzadeh et al. 2014, Figs. 1 and 4-6) and an animation.
+
+Every ``plot_*`` function returns a :class:`matplotlib.figure.Figure` drawn
+on the non-interactive Agg backend; the caller saves and closes it
+(:func:`octoskill.report.write_report` does both). Lengths are shown in
+millimetres, angles in degrees.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+
+__all__ = ["plot_surfaces", "plot_arm_poses", "plot_robot_surfaces", "plot_module_parameters",
+           "plot_tips", "plot_errors", "plot_smoothing", "animate", "METHOD_LABELS"]
+
+#: Display names of the refinement methods.
+METHOD_LABELS = {"rwr": "RWR", "power": "PoWER", "cmaes": "CMA-ES"}
+#: Colours of the refinement methods.
+METHOD_COLOURS = {"rwr": "tab:blue", "power": "tab:orange", "cmaes": "tab:green"}
+#: Colours of the robot's modules, base to tip (the paper's green and red).
+MODULE_COLOURS = ("tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:pink")
+
+_SURFACES = ((r"$\theta_z$", "deg"), (r"$\theta_y$", "deg"), (r"$\theta_x$", "deg"),
+             (r"$\Delta L$", "mm"))
+_MM = 1e3
+
+
+def _module_colour(m: int) -> str:
+    return MODULE_COLOURS[m % len(MODULE_COLOURS)]
+
+
+def _surface_values(x: np.ndarray) -> list[np.ndarray]:
+    """[th_z, th_y, th_x] in degrees and dL in mm from x (n_t, n_links, 4)."""
+    x = np.asarray(x, dtype=float)
+    return [np.degrees(x[..., 0]), np.degrees(x[..., 1]), np.degrees(x[..., 2]), _MM * x[..., 3]]
+
+
+def _nearest(grid: np.ndarray, value: float) -> int:
+    return int(np.argmin(np.abs(np.asarray(grid) - value)))
+
+
+def _set_equal_3d(ax, points, *, floor: float = 0.2, pad: float = 0.06):
+    """Equal scale on all three axes around ``points`` (any shape (..., 3)).
+
+    A flat dimension is widened to ``floor`` of the largest range so a planar
+    motion does not collapse the box to a sheet; limits and box aspect agree,
+    so one millimetre is as long along every axis.
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    span = hi - lo
+    big = max(float(span.max()), 1e-9)
+    span = np.maximum(span, floor * big) * (1 + 2 * pad)
+    mid = (lo + hi) / 2
+    ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
+    ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
+    ax.set_zlim(mid[2] - span[2] / 2, mid[2] + span[2] / 2)
+    ax.set_box_aspect(tuple(span / big))
+
+
+def _label_3d(ax, unit: str = "mm", nbins: int = 5):
+    from matplotlib.ticker import MaxNLocator
+
+    ax.set_xlabel(f"x ({unit})", labelpad=2)
+    ax.set_ylabel(f"y ({unit})", labelpad=2)
+    ax.set_zlabel(f"z ({unit})", labelpad=2)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(nbins))
+    ax.tick_params(labelsize=7, pad=0)
+
+
+def _plane_view(points, tilt: float = 30.0):
+    """(elev, azim) in degrees looking roughly at the plane of a motion, ``tilt`` off its normal.
+
+    A reach happens mostly in one plane; seen edge-on it is unreadable, seen
+    exactly face-on it loses depth.
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
+    n = vt[2]
+    if n[0] + n[1] < 0:
+        n = -n
+    elev = float(np.clip(np.degrees(np.arcsin(min(abs(n[2]), 1.0))), 12.0, 70.0))
+    azim = float(np.degrees(np.arctan2(n[1], n[0]))) + tilt
+    return elev, azim
+
+
+def _ts_grid(n_t: int, n_links: int):
+    s = np.linspace(0.0, 1.0, n_links)
+    t = np.linspace(0.0, 1.0, n_t)
+    return np.meshgrid(s, t)  # S, T of shape (n_t, n_links)
+
+
+# ---------------------------------------------------------------------------
+# Figs. 1 and 4: the link surfaces and the arm poses
+
+
+def plot_surfaces(chains: dict, title: str = "Link-chain surfaces x = [θz, θy, θx, ΔL] over (s, t)",
+                  *, time_slices=(0.0, 0.5, 1.0)) -> Figure:
+    """The four surfaces th_z, th_y, th_x (deg) and dL (mm) over (s, t), one row per chain.
+
+    Parameters
+    ----------
+    chains : dict of str -> LinkChain
+        E.g. ``{"demonstration": chain, "reproduction": rep}``; rows in this order.
+    title : str
+        Figure title.
+    time_slices : sequence of float
+        Normalised times drawn as black lines (static poses of the arm).
+    """
+    chains = dict(chains)
+    if not chains:
+        raise ValueError("chains must hold at least one LinkChain")
+    rows = len(chains)
+    fig = plt.figure(figsize=(16, 3.9 * rows + 0.5))
+    values = {name: _surface_values(c.x) for name, c in chains.items()}
+    # one colour scale per quantity, shared by all rows, so rows compare by colour
+    limits = []
+    for q in range(4):
+        vals = np.concatenate([values[n][q].ravel() for n in chains])
+        limits.append((float(np.nanmin(vals)), float(np.nanmax(vals))))
+    for r, (name, chain) in enumerate(chains.items()):
+        S, T = _ts_grid(chain.n_t, chain.n_links)
+        for q, (sym, unit) in enumerate(_SURFACES):
+            ax = fig.add_subplot(rows, 4, 4 * r + q + 1, projection="3d")
+            Z = values[name][q]
+            vmin, vmax = limits[q]
+            surf = ax.plot_surface(S, T, Z, cmap="viridis", vmin=vmin, vmax=vmax, linewidth=0,
+                                   antialiased=True, rstride=1, cstride=1, alpha=0.9)
+            for ts in time_slices:
+                i = _nearest(chain.t, ts)
+                ax.plot(S[i], T[i], Z[i], color="k", lw=1.6, zorder=10)
+            ax.set_xlabel("s (arm index)", labelpad=1, fontsize=8)
+            ax.set_ylabel("t (time)", labelpad=1, fontsize=8)
+            ax.set_zlabel(f"{sym} ({unit})", labelpad=3, fontsize=9)
+            ax.tick_params(labelsize=7, pad=0)
+            ax.view_init(elev=28, azim=-125)
+            ax.set_title(f"{name}: {sym}", fontsize=10)
+            cb = fig.colorbar(surf, ax=ax, shrink=0.5, pad=0.1, aspect=14)
+            cb.ax.tick_params(labelsize=7)
+    slices = ", ".join(f"{ts:g}" for ts in time_slices)
+    fig.suptitle(f"{title}\nblack lines: poses at t = {slices}", fontsize=12)
+    fig.subplots_adjust(left=0.01, right=0.97, bottom=0.03, top=0.86 if rows == 1 else 0.9,
+                        wspace=0.12, hspace=0.15)
+    return fig
+
+
+def plot_arm_poses(chain, times=(0.0, 0.5, 1.0), frames_every: int = 8, *,
+                   title: str = "Arm poses and link frames") -> Figure:
+    """3-D arm poses at several instants with link frames (x red, y green, z blue).
+
+    Parameters
+    ----------
+    chain : LinkChain
+    times : sequence of float
+        Normalised times of the poses.
+    frames_every : int
+        Draw the frame of every ``frames_every``-th link (and the last one).
+    """
+    points, frames = chain.positions(return_frames=True)
+    points = points * _MM
+    t = chain.t
+    fig = plt.figure(figsize=(7.5, 7))
+    ax = fig.add_subplot(projection="3d")
+    cmap = plt.get_cmap("copper")
+    n = len(times)
+    length = 0.07 * chain.arm_length * _MM
+    handles = []
+    links = sorted(set(range(0, chain.n_links, max(1, int(frames_every)))) | {chain.n_links - 1})
+    for k, ts in enumerate(times):
+        i = _nearest(t, ts)
+        colour = cmap(0.15 + 0.7 * k / max(n - 1, 1))
+        p = points[i]
+        (h,) = ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=3, label=f"arm at t = {t[i]:.2f}")
+        handles.append(h)
+        for j in links:
+            origin = 0.5 * (p[j] + p[j + 1])  # link centre
+            for a, c in enumerate(("r", "g", "b")):
+                d = frames[i, j, :, a] * length
+                ax.plot(*[[origin[q], origin[q] + d[q]] for q in range(3)], color=c, lw=1.3)
+    tips = points[:, -1]
+    handles.append(ax.scatter(tips[:, 0], tips[:, 1], tips[:, 2], s=9, color="tab:blue",
+                              depthshade=False, label="tip trajectory"))
+    handles += [Line2D([], [], color=c, lw=1.3, label=f"link frame {a}")
+                for a, c in zip("xyz", "rgb")]
+    ax.scatter([0], [0], [0], color="k", marker="s", s=30)
+    _set_equal_3d(ax, np.concatenate([points.reshape(-1, 3), np.zeros((1, 3))]))
+    _label_3d(ax)
+    ax.view_init(*_plane_view(points))
+    ax.legend(handles=handles, loc="upper left", fontsize=8, framealpha=0.9)
+    ax.set_title(f"{title}\n(frames every {frames_every} links; base at the origin, black square)",
+                 fontsize=11)
+    fig.subplots_adjust(left=0.0, right=0.95, bottom=0.03, top=0.9)
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Fig. 5 (right): octopus vs robot surfaces, and the module parameters
+
+
+def plot_robot_surfaces(transfer, *, title: str = "Octopus link surfaces (grey) and the "
+                        "robot's piecewise-constant modules") -> Figure:
+    """Octopus surfaces (light grey) and robot link surfaces, one colour per module.
+
+    Parameters
+    ----------
+    transfer : Transfer
+        Uses ``transfer.octopus.x`` and ``transfer.link_surfaces`` (n_t, n_links, 4).
+    """
+    from .transfer import module_of_link
+
+    octo = _surface_values(transfer.octopus.x)
+    robot = _surface_values(transfer.link_surfaces)
+    n_t, n_links = transfer.link_surfaces.shape[:2]
+    S_o, T_o = _ts_grid(*transfer.octopus.x.shape[:2])
+    S_r, T_r = _ts_grid(n_t, n_links)
+    n_mod = transfer.robot.n_modules
+    mod = module_of_link(n_links, n_mod)
+    fig = plt.figure(figsize=(16, 4.6))
+    for q, (sym, unit) in enumerate(_SURFACES):
+        ax = fig.add_subplot(1, 4, q + 1, projection="3d")
+        ax.plot_surface(S_o, T_o, octo[q], color="0.75", alpha=0.45, linewidth=0, shade=False)
+        ax.plot_wireframe(S_o, T_o, octo[q], color="0.55", linewidth=0.3, rstride=7, cstride=7)
+        for m in range(n_mod):
+            idx = np.flatnonzero(mod == m)
+            ax.plot_surface(S_r[:, idx], T_r[:, idx], robot[q][:, idx], color=_module_colour(m),
+                            alpha=0.75, linewidth=0, shade=True)
+        ax.set_xlabel("s (arm index)", labelpad=1, fontsize=8)
+        ax.set_ylabel("t (time)", labelpad=1, fontsize=8)
+        ax.set_zlabel(f"{sym} ({unit})", labelpad=3, fontsize=9)
+        ax.tick_params(labelsize=7, pad=0)
+        ax.view_init(elev=26, azim=-125)
+        ax.set_title(sym, fontsize=11)
+    handles = [matplotlib.patches.Patch(color="0.7", label="octopus (robot scale)")]
+    handles += [matplotlib.patches.Patch(color=_module_colour(m), label=f"robot module {m + 1}")
+                for m in range(n_mod)]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=False)
+    fig.suptitle(title, fontsize=12)
+    fig.subplots_adjust(left=0.01, right=0.98, bottom=0.1, top=0.88, wspace=0.1)
+    return fig
+
+
+def plot_module_parameters(transfer, refined_policy=None, *,
+                           title: str = "Module parameters over time") -> Figure:
+    """alpha, beta (deg) and L (mm) per module over t, with the robot's limits dashed.
+
+    Solid: the parameters extracted from the octopus (``transfer.params``);
+    dotted: the transferred DS-GMR policy rolled out
+    (``transfer.problem.motion(transfer.problem.policy0)``); dash-dot: a
+    refined policy, if given.
+    """
+    robot = transfer.robot
+    params = np.asarray(transfer.params)
+    t = np.linspace(0.0, 1.0, params.shape[0])
+    rolled = _motion(transfer, transfer.problem.policy0)
+    refined = None if refined_policy is None else _motion(transfer, refined_policy)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharex=True)
+    conv = (np.degrees, np.degrees, lambda v: _MM * v)
+    labels = (r"bending direction $\alpha$ (deg)", r"bending angle $\beta$ (deg)",
+              "module length L (mm)")
+    for k, ax in enumerate(axes):
+        for m in range(params.shape[1]):
+            c = _module_colour(m)
+            ax.plot(t, conv[k](params[:, m, k]), color=c, lw=2, label=f"module {m + 1}: extracted")
+            if rolled is not None:
+                ax.plot(t, conv[k](rolled[:, m, k]), color=c, lw=1.3, ls=":",
+                        label=f"module {m + 1}: DS-GMR policy")
+            if refined is not None:
+                ax.plot(t, conv[k](refined[:, m, k]), color=c, lw=1.3, ls="-.",
+                        label=f"module {m + 1}: refined policy")
+        ax.set_xlabel("t (normalised time)")
+        ax.set_ylabel(labels[k])
+        ax.grid(alpha=0.3)
+    l0 = robot.module_length
+    axes[1].axhline(np.degrees(robot.max_bending), color="k", ls="--", lw=1,
+                    label=rf"limit $\beta \leq$ {np.degrees(robot.max_bending):.0f}°")
+    axes[1].axhline(0.0, color="k", ls="--", lw=1)
+    axes[2].axhline(_MM * l0, color="k", ls="--", lw=1, label=f"limits {_MM * l0:.0f} mm ≤ L")
+    axes[2].axhline(_MM * robot.max_stretch * l0, color="k", ls="--", lw=1,
+                    label=f"L ≤ {robot.max_stretch:g} L0 = {_MM * robot.max_stretch * l0:.0f} mm")
+    axes[0].set_title(r"$\alpha$ (undefined where $\beta \approx 0$)", fontsize=10)
+    axes[1].set_title(r"$\beta$", fontsize=10)
+    axes[2].set_title("L", fontsize=10)
+    h0, l0_ = axes[0].get_legend_handles_labels()
+    extra = [(h, lab) for ax in axes[1:] for h, lab in zip(*ax.get_legend_handles_labels())
+             if lab.startswith(("limit", "L ≤"))]
+    fig.legend(h0 + [h for h, _ in extra], l0_ + [lab for _, lab in extra], loc="lower center",
+               ncol=min(4, len(h0) + len(extra)), fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=12)
+    n_rows = -(-(len(h0) + len(extra)) // 4)
+    fig.subplots_adjust(left=0.06, right=0.99, top=0.86, bottom=0.17 + 0.055 * n_rows, wspace=0.3)
+    return fig
+
+
+def _motion(transfer, policy):
+    problem = getattr(transfer, "problem", None)
+    if problem is None or policy is None:
+        return None
+    return np.asarray(problem.motion(policy))
+
+
+# ---------------------------------------------------------------------------
+# Fig. 6 (a-g): arms and tips; Fig. 6 (h): the refinement errors
+
+
+def _octopus_points(transfer) -> np.ndarray:
+    """Octopus arm points in the robot base frame, (n_t, n_links + 1, 3), metres."""
+    octo = transfer.octopus
+    pts = np.asarray(octo.positions())
+    if getattr(octo, "base_rotation", None) is not None:
+        pts = pts @ np.asarray(octo.base_rotation)
+    return pts
+
+
+def _draw_robot(ax, backbone, per_module, n_modules, *, lw=3.0, alpha=1.0, ls="-"):
+    artists = []
+    for m in range(n_modules):
+        seg = backbone[m * per_module:(m + 1) * per_module + 1] * _MM
+        artists += ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color=_module_colour(m), lw=lw,
+                           alpha=alpha, ls=ls, solid_capstyle="round")
+    return artists
+
+
+def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_module: int = 20,
+              title: str | None = None) -> Figure:
+    """Octopus arm and robot at t = 0.2, 0.5, 1 with their tips and tip trajectories.
+
+    Octopus: grey arm, blue tip and blue tip trajectory. Robot before
+    refinement (the transferred policy): modules in colour, dashed, red tip
+    and red trajectory. Refined robot (if ``refined_policy``): modules in
+    colour, solid, black tip and black trajectory.
+    """
+    robot = transfer.robot
+    octo = _octopus_points(transfer)
+    n_t = octo.shape[0]
+    t = np.linspace(0.0, 1.0, n_t)
+    octo_tips = np.asarray(transfer.octopus_tips)
+    p0 = _motion(transfer, transfer.problem.policy0)
+    p1 = _motion(transfer, refined_policy)
+    tips0 = robot.tip(p0)
+    tips1 = None if p1 is None else robot.tip(p1)
+    everything = [octo.reshape(-1, 3), robot.backbone(p0, per_module).reshape(-1, 3),
+                  np.zeros((1, 3))]
+    if p1 is not None:
+        everything.append(robot.backbone(p1, per_module).reshape(-1, 3))
+    everything = np.concatenate(everything) * _MM
+    view = _plane_view(octo)
+    fig = plt.figure(figsize=(4.4 * len(instants), 6.6))
+    for k, ts in enumerate(instants):
+        i = _nearest(t, ts)
+        ax = fig.add_subplot(1, len(instants), k + 1, projection="3d")
+        a = octo[i] * _MM
+        ax.plot(a[:, 0], a[:, 1], a[:, 2], color="0.45", lw=4, alpha=0.6)
+        ax.scatter(*(octo_tips * _MM).T, s=6, color="tab:blue", alpha=0.5, depthshade=False)
+        ax.scatter(*(tips0 * _MM).T, s=6, color="tab:red", alpha=0.5, depthshade=False)
+        bb0 = robot.backbone(p0[i][None], per_module=per_module)[0]
+        _draw_robot(ax, bb0, per_module, robot.n_modules, lw=2.5,
+                    alpha=0.6 if p1 is not None else 1.0, ls="--" if p1 is not None else "-")
+        ax.scatter(*(octo_tips[i] * _MM), s=70, color="tab:blue", edgecolor="k", zorder=20,
+                   depthshade=False)
+        ax.scatter(*(tips0[i] * _MM), s=70, color="tab:red", edgecolor="k", zorder=20,
+                   depthshade=False)
+        err = [np.linalg.norm(tips0[i] - octo_tips[i])]
+        if p1 is not None:
+            ax.scatter(*(tips1 * _MM).T, s=6, color="k", alpha=0.6, depthshade=False)
+            bb1 = robot.backbone(p1[i][None], per_module=per_module)[0]
+            _draw_robot(ax, bb1, per_module, robot.n_modules, lw=3.5)
+            ax.scatter(*(tips1[i] * _MM), s=70, color="k", edgecolor="w", zorder=21,
+                       depthshade=False)
+            err.append(np.linalg.norm(tips1[i] - octo_tips[i]))
+        _set_equal_3d(ax, everything)
+        _label_3d(ax, nbins=4)
+        ax.view_init(*view)
+        e = f"tip error: initial {_MM * err[0]:.1f} mm"
+        if len(err) > 1:
+            e += f", refined {_MM * err[1]:.1f} mm"
+        ax.set_title(f"t = {t[i]:.2f}\n{e}", fontsize=10)
+    handles = [Line2D([], [], color="0.45", lw=4, alpha=0.6, label="octopus arm"),
+               Line2D([], [], color="tab:blue", marker="o", ls="", label="octopus tip"),
+               Line2D([], [], color="tab:red", marker="o", ls="",
+                      label="robot tip, before refinement")]
+    if p1 is not None:
+        handles.append(Line2D([], [], color="k", marker="o", ls="",
+                              label="robot tip, after refinement"))
+    for m in range(robot.n_modules):
+        handles.append(Line2D([], [], color=_module_colour(m), lw=3, label=f"robot module {m + 1}"))
+    if p1 is not None:
+        handles.append(Line2D([], [], color="0.3", lw=2, ls="--", label="dashed: before refinement"))
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 4), fontsize=9,
+               frameon=False)
+    if title is None:
+        title = "Octopus arm vs STIFF-FLOP robot (robot base frame); small dots: whole tip trajectories"
+    fig.suptitle(title, fontsize=12)
+    fig.subplots_adjust(left=0.0, right=0.97, top=0.88, bottom=0.17, wspace=0.0)
+    return fig
+
+
+def plot_errors(experiment, *, title: str = "Self-refinement: tip error per iteration") -> Figure:
+    """Tip error (% of arm length) per iteration, mean and ±1 std band per method."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    lows, highs = [], []
+    n_runs = 0
+    for m in experiment.runs:
+        e = np.asarray(experiment.errors(m), dtype=float)
+        if e.size == 0:
+            continue
+        n_runs = max(n_runs, e.shape[0])
+        mean, std = e.mean(axis=0), e.std(axis=0)
+        it = np.arange(e.shape[1])
+        c = METHOD_COLOURS.get(m)
+        lab = (f"{METHOD_LABELS.get(m, m)}: {mean[-1]:.3g} ± {std[-1]:.2g} % "
+               f"(from {mean[0]:.3g} %)")
+        (line,) = ax.plot(it, mean, color=c, lw=2, label=lab)
+        lo = mean - std
+        positive = e[e > 0]
+        floor = float(positive.min()) / 2 if positive.size else 1e-6
+        ax.fill_between(it, np.maximum(lo, floor), mean + std, color=line.get_color(), alpha=0.2)
+        lows.append(max(float(e.min()), floor))
+        highs.append(float((mean + std).max()))
+    if lows and min(lows) > 0 and max(highs) / min(lows) > 100:
+        ax.set_yscale("log")
+    else:
+        ax.set_ylim(bottom=0)
+    ax.set_xlabel("iteration (0 = after the initial rollouts)")
+    ax.set_ylabel("tip error E (% of arm length)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(title=f"final mean ± std over {n_runs} runs", fontsize=9, title_fontsize=9)
+    ax.set_title(title, fontsize=12)
+    fig.tight_layout()
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Preprocessing
+
+
+def plot_smoothing(demo, arm, *, instants=(0.0, 0.33, 0.67, 1.0)) -> Figure:
+    """Raw tracked points vs the smoothed surface at a few instants.
+
+    Left: 3-D; right: the same projected on the plane of the motion (the two
+    principal directions of the smoothed arm). Raw frames are translated so
+    that their first point is at the origin (and rescaled like the arm).
+    """
+    times = np.asarray(demo.times, dtype=float)
+    tn = (times - times[0]) / max(times[-1] - times[0], 1e-12)
+    scale = float(getattr(arm, "scale", 1.0) or 1.0)
+    pos = np.asarray(arm.positions)
+    flat = pos.reshape(-1, 3)
+    centre = flat.mean(axis=0)
+    _, _, vt = np.linalg.svd(flat - centre, full_matrices=False)
+    plane = vt[:2]
+    fig = plt.figure(figsize=(13, 6))
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    ax2 = fig.add_subplot(1, 2, 2)
+    cmap = plt.get_cmap("plasma")
+    allpts = [flat]
+    for k, ts in enumerate(instants):
+        c = cmap(0.1 + 0.75 * k / max(len(instants) - 1, 1))
+        f = _nearest(tn, ts)
+        raw = np.asarray(demo.frames[f], dtype=float)
+        raw = raw[np.isfinite(raw).all(axis=1)]
+        raw = (raw - raw[0]) * scale
+        allpts.append(raw)
+        i = _nearest(arm.t, ts)
+        sm = pos[i]
+        ax3.scatter(*(raw * _MM).T, s=5, color=c, alpha=0.55, depthshade=False)
+        ax3.plot(*(sm * _MM).T, color=c, lw=2.2)
+        r2, s2 = raw @ plane.T * _MM, sm @ plane.T * _MM
+        ax2.scatter(r2[:, 0], r2[:, 1], s=6, color=c, alpha=0.55)
+        ax2.plot(s2[:, 0], s2[:, 1], color=c, lw=2.2,
+                 label=f"t = {arm.t[i]:.2f} ({times[f] - times[0]:.2f} s): {len(raw)} points")
+    _set_equal_3d(ax3, np.concatenate(allpts) * _MM)
+    _label_3d(ax3)
+    ax3.view_init(*_plane_view(flat))
+    ax3.set_title("3-D (dots: tracked points; lines: smoothed surface)", fontsize=10)
+    ax2.set_aspect("equal", adjustable="datalim")
+    ax2.set_xlabel("first principal direction (mm)")
+    ax2.set_ylabel("second principal direction (mm)")
+    ax2.grid(alpha=0.3)
+    handles, labels = ax2.get_legend_handles_labels()
+    handles += [Line2D([], [], color="0.3", marker="o", ls="", ms=3, label="tracked points"),
+                Line2D([], [], color="0.3", lw=2.2, label="smoothed surface")]
+    ax2.legend(handles=handles, fontsize=8, loc="best")
+    ax2.set_title("projected on the plane of the motion", fontsize=10)
+    degree = getattr(arm, "degree", None)
+    base = getattr(arm, "base", None)
+    fit = f"degree {degree}" if degree else "fit"
+    if base:
+        fit += f", {base} base"
+    fig.suptitle(f"Smoothing ({fit}): residual RMS {arm.residual_rms_pct:.2f} %, "
+                 f"max {arm.residual_max_pct:.2f} % of arm length "
+                 f"({_MM * arm.arm_length:.0f} mm)", fontsize=12)
+    fig.subplots_adjust(left=0.0, right=0.98, top=0.9, bottom=0.08, wspace=0.1)
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Animation
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: int = 25,
+            dpi: int = 80, per_module: int = 12) -> Path:
+    """Animated GIF of the octopus arm (left) and the robot (right) over the motion.
+
+    The robot shown is the refined policy if given, else the transferred
+    (initial) policy; the octopus tip trajectory is drawn in blue on both
+    panels. Written atomically. Returns the path.
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    path = Path(path)
+    robot = transfer.robot
+    octo = _octopus_points(transfer) * _MM
+    n_t = octo.shape[0]
+    t = np.linspace(0.0, 1.0, n_t)
+    policy = transfer.problem.policy0 if refined_policy is None else refined_policy
+    params = _motion(transfer, policy)
+    bb = robot.backbone(params, per_module) * _MM
+    tips = robot.tip(params) * _MM
+    octo_tips = np.asarray(transfer.octopus_tips) * _MM
+    idx = np.unique(np.linspace(0, n_t - 1, min(max_frames, n_t)).round().astype(int))
+    limits_pts = np.concatenate([octo.reshape(-1, 3), bb.reshape(-1, 3), np.zeros((1, 3))])
+
+    view = _plane_view(octo)
+    fig = plt.figure(figsize=(9, 5.0))
+    axes = [fig.add_subplot(1, 2, k + 1, projection="3d") for k in range(2)]
+    names = ["octopus arm (robot scale)",
+             "STIFF-FLOP robot, " + ("refined" if refined_policy is not None else "initial")
+             + " policy"]
+    for ax, name in zip(axes, names):
+        _set_equal_3d(ax, limits_pts)
+        _label_3d(ax, nbins=4)
+        ax.view_init(*view)
+        ax.set_title(name, fontsize=10)
+        ax.plot(*octo_tips.T, ls="", marker=".", ms=2, color="tab:blue", alpha=0.5)
+    (arm_line,) = axes[0].plot([], [], [], color="0.4", lw=4)
+    (arm_tip,) = axes[0].plot([], [], [], "o", color="tab:blue", ms=7)
+    (ghost,) = axes[1].plot([], [], [], color="0.6", lw=3, alpha=0.35)
+    mods = [axes[1].plot([], [], [], color=_module_colour(m), lw=4)[0]
+            for m in range(robot.n_modules)]
+    (rob_trail,) = axes[1].plot([], [], [], ls="", marker=".", ms=3,
+                                color="k" if refined_policy is not None else "tab:red")
+    (rob_tip,) = axes[1].plot([], [], [], "o", color="k" if refined_policy is not None
+                              else "tab:red", ms=7)
+    label = fig.suptitle("", fontsize=11)
+    fig.subplots_adjust(left=0.0, right=0.95, top=0.88, bottom=0.06, wspace=0.12)
+
+    def put(line, pts):
+        pts = np.atleast_2d(pts)
+        line.set_data(pts[:, 0], pts[:, 1])
+        line.set_3d_properties(pts[:, 2])
+
+    def update(i):
+        put(arm_line, octo[i])
+        put(arm_tip, octo[i, -1])
+        put(ghost, octo[i])
+        for m, line in enumerate(mods):
+            put(line, bb[i, m * per_module:(m + 1) * per_module + 1])
+        put(rob_trail, tips[:i + 1])
+        put(rob_tip, tips[i])
+        label.set_text(f"t = {t[i]:.2f}  (tip error {np.linalg.norm(tips[i] - octo_tips[i]):.1f} mm;"
+                       " blue dots: octopus tip trajectory)")
+        return [arm_line, arm_tip, ghost, *mods, rob_trail, rob_tip, label]
+
+    anim = FuncAnimation(fig, update, frames=list(idx), blit=False)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.gif")
+    os.close(fd)
+    try:
+        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    finally:
+        plt.close(fig)
+    return path

@@ -1,0 +1,120 @@
+"""Transfer to STIFF-FLOP and self-refinement."""
+
+import numpy as np
+import pytest
+
+import octoskill as o
+from octoskill.transfer import EVAL_TIMES, extract_modules, from_uve, to_uve
+
+
+def test_chord_extraction_puts_the_tip_on_the_arm(transferred):
+    tr = transferred
+    assert tr.n_projected == 0
+    tips = tr.robot.tip(tr.params)
+    # The chord method makes every module end on the arm: only round-off remains.
+    assert np.abs(tips - tr.octopus_tips).max() <= 1e-9 * tr.octopus.arm_length
+    assert tr.robot.within_limits(tr.params).all()
+
+
+def test_frame_methods_are_consistent(transferred):
+    oct_ = transferred.octopus
+    j = extract_modules(oct_, 2, "journal")
+    b = extract_modules(oct_, 2, "base")
+    np.testing.assert_array_equal(j[:, 1], b[:, 1])   # module 2 measured alike
+    np.testing.assert_allclose(j[:, :, 2], b[:, :, 2])  # L = sum dL in both
+    assert np.isfinite(j).all()
+
+
+def test_uve_roundtrip():
+    p = np.array([[0.3, 0.7, 0.06], [-2.0, 1e-9, 0.05], [0.0, 0.0, 0.09]])
+    np.testing.assert_allclose(to_uve(from_uve(to_uve(p, 0.05), 0.05), 0.05), to_uve(p, 0.05),
+                               atol=1e-15)
+
+
+def test_policy_rollout_matches_python_kinematics(transferred):
+    prob = transferred.problem
+    motion = prob.motion(prob.policy0)
+    out = prob.rollouts(prob.policy0)
+    # Tips at the evaluation times from the Rust motion, interpolated in (u, v, L).
+    t = np.linspace(0, 1, motion.shape[0])
+    uve = to_uve(motion, prob.robot.module_length)
+    tips = []
+    for te in EVAL_TIMES:
+        q = np.array([[np.interp(te, t, uve[:, m, c]) for c in range(3)] for m in range(2)])
+        tips.append(prob.robot.tip(from_uve(q, prob.robot.module_length)))
+    np.testing.assert_allclose(out["tips"][0], np.array(tips), atol=1e-12)
+    err = np.linalg.norm(np.array(tips) - prob.targets, axis=1)
+    np.testing.assert_allclose(out["error"][0], err.mean(), rtol=1e-12)
+    np.testing.assert_allclose(out["reward"][0], np.exp(-prob.gamma * err).mean(), rtol=1e-12)
+
+
+def test_rollouts_never_leave_the_limits(transferred):
+    prob = transferred.problem
+    rng = np.random.default_rng(0)
+    wild = prob.policy0 + rng.normal(0, 2.0, (300, prob.n_params)) * prob.scale
+    out = prob.rollouts(wild)
+    assert out["projected"].sum() > 0  # the test really exercised the limits
+    assert out["violations"].sum() == 0
+    for pol in wild[:20]:
+        assert prob.robot.within_limits(prob.motion(pol)).all()
+
+
+def test_rwr_beats_cmaes_and_reaches_two_percent(transferred):
+    exp = o.run_experiment(transferred.problem, n_runs=8, n_iter=40, random_state=0)
+    final = {m: exp.errors(m)[:, -1].mean() for m in exp.runs}
+    assert final["rwr"] <= 2.0
+    assert final["rwr"] < final["cmaes"]
+    for m, e in ((m, exp.errors(m)) for m in exp.runs):
+        assert (np.diff(e, axis=1) <= 0).all()  # best so far never gets worse
+    assert all(s["violations"] == 0 for s in exp.summary().values())
+
+
+def test_same_seed_same_numbers_sequential_or_parallel(transferred):
+    a = o.run_experiment(transferred.problem, n_runs=4, n_iter=6, random_state=5)
+    b = o.run_experiment(transferred.problem, n_runs=4, n_iter=6, random_state=5, n_jobs=2,
+                         batch_size=1)
+    c = o.run_experiment(transferred.problem, n_runs=4, n_iter=6, random_state=6)
+    for m in a.runs:
+        np.testing.assert_array_equal(a.errors(m), b.errors(m))
+    assert not np.array_equal(a.errors("rwr"), c.errors("rwr"))
+
+
+def test_refine_single_run(transferred):
+    r = o.refine(transferred.problem, "rwr", n_init=20, n_iter=10, random_state=1)
+    assert r.error_pct.shape == (11,) and r.rollout_error_pct.shape == (30,)
+    again = o.refine(transferred.problem, "rwr", n_init=20, n_iter=10, random_state=1)
+    np.testing.assert_array_equal(r.error_pct, again.error_pct)
+
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    (dict(method="sgd"), ValueError, "method"),
+    (dict(n_init=1), ValueError, "n_init"),
+    (dict(n_iter=-1), ValueError, "n_iter"),
+    (dict(sigma0=-1.0), ValueError, "sigma0"),
+    (dict(n_best=1), ValueError, "n_best"),
+])
+def test_refine_bad_arguments(transferred, kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        o.refine(transferred.problem, **kwargs)
+
+
+def test_transfer_bad_arguments(chain):
+    with pytest.raises(TypeError, match="chain"):
+        o.transfer(chain.x)
+    with pytest.raises(TypeError, match="robot"):
+        o.transfer(chain, robot="stiff-flop")
+    with pytest.raises(ValueError, match="method"):
+        o.transfer(chain, method="best")
+    with pytest.raises(ValueError, match="scale"):
+        o.transfer(chain, scale=-1.0)
+    with pytest.raises(ValueError, match="n_modules"):
+        o.StiffFlop(n_modules=0)
+    with pytest.raises(ValueError, match="module_length"):
+        o.StiffFlop(module_length=0.0)
+
+
+def test_three_modules(chain):
+    tr = o.transfer(chain, o.StiffFlop(n_modules=3, module_length=0.04), random_state=0)
+    assert tr.params.shape == (chain.n_t, 3, 3)
+    assert tr.robot.within_limits(tr.params).all()
+    assert np.isfinite(tr.initial_tip_error_pct)
