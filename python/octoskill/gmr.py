@@ -22,10 +22,10 @@ __all__ = ["gmr", "responsibilities"]
 
 
 def _dims(value, name, d):
-    try:
-        dims = [int(i) for i in np.atleast_1d(value)]
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a sequence of integer indices, got {value!r}") from None
+    raw = np.atleast_1d(np.asarray(value, dtype=object)).ravel()
+    if not all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in raw):
+        raise TypeError(f"{name} must be a sequence of integer indices, got {value!r}")
+    dims = [int(i) for i in raw]
     if not dims:
         raise ValueError(f"{name} must name at least one dimension")
     if any(i < 0 or i >= d for i in dims):

@@ -91,9 +91,9 @@ def _plane_view(points, tilt: float = 30.0):
     p = p[np.isfinite(p).all(axis=1)]
     _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
     n = vt[2]
-    if n[0] + n[1] < 0:
-        n = -n
-    elev = float(np.clip(np.degrees(np.arcsin(min(abs(n[2]), 1.0))), 12.0, 70.0))
+    if n[2] < -1e-6 or (abs(n[2]) <= 1e-6 and n[0] + n[1] < 0):
+        n = -n  # look from above
+    elev = float(np.clip(np.degrees(np.arcsin(min(n[2], 1.0))), 12.0, 70.0))
     azim = float(np.degrees(np.arctan2(n[1], n[0]))) + tilt
     return elev, azim
 
@@ -149,12 +149,14 @@ def plot_surfaces(chains: dict, title: str = "Link-chain surfaces x = [θz, θy,
             ax.tick_params(labelsize=7, pad=0)
             ax.view_init(elev=28, azim=-125)
             ax.set_title(f"{name}: {sym}", fontsize=10)
-            cb = fig.colorbar(surf, ax=ax, shrink=0.5, pad=0.1, aspect=14)
+            pad = 0.02 * (vmax - vmin) or 1e-9
+            ax.set_zlim(vmin - pad, vmax + pad)  # same scale in every row
+            cb = fig.colorbar(surf, ax=ax, shrink=0.5, pad=0.16, aspect=14)
             cb.ax.tick_params(labelsize=7)
     slices = ", ".join(f"{ts:g}" for ts in time_slices)
     fig.suptitle(f"{title}\nblack lines: poses at t = {slices}", fontsize=12)
-    fig.subplots_adjust(left=0.01, right=0.97, bottom=0.03, top=0.86 if rows == 1 else 0.9,
-                        wspace=0.12, hspace=0.15)
+    fig.subplots_adjust(left=0.03, right=0.97, bottom=0.03, top=0.86 if rows == 1 else 0.9,
+                        wspace=0.18, hspace=0.15)
     return fig
 
 
@@ -541,7 +543,7 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
     limits_pts = np.concatenate([octo.reshape(-1, 3), bb.reshape(-1, 3), np.zeros((1, 3))])
 
     view = _plane_view(octo)
-    fig = plt.figure(figsize=(9, 5.0))
+    fig = plt.figure(figsize=(9.5, 5.2))
     axes = [fig.add_subplot(1, 2, k + 1, projection="3d") for k in range(2)]
     names = ["octopus arm (robot scale)",
              "STIFF-FLOP robot, " + ("refined" if refined_policy is not None else "initial")
@@ -562,7 +564,7 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
     (rob_tip,) = axes[1].plot([], [], [], "o", color="k" if refined_policy is not None
                               else "tab:red", ms=7)
     label = fig.suptitle("", fontsize=11)
-    fig.subplots_adjust(left=0.0, right=0.95, top=0.88, bottom=0.06, wspace=0.12)
+    fig.subplots_adjust(left=0.02, right=0.92, top=0.86, bottom=0.12, wspace=0.15)
 
     def put(line, pts):
         pts = np.atleast_2d(pts)

@@ -33,11 +33,18 @@ The three bases have nearly the same number of coefficients per coordinate
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 from numpy.polynomial import legendre as _leg
 
 from ._validation import as_float_array, check_choice, check_float, check_int
 from .data import Demonstration
+
+try:
+    from threadpoolctl import threadpool_limits as _threadpool_limits
+except ImportError:  # only a matter of speed
+    _threadpool_limits = None
 
 __all__ = ["ArmMotion", "smooth"]
 
@@ -156,8 +163,11 @@ class ArmMotion:
     @property
     def base_swing_deg(self) -> float:
         """Largest angle between the base tangent at any time and at t = 0, degrees."""
-        cos = np.clip(self.base_tangents @ self.base_tangents[0], -1.0, 1.0)
-        return float(np.degrees(np.arccos(cos)).max())
+        first = self.base_tangents[0]
+        # atan2 of sine and cosine stays accurate for tiny angles (arccos
+        # of a cosine near 1 does not).
+        sin = np.linalg.norm(np.cross(self.base_tangents, first), axis=1)
+        return float(np.degrees(np.arctan2(sin, self.base_tangents @ first)).max())
 
     def lengths(self) -> np.ndarray:
         """Arc length of each frame, ndarray shape (n_t,), metres.
@@ -498,6 +508,20 @@ def smooth(demo, n_s: int = 50, n_t: int = 50, degree: int = 7, *, arm_length=No
         raise ValueError(
             f"degree must be below the fewest points in a frame ({fewest}), got {degree}")
 
+    with _one_blas_thread():
+        return _smooth(demo, n_s, n_t, degree, arm_length, base)
+
+
+def _one_blas_thread():
+    # The least-squares problems here are small (about 10^4 x 64). A second
+    # BLAS thread buys nothing, and on two cores with anything else running
+    # it made each lstsq some 50 times slower (1 s instead of 18 ms).
+    if _threadpool_limits is None:
+        return contextlib.nullcontext()
+    return _threadpool_limits(limits=1, user_api="blas")
+
+
+def _smooth(demo, n_s, n_t, degree, arm_length, base):
     frames = [f - f[0] for f in demo.frames]
     y = np.concatenate(frames)
     counts = demo.n_points

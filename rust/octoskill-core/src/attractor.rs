@@ -59,8 +59,12 @@ impl Gains {
     }
 
     /// Number of Euler sub-steps needed for a grid step `dt`.
+    ///
+    /// The fastest rate of the system is `sqrt(kP)`, or `kV / 2` when it is
+    /// over-damped; either must stay within [`MAX_STEP`] per sub-step.
     pub fn substeps(&self, dt: f64) -> usize {
-        ((self.kp.sqrt() * dt) / MAX_STEP).ceil().max(1.0) as usize
+        let rate = self.kp.sqrt().max(0.5 * self.kv);
+        ((rate * dt) / MAX_STEP).ceil().max(1.0) as usize
     }
 }
 
@@ -223,6 +227,16 @@ mod tests {
             x.iter().all(|v| *v <= 1.0 + 1e-9),
             "critically damped: no overshoot"
         );
+    }
+
+    #[test]
+    fn heavy_damping_substeps_stay_stable() {
+        let g = Gains::new(100.0, 100.0).unwrap();
+        let (n, dt) = (500, 0.04);
+        let y = vec![1.0; n];
+        let mut x = vec![0.0; n];
+        integrate(&y, n, 1, dt, g, g.substeps(dt), &[0.0], &[0.0], &mut x).unwrap();
+        assert!((x[n - 1] - 1.0).abs() < 1e-6, "{}", x[n - 1]);
     }
 
     #[test]

@@ -207,8 +207,8 @@ fn integrate<'py>(
 
 /// Number of Euler sub-steps the integrator takes per grid step.
 #[pyfunction]
-fn substeps(kp: f64, dt: f64) -> PyResult<usize> {
-    Ok(Gains::critical(kp).map_err(to_py)?.substeps(dt))
+fn substeps(kp: f64, kv: f64, dt: f64) -> PyResult<usize> {
+    Ok(Gains::new(kp, kv).map_err(to_py)?.substeps(dt))
 }
 
 /// Link-chain forward kinematics: points (n_t, n_links + 1, 3) [, frames].

@@ -1,0 +1,212 @@
+"""Independent pure-numpy reference implementations for the cross-checks.
+
+Written from the maths (DESIGN "Pipeline and maths", steps 3, 4, 6, 7, 9),
+deliberately plain and without calling anything in ``octoskill``, so that a
+mistake in the compiled kernels cannot be copied into the reference.
+Kept in ``tests/`` on purpose: it is not part of the installed package.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import logsumexp
+
+# --------------------------------------------------------------------------
+# Step 6: Gaussian mixture regression
+# --------------------------------------------------------------------------
+
+
+def _conditional_components(means, covs, x, in_dims, out_dims):
+    """Per component: log N(x | mu_I, S_II) (N, K), means m_k (N, K, d_out), C_k (K, d_out, d_out)."""
+    means = np.asarray(means, dtype=float)
+    covs = np.asarray(covs, dtype=float)
+    x = np.asarray(x, dtype=float)
+    i_idx = np.asarray(in_dims, dtype=int)
+    o_idx = np.asarray(out_dims, dtype=int)
+    n, d_in = x.shape
+    k = means.shape[0]
+    log_pdf = np.empty((n, k))
+    m = np.empty((n, k, len(o_idx)))
+    c = np.empty((k, len(o_idx), len(o_idx)))
+    for j in range(k):
+        s_ii = covs[j][np.ix_(i_idx, i_idx)]
+        s_oi = covs[j][np.ix_(o_idx, i_idx)]
+        s_oo = covs[j][np.ix_(o_idx, o_idx)]
+        diff = x - means[j, i_idx]                       # (N, d_in)
+        chol = np.linalg.cholesky(s_ii)
+        z = np.linalg.solve(chol, diff.T)                # L^-1 (x - mu), (d_in, N)
+        maha = np.sum(z * z, axis=0)
+        log_det = 2.0 * np.sum(np.log(np.diag(chol)))
+        log_pdf[:, j] = -0.5 * (maha + log_det + d_in * np.log(2.0 * np.pi))
+        gain = np.linalg.solve(s_ii, s_oi.T).T           # S_OI S_II^-1
+        m[:, j] = means[j, o_idx] + diff @ gain.T
+        c[j] = s_oo - gain @ s_oi.T
+    return log_pdf, m, c
+
+
+def responsibilities_reference(priors, means, covs, x, in_dims):
+    """h_k(x), shape (N, K), computed in the log domain."""
+    means = np.asarray(means, dtype=float)
+    priors = np.asarray(priors, dtype=float)
+    log_pdf, _, _ = _conditional_components(means, covs, x, in_dims, [])
+    with np.errstate(divide="ignore"):   # a zero prior is a legitimate -inf
+        log_w = np.log(priors / priors.sum()) + log_pdf
+    return np.exp(log_w - logsumexp(log_w, axis=1, keepdims=True))
+
+
+def gmr_reference(priors, means, covs, x, in_dims, out_dims, cov_mode="moment"):
+    """Conditional mean (N, d_out) and covariance (N, d_out, d_out).
+
+    ``cov_mode="moment"``: sum_k h_k (C_k + m_k m_k^T) - m m^T (law of total
+    covariance); ``"weighted"``: sum_k h_k^2 C_k (the paper's formula).
+    """
+    priors = np.asarray(priors, dtype=float)
+    log_pdf, m, c = _conditional_components(means, covs, x, in_dims, out_dims)
+    with np.errstate(divide="ignore"):
+        log_w = np.log(priors / priors.sum()) + log_pdf
+    h = np.exp(log_w - logsumexp(log_w, axis=1, keepdims=True))      # (N, K)
+    mean = np.einsum("nk,nko->no", h, m)
+    if cov_mode == "moment":
+        # sum_k h_k (C_k + m_k m_k^T) - m m^T, evaluated in the algebraically
+        # identical centred form sum_k h_k (C_k + (m_k - m)(m_k - m)^T): the
+        # uncentred form loses about eps |m|^2 / |C| to cancellation, which
+        # would make the reference, not the code under test, the weak side
+        # for queries far from the data. (The uncentred form is what the
+        # `gmr` package computes; test_gmr checks against it near the data.)
+        dm = m - mean[:, None, :]
+        cov = np.einsum("nk,kab->nab", h, c) + np.einsum("nk,nka,nkb->nab", h, dm, dm)
+    elif cov_mode == "weighted":
+        cov = np.einsum("nk,kab->nab", h * h, c)
+    else:
+        raise ValueError(cov_mode)
+    return mean, cov
+
+
+# --------------------------------------------------------------------------
+# Elementary rotations
+# --------------------------------------------------------------------------
+
+
+def rot_x(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+# --------------------------------------------------------------------------
+# Step 3: link chain forward kinematics
+# --------------------------------------------------------------------------
+
+
+def chain_frames_reference(x, base):
+    """World frames R_i of every link, shape (n_t, n_l, 3, 3)."""
+    x = np.asarray(x, dtype=float)
+    n_t, n_l, _ = x.shape
+    out = np.empty((n_t, n_l, 3, 3))
+    for t in range(n_t):
+        r = np.asarray(base, dtype=float)
+        for i in range(n_l):
+            thz, thy, thx, _ = x[t, i]
+            r = r @ rot_z(thz) @ rot_y(thy) @ rot_x(thx)
+            out[t, i] = r
+    return out
+
+
+def chain_positions_reference(x, base):
+    """Points base to tip, shape (n_t, n_l + 1, 3): p_0 = 0, p_{i+1} = p_i + dL_i R_i[:, 2]."""
+    x = np.asarray(x, dtype=float)
+    n_t, n_l, _ = x.shape
+    frames = chain_frames_reference(x, base)
+    pts = np.zeros((n_t, n_l + 1, 3))
+    for t in range(n_t):
+        for i in range(n_l):
+            pts[t, i + 1] = pts[t, i] + x[t, i, 3] * frames[t, i][:, 2]
+    return pts
+
+
+# --------------------------------------------------------------------------
+# Steps 4 and 7: attractor and double integration
+# --------------------------------------------------------------------------
+
+
+def attractor_reference(x, dt, kp, kv):
+    """y = x + (kv v + a) / kp with v_0 = 0, v_j = (x_j - x_{j-1}) / dt,
+    a_j = (v_{j+1} - v_j) / dt and a = 0 at the last step."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    v = np.zeros_like(x)
+    for j in range(1, n):
+        v[j] = (x[j] - x[j - 1]) / dt
+    a = np.zeros_like(x)
+    for j in range(n - 1):
+        a[j] = (v[j + 1] - v[j]) / dt
+    return x + (kv * v + a) / kp
+
+
+def integrate_reference(y, dt, kp, kv, x0, v0, substeps):
+    """Semi-implicit Euler, ``substeps`` steps of h = dt / substeps per grid
+    step with y_j held: v += h (kp (y_j - x) - kv v); x += h v. x_0 = x0."""
+    y = np.asarray(y, dtype=float)
+    n = y.shape[0]
+    h = dt / substeps
+    out = np.empty_like(y)
+    xc = np.array(x0, dtype=float, copy=True).reshape(y.shape[1:])
+    vc = np.array(v0, dtype=float, copy=True).reshape(y.shape[1:])
+    out[0] = xc
+    for j in range(n - 1):
+        for _ in range(substeps):
+            vc = vc + h * (kp * (y[j] - xc) - kv * vc)
+            xc = xc + h * vc
+        out[j + 1] = xc
+    return out
+
+
+# --------------------------------------------------------------------------
+# Step 9: constant-curvature module (Webster & Jones 2010, textbook form)
+# --------------------------------------------------------------------------
+
+# The textbook arc (L / beta) [cos a (1 - cos b), sin a (1 - cos b), sin b]
+# loses digits to cancellation in 1 - cos b for small b (about eps / b^2
+# relative), so below this threshold the Taylor series is used instead. At
+# 1e-3 the textbook form is still good to ~1e-13 L and the truncated series
+# (terms up to b^7) to ~1e-30 L.
+_SERIES_BELOW = 1e-3
+
+
+def cc_transform_reference(alpha, beta, length):
+    """4 x 4 transform of one module (scalars in, (4, 4) out)."""
+    a, b, ell = float(alpha), float(beta), float(length)
+    if abs(b) < _SERIES_BELOW:
+        b2 = b * b
+        one_minus_cos_over_b = b / 2 - b * b2 / 24 + b * b2 * b2 / 720 - b * b2 ** 3 / 40320
+        sin_over_b = 1 - b2 / 6 + b2 * b2 / 120 - b2 ** 3 / 5040
+        p = ell * np.array([np.cos(a) * one_minus_cos_over_b,
+                            np.sin(a) * one_minus_cos_over_b,
+                            sin_over_b])
+    else:
+        p = (ell / b) * np.array([np.cos(a) * (1 - np.cos(b)),
+                                  np.sin(a) * (1 - np.cos(b)),
+                                  np.sin(b)])
+    t = np.eye(4)
+    t[:3, :3] = rot_z(a) @ rot_y(b) @ rot_z(-a)
+    t[:3, 3] = p
+    return t
+
+
+def cc_chain_reference(params):
+    """Cumulative transforms T_1 T_2 ... of one configuration (n_modules, 3) -> list of (4, 4)."""
+    acc = np.eye(4)
+    out = []
+    for a, b, ell in np.asarray(params, dtype=float):
+        acc = acc @ cc_transform_reference(a, b, ell)
+        out.append(acc.copy())
+    return out

@@ -1,0 +1,275 @@
+"""Smoothing / resampling onto the (s, t) grid."""
+
+import numpy as np
+import pytest
+
+from octoskill.data import Demonstration, _base_rotation, synthetic_reach
+from octoskill.smoothing import ArmMotion, _fit, _Surface, smooth
+
+BASES = ["free", "pinned", "clamped"]
+
+
+@pytest.fixture(scope="module")
+def reach():
+    return synthetic_reach()
+
+
+@pytest.fixture(scope="module")
+def motions(reach):
+    return {base: smooth(reach, base=base) for base in BASES}
+
+
+@pytest.fixture(scope="module")
+def small_reach():
+    return synthetic_reach(seed=5, n_frames=30, n_points=40)
+
+
+def angle_deg(a, b):
+    return np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0)))
+
+
+def test_default_on_synthetic_reach(reach, motions):
+    m = smooth(reach)
+    assert m.base == "clamped" and m.degree == 7
+    np.testing.assert_array_equal(m.positions, motions["clamped"].positions)
+    assert m.positions.shape == (50, 50, 3)
+    np.testing.assert_array_equal(m.s, np.linspace(0, 1, 50))
+    np.testing.assert_array_equal(m.t, np.linspace(0, 1, 50))
+    assert m.duration == reach.duration and m.scale == 1.0
+    # Below 1 %, but not below the tracking-noise floor of about
+    # sqrt(2) * 1 mm / 0.2 m = 0.71 %: the residual is measured on real data.
+    assert 0.6 < m.residual_rms_pct < 1.0
+    assert m.residual_max_pct > 2 * m.residual_rms_pct
+    assert abs(m.arm_length - 0.2) < 0.004
+    assert m.arm_length == m.lengths()[0]
+
+
+@pytest.mark.parametrize("base", BASES)
+def test_base_exactly_at_origin(motions, base):
+    m = motions[base]
+    assert np.all(m.positions[:, 0] == 0.0)
+    assert m.residual_rms_pct < (1.1 if base == "free" else 1.0)
+    # The arm elongates by about a quarter during the reach.
+    assert 1.15 < m.lengths()[-1] / m.lengths()[0] < 1.35
+
+
+def test_clamped_base_tangent(motions):
+    clamped = motions["clamped"]
+    assert clamped.base_swing_deg < 1e-9
+    # ... and it is the true base tangent of the synthetic arm.
+    assert angle_deg(clamped.base_tangents[0], _base_rotation()[:, 2]) < 2.0
+    # The unconstrained fits let noise swing the base tangent.
+    assert motions["pinned"].base_swing_deg > 2.0
+
+
+def test_grid_is_even_in_arc_length(motions):
+    seg = np.linalg.norm(np.diff(motions["clamped"].positions, axis=1), axis=2)
+    rel = seg / seg.mean(axis=1, keepdims=True)
+    assert np.sqrt(np.mean((rel - 1) ** 2)) < 0.02
+
+
+def test_grid_sizes(small_reach):
+    m = smooth(small_reach, n_s=7, n_t=11, degree=5)
+    assert m.positions.shape == (11, 7, 3) and m.degree == 5
+    np.testing.assert_allclose(m.times, np.linspace(0, small_reach.duration, 11))
+
+
+# ---------------------------------------------------------------------------
+# Exactness
+
+
+@pytest.mark.parametrize("base", BASES)
+def test_surface_fit_is_exact_on_its_own_polynomials(base):
+    rng = np.random.default_rng(1)
+    degree, n_frames = 7, 12
+    counts = rng.integers(15, 25, n_frames)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    s = rng.uniform(0, 1, counts.sum())
+    t = np.repeat(np.sort(rng.uniform(0, 1, n_frames)), counts)
+    surface = _Surface(degree, base, np.array([1.0, 0.3, -0.2]))
+    n_cols = surface.design(s[:2], t[:2]).shape[1]
+    surface.coef = rng.normal(size=(n_cols, 3))
+    y = surface.design(s, t) @ surface.coef
+    offsets = base != "free"
+    shift = rng.normal(size=(n_frames, 3)) if offsets else np.zeros((n_frames, 3))
+    y = y + np.repeat(shift, counts, axis=0)
+    truth = surface.coef.copy()
+
+    fitted = _Surface(degree, base, np.array([1.0, 0.3, -0.2]))
+    model, got_shift = _fit(fitted, s, t, y, starts, offsets)
+    np.testing.assert_allclose(model, y, atol=1e-10)
+    np.testing.assert_allclose(got_shift, shift, atol=1e-10)
+    np.testing.assert_allclose(fitted.coef, truth, atol=1e-8)
+    if base != "free":
+        np.testing.assert_array_equal(fitted.grid(np.zeros(1), np.linspace(0, 1, 5)), 0.0)
+
+
+def _straight_demo(direction, rng, n_frames=30):
+    """Straight arm with polynomial a(t): exactly arc-length parameterised."""
+    times = np.linspace(0.0, 2.0, n_frames)
+    frames = []
+    for tau in times / 2.0:
+        s = np.linspace(0, 1, rng.integers(20, 26))
+        # The body moves: every frame has its own base position.
+        frames.append(s[:, None] * direction(tau) + rng.normal(size=3))
+    return Demonstration(times, frames)
+
+
+def _rotating(tau):
+    return np.stack([0.1 + 0.05 * tau, 0.02 - 0.03 * tau**2 + 0.01 * tau**3,
+                     0.15 + 0.02 * tau**3], axis=-1)
+
+
+_TANGENT = np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81])
+
+
+def _elongating(tau):
+    return (0.2 * (1 + 0.3 * tau**2 - 0.1 * tau**3))[..., None] * _TANGENT
+
+
+@pytest.mark.parametrize("base, direction", [("free", _rotating), ("pinned", _rotating),
+                                             ("clamped", _elongating)])
+def test_exact_on_noise_free_polynomial_arm(base, direction):
+    demo = _straight_demo(direction, np.random.default_rng(2))
+    m = smooth(demo, n_s=20, n_t=25, base=base)
+    truth = m.s[None, :, None] * direction(m.t)[:, None, :]
+    np.testing.assert_allclose(m.positions, truth, rtol=0, atol=1e-10)
+    assert m.residual_rms_pct < 1e-8
+    assert m.short_frames.size == 0
+    np.testing.assert_allclose(m.lengths(), np.linalg.norm(direction(m.t), axis=-1), rtol=1e-10)
+
+
+# ---------------------------------------------------------------------------
+# Short frames
+
+
+def test_frames_that_lost_the_tip_are_not_stretched():
+    demo = synthetic_reach(seed=1, noise=0.0, dropout=False)
+    chopped = [f.copy() for f in demo.frames]
+    cut = [0, 40, 99]         # both ends of the time range and the fastest part
+    for k in cut:
+        chopped[k] = chopped[k][:-8]   # the last 8 % of the arm
+    # n_t = n_frames puts the grid times exactly on the frames.
+    full = smooth(demo, n_t=demo.n_frames)
+    short = smooth(Demonstration(demo.times, chopped), n_t=demo.n_frames)
+    np.testing.assert_array_equal(short.short_frames, cut)
+    assert full.short_frames.size == 0
+    L = full.arm_length
+    # Stretching a frame that ends at 92 % to s = 1 would misplace its
+    # middle by about 4 % of the arm length: the point at s = 0.5 would be
+    # the true point at s = 0.46.
+    mid = np.argmin(np.abs(full.s - 0.5))
+    for k in cut:
+        diff = np.linalg.norm(short.positions[k] - full.positions[k], axis=1) / L
+        stretch = np.linalg.norm(
+            np.interp(0.46, full.s, full.positions[k, :, 0]) - full.positions[k, mid, 0]) / L
+        assert stretch > 0.01
+        # Only 8 of 10,000 points are gone, so the surface barely moves; at
+        # the first and last frame the missing corner (s > 0.92) of the
+        # (s, t) domain is extrapolated, which moves the tip a little more.
+        assert diff[: mid + 1].max() < 0.002
+        assert diff.max() < (0.0005 if k == 40 else 0.01)
+
+
+def test_short_frames_found_among_noise(reach, motions):
+    clean = synthetic_reach(noise=0.0, dropout=False)
+    # Frames whose last point is far (> 5 mm, 5 noise sigmas) from the true
+    # tip lost part of the arm: all of them must be flagged.
+    gap = np.linalg.norm(np.array([f[-1] for f in reach.frames])
+                         - np.array([f[-1] for f in clean.frames]), axis=1)
+    lost = set(np.flatnonzero(gap > 0.005).tolist())
+    assert len(lost) >= 5
+    flagged = set(motions["clamped"].short_frames.tolist())
+    assert lost <= flagged
+    assert len(flagged - lost) <= 5  # few false alarms
+
+
+# ---------------------------------------------------------------------------
+# Invariances and rescale
+
+
+def test_invariant_to_time_offset_and_per_frame_translation(small_reach):
+    rng = np.random.default_rng(3)
+    moved = Demonstration(small_reach.times + 7.5,
+                          [f + rng.normal(size=3) for f in small_reach.frames])
+    a, b = smooth(small_reach, degree=5), smooth(moved, degree=5)
+    np.testing.assert_allclose(b.positions, a.positions, atol=1e-12)
+    assert b.duration == pytest.approx(a.duration)
+
+
+def test_rotation_equivariant(small_reach):
+    q, _ = np.linalg.qr(np.random.default_rng(4).normal(size=(3, 3)))
+    rotated = Demonstration(small_reach.times, [f @ q.T for f in small_reach.frames])
+    a, b = smooth(small_reach, degree=5), smooth(rotated, degree=5)
+    np.testing.assert_allclose(b.positions, a.positions @ q.T, atol=1e-12)
+    assert b.residual_rms_pct == pytest.approx(a.residual_rms_pct, rel=1e-9)
+
+
+def test_rescale(small_reach):
+    plain = smooth(small_reach, degree=5)
+    scaled = smooth(small_reach, degree=5, arm_length=0.05)
+    assert scaled.arm_length == pytest.approx(0.05, rel=1e-12)
+    assert scaled.scale == pytest.approx(0.05 / plain.arm_length, rel=1e-12)
+    np.testing.assert_allclose(scaled.positions, plain.positions * scaled.scale, atol=1e-15)
+    np.testing.assert_allclose(scaled.lengths(), plain.lengths() * scaled.scale, rtol=1e-12)
+    assert scaled.residual_rms_pct == pytest.approx(plain.residual_rms_pct, rel=1e-9)
+    assert scaled.residual_max_pct == pytest.approx(plain.residual_max_pct, rel=1e-9)
+
+
+# ---------------------------------------------------------------------------
+# Arguments
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(n_s=2), "n_s"),
+    (dict(n_t=2), "n_t"),
+    (dict(degree=0), "degree"),
+    (dict(degree=30), "degree.*frames"),
+    (dict(base="bogus"), "base"),
+    (dict(arm_length=0.0), "arm_length"),
+    (dict(arm_length=-1.0), "arm_length"),
+])
+def test_bad_arguments(small_reach, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        smooth(small_reach, **kwargs)
+
+
+def test_degree_needs_enough_points():
+    frames = [np.column_stack([np.linspace(0, 1, n), np.zeros(n), np.zeros(n)])
+              for n in (12, 5, 12, 12, 12, 12, 12, 12, 12, 12)]
+    demo = Demonstration(np.arange(10.0), frames)
+    with pytest.raises(ValueError, match="degree.*fewest points.*5"):
+        smooth(demo, degree=5)
+    assert smooth(demo, degree=4).degree == 4
+
+
+@pytest.mark.parametrize("kwargs", [dict(n_s=3.0), dict(degree="7"), dict(arm_length="1")])
+def test_wrong_types(small_reach, kwargs):
+    with pytest.raises(TypeError, match=next(iter(kwargs))):
+        smooth(small_reach, **kwargs)
+
+
+def test_demo_must_be_a_demonstration(small_reach):
+    with pytest.raises(TypeError, match="demo"):
+        smooth(small_reach.to_padded()[1])
+
+
+# ---------------------------------------------------------------------------
+# ArmMotion
+
+
+def test_arm_motion_by_hand():
+    s = np.linspace(0, 1, 5)
+    angles = np.radians([0.0, 10.0, 25.0])
+    pos = np.stack([np.column_stack([np.sin(a) * s, np.zeros(5), np.cos(a) * s]) * 0.3
+                    for a in angles])
+    m = ArmMotion(pos, 2.0)
+    np.testing.assert_allclose(m.lengths(), 0.3)
+    assert m.arm_length == pytest.approx(0.3)
+    assert m.base_swing_deg == pytest.approx(25.0)
+    np.testing.assert_allclose(m.times, [0.0, 1.0, 2.0])
+    assert "arm_length=0.3" in repr(m)
+    with pytest.raises(ValueError, match="origin"):
+        ArmMotion(pos + 1e-9, 2.0)
+    with pytest.raises(ValueError, match="positions"):
+        ArmMotion(pos[..., :2], 2.0)
