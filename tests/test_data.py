@@ -4,10 +4,8 @@ import os
 
 import numpy as np
 import pytest
-
 from octoskill import data as data_module
-from octoskill.data import (Demonstration, load_demonstration, save_demonstration,
-                            synthetic_reach)
+from octoskill.data import Demonstration, load_demonstration, save_demonstration, synthetic_reach
 
 FORMATS = [".npz", ".csv", ".mat"]
 
@@ -198,12 +196,12 @@ def _write_mat(path, **arrays):
 
 
 ARRAY_CASES = {
-    "missing key": (dict(t=np.arange(3.0)), "missing 'points'"),
-    "wrong key": (dict(time=np.arange(3.0), points=np.zeros((3, 4, 3))), "missing 't'"),
-    "nan everywhere": (dict(t=np.arange(3.0), points=np.full((3, 4, 3), np.nan)), "all NaN"),
-    "single frame": (dict(t=np.zeros(1), points=np.zeros((1, 4, 3))), "at least 3 frames"),
-    "bad shape": (dict(t=np.arange(3.0), points=np.zeros((3, 4, 2))), r"\(T, P, 3\)"),
-    "length mismatch": (dict(t=np.arange(4.0), points=np.zeros((3, 4, 3))), "4 frames"),
+    "missing key": ({"t": np.arange(3.0)}, "missing 'points'"),
+    "wrong key": ({"time": np.arange(3.0), "points": np.zeros((3, 4, 3))}, "missing 't'"),
+    "nan everywhere": ({"t": np.arange(3.0), "points": np.full((3, 4, 3), np.nan)}, "all NaN"),
+    "single frame": ({"t": np.zeros(1), "points": np.zeros((1, 4, 3))}, "at least 3 frames"),
+    "bad shape": ({"t": np.arange(3.0), "points": np.zeros((3, 4, 2))}, r"\(T, P, 3\)"),
+    "length mismatch": ({"t": np.arange(4.0), "points": np.zeros((3, 4, 3))}, "4 frames"),
 }
 
 
@@ -393,15 +391,15 @@ def test_synthetic_scales_with_arguments():
 
 
 @pytest.mark.parametrize("kwargs, exc, match", [
-    (dict(n_frames=2), ValueError, "n_frames"),
-    (dict(n_points=2), ValueError, "n_points"),
-    (dict(duration=0.0), ValueError, "duration"),
-    (dict(arm_length=-1.0), ValueError, "arm_length"),
-    (dict(noise=-0.1), ValueError, "noise"),
-    (dict(seed=-1), ValueError, "seed"),
-    (dict(seed="a"), TypeError, "seed"),
-    (dict(n_frames=10.5), TypeError, "n_frames"),
-    (dict(dropout="yes"), TypeError, "dropout"),
+    ({"n_frames": 2}, ValueError, "n_frames"),
+    ({"n_points": 2}, ValueError, "n_points"),
+    ({"duration": 0.0}, ValueError, "duration"),
+    ({"arm_length": -1.0}, ValueError, "arm_length"),
+    ({"noise": -0.1}, ValueError, "noise"),
+    ({"seed": -1}, ValueError, "seed"),
+    ({"seed": "a"}, TypeError, "seed"),
+    ({"n_frames": 10.5}, TypeError, "n_frames"),
+    ({"dropout": "yes"}, TypeError, "dropout"),
 ])
 def test_synthetic_bad_arguments(kwargs, exc, match):
     with pytest.raises(exc, match=match):

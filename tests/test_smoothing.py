@@ -2,8 +2,7 @@
 
 import numpy as np
 import pytest
-
-from octoskill.data import Demonstration, _base_rotation, synthetic_reach
+from octoskill.data import Demonstration, _base_rotation, _reach_shapes, synthetic_reach
 from octoskill.smoothing import ArmMotion, _fit, _Surface, smooth
 
 BASES = ["free", "pinned", "clamped"]
@@ -37,11 +36,34 @@ def test_default_on_synthetic_reach(reach, motions):
     np.testing.assert_array_equal(m.t, np.linspace(0, 1, 50))
     assert m.duration == reach.duration and m.scale == 1.0
     # Below 1 %, but not below the tracking-noise floor of about
-    # sqrt(2) * 1 mm / 0.2 m = 0.71 %: the residual is measured on real data.
-    assert 0.6 < m.residual_rms_pct < 1.0
+    # sqrt(2) * 1 mm / 0.2 m = 0.71 % (noise across the arm; the projection
+    # absorbs the noise along it). Trusting each frame's noisy first point
+    # as its base would add sqrt(3) * 1 mm / 0.2 m in quadrature: 0.99 %.
+    assert 0.6 < m.residual_rms_pct < 0.8
     assert m.residual_max_pct > 2 * m.residual_rms_pct
     assert abs(m.arm_length - 0.2) < 0.004
     assert m.arm_length == m.lengths()[0]
+
+
+def test_close_to_the_true_arm(motions):
+    """Against the noise-free arm the error is well below the noise."""
+    m = motions["clamped"]
+    true_pos, true_arc, _ = _reach_shapes(m.t, 0.2)
+    truth = np.stack([
+        np.column_stack([np.interp(m.s * a[-1], a, p[:, c]) for c in range(3)])
+        for p, a in zip(true_pos, true_arc)])
+    err = np.linalg.norm(m.positions - truth, axis=2) / 0.2
+    assert np.sqrt(np.mean(err**2)) < 0.0035   # about 0.27 %; the noise is 0.5 %
+    assert err.max() < 0.02
+
+
+def test_reparameterisation_converges(reach, motions, monkeypatch):
+    """More fit / re-parameterise passes change little: they do not drift."""
+    from octoskill import smoothing
+    monkeypatch.setattr(smoothing, "_PASSES", 10)
+    longer = smooth(reach)
+    diff = np.linalg.norm(longer.positions - motions["clamped"].positions, axis=2) / 0.2
+    assert np.sqrt(np.mean(diff**2)) < 0.0005
 
 
 @pytest.mark.parametrize("base", BASES)
@@ -221,13 +243,13 @@ def test_rescale(small_reach):
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(n_s=2), "n_s"),
-    (dict(n_t=2), "n_t"),
-    (dict(degree=0), "degree"),
-    (dict(degree=30), "degree.*frames"),
-    (dict(base="bogus"), "base"),
-    (dict(arm_length=0.0), "arm_length"),
-    (dict(arm_length=-1.0), "arm_length"),
+    ({"n_s": 2}, "n_s"),
+    ({"n_t": 2}, "n_t"),
+    ({"degree": 0}, "degree"),
+    ({"degree": 30}, "degree.*frames"),
+    ({"base": "bogus"}, "base"),
+    ({"arm_length": 0.0}, "arm_length"),
+    ({"arm_length": -1.0}, "arm_length"),
 ])
 def test_bad_arguments(small_reach, kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -243,7 +265,7 @@ def test_degree_needs_enough_points():
     assert smooth(demo, degree=4).degree == 4
 
 
-@pytest.mark.parametrize("kwargs", [dict(n_s=3.0), dict(degree="7"), dict(arm_length="1")])
+@pytest.mark.parametrize("kwargs", [{"n_s": 3.0}, {"degree": "7"}, {"arm_length": "1"}])
 def test_wrong_types(small_reach, kwargs):
     with pytest.raises(TypeError, match=next(iter(kwargs))):
         smooth(small_reach, **kwargs)

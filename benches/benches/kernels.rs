@@ -1,1 +1,156 @@
-fn main() {}
+//! Criterion benches of the octoskill-core kernels.
+//!
+//! `cargo bench -p octoskill-benches`; the Python benchmark
+//! `python benches/bench.py` compares the same kernels with numpy and the
+//! `gmr` package in one run.
+
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use octoskill_core::attractor::{attractor, integrate, Gains};
+use octoskill_core::constant_curvature::backbone;
+use octoskill_core::gmr::{Conditional, CovarianceMode};
+use octoskill_core::link_chain::forward_kinematics;
+use octoskill_core::rollout::{Limits, Problem, DIM};
+
+/// Deterministic pseudo-random numbers in [-1, 1) (no dependency needed).
+fn noise(n: usize, seed: u64) -> Vec<f64> {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+fn model(k: usize, d: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let priors = vec![1.0 / k as f64; k];
+    let means = noise(k * d, 1);
+    let mut covs = vec![0.0; k * d * d];
+    let a = noise(k * d * d, 2);
+    for c in 0..k {
+        for i in 0..d {
+            for j in 0..d {
+                let v: f64 = (0..d)
+                    .map(|l| a[c * d * d + i * d + l] * a[c * d * d + j * d + l])
+                    .sum();
+                covs[c * d * d + i * d + j] = v + if i == j { 0.1 } else { 0.0 };
+            }
+        }
+    }
+    (priors, means, covs)
+}
+
+fn bench_gmr(c: &mut Criterion) {
+    let mut g = c.benchmark_group("gmr");
+    for &k in &[3usize, 10] {
+        let (p, m, s) = model(k, 6);
+        let cond = Conditional::new(&p, &m, &s, &[0, 1], &[2, 3, 4, 5]).unwrap();
+        for &n in &[2_500usize, 250_000] {
+            let x = noise(n * 2, 3);
+            let mut mean = vec![0.0; n * 4];
+            let mut cov = vec![0.0; n * 16];
+            g.throughput(Throughput::Elements(n as u64));
+            g.bench_with_input(BenchmarkId::new(format!("mean_k{k}"), n), &n, |b, _| {
+                b.iter(|| cond.predict(black_box(&x), &mut mean, None).unwrap())
+            });
+            g.bench_with_input(BenchmarkId::new(format!("mean_cov_k{k}"), n), &n, |b, _| {
+                b.iter(|| {
+                    cond.predict(
+                        black_box(&x),
+                        &mut mean,
+                        Some((&mut cov, CovarianceMode::MomentMatching)),
+                    )
+                    .unwrap()
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+fn bench_dynamics(c: &mut Criterion) {
+    let (n_t, nc) = (50, 49 * 4);
+    let x: Vec<f64> = noise(n_t * nc, 4);
+    let g = Gains::critical(600.0).unwrap();
+    let dt = 1.0 / 49.0;
+    let mut y = vec![0.0; x.len()];
+    let mut out = vec![0.0; x.len()];
+    let zeros = vec![0.0; nc];
+    c.bench_function("attractor_50x49x4", |b| {
+        b.iter(|| attractor(black_box(&x), n_t, nc, dt, g, &mut y).unwrap())
+    });
+    c.bench_function("integrate_50x49x4", |b| {
+        b.iter(|| integrate(black_box(&y), n_t, nc, dt, g, 1, &x[..nc], &zeros, &mut out).unwrap())
+    });
+    let links: Vec<f64> = noise(n_t * 49 * 4, 5).iter().map(|v| 0.05 * v).collect();
+    let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let mut pts = vec![0.0; n_t * 50 * 3];
+    c.bench_function("chain_fk_50x49", |b| {
+        b.iter(|| forward_kinematics(black_box(&links), 49, &eye, &mut pts, None).unwrap())
+    });
+    let params: Vec<f64> = noise(1000 * 2 * 3, 6)
+        .iter()
+        .map(|v| 0.05 + 0.02 * v.abs())
+        .collect();
+    let mut bb = vec![0.0; 1000 * 41 * 3];
+    c.bench_function("cc_backbone_1000x2x20", |b| {
+        b.iter(|| backbone(black_box(&params), 2, 20, &mut bb).unwrap())
+    });
+}
+
+fn bench_rollouts(c: &mut Criterion) {
+    let (k, n_l, n_t) = (3usize, 50usize, 50usize);
+    let mut residual = vec![0.0; k * DIM * DIM];
+    for comp in 0..k {
+        for i in 0..DIM {
+            residual[comp * DIM * DIM + i * DIM + i] = 0.05;
+        }
+    }
+    let prob = Problem {
+        n_components: k,
+        n_modules: 2,
+        priors: vec![1.0 / 3.0; 3],
+        residual_cov: residual,
+        s: (0..n_l).map(|i| i as f64 / (n_l - 1) as f64).collect(),
+        module_of_link: (0..n_l).map(|i| i * 2 / n_l).collect(),
+        n_t,
+        gains: Gains::critical(400.0).unwrap(),
+        limits: Limits {
+            l0: 0.05,
+            max_stretch: 1.8,
+            max_beta: 2.0 * std::f64::consts::PI / 3.0,
+        },
+        eval_times: vec![0.2, 0.5, 1.0],
+        targets: vec![0.02, 0.0, 0.1, 0.04, 0.0, 0.1, 0.06, 0.0, 0.08],
+        gamma: 30.0,
+    };
+    let n_pol = 1000;
+    let policies: Vec<f64> = noise(n_pol * prob.policy_len(), 7)
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            if i % prob.policy_len() < k * DIM {
+                0.5 + 0.4 * v
+            } else {
+                0.2 * v
+            }
+        })
+        .collect();
+    let mut g = c.benchmark_group("rollouts");
+    g.throughput(Throughput::Elements(n_pol as u64));
+    g.bench_function("k3_50x50_2modules_x1000", |b| {
+        b.iter(|| prob.rollouts(black_box(&policies)).unwrap())
+    });
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = bench_gmr, bench_dynamics, bench_rollouts
+}
+criterion_main!(benches);

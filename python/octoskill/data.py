@@ -138,7 +138,7 @@ class Demonstration:
         return self.times.copy(), points
 
     @classmethod
-    def from_padded(cls, t, points, name: str | None = None) -> "Demonstration":
+    def from_padded(cls, t, points, name: str | None = None) -> Demonstration:
         """Build a demonstration from a NaN-padded array.
 
         Parameters
@@ -220,7 +220,8 @@ def _load_npz(path: Path, name) -> Demonstration:
     except (ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"{path}: not a readable .npz archive ({_one_line(exc)})") from None
     if not isinstance(data, np.lib.npyio.NpzFile):
-        raise ValueError(f"{path}: not an .npz archive (a single array was found)")
+        # Bad file content, not a bad argument: ValueError, as for all formats.
+        raise ValueError(f"{path}: not an .npz archive (a single array was found)")  # noqa: TRY004
     with data:
         missing = [k for k in ("t", "points") if k not in data.files]
         if missing:
@@ -611,7 +612,7 @@ def synthetic_reach(seed: int = 0, n_frames: int = 100, n_points: int = 100,
     for k in range(n_frames):
         count, reach = n_points, 1.0
         if dropout:
-            count = max(3, int(round(n_points * rng.uniform(0.95, 1.05))))
+            count = max(3, round(n_points * rng.uniform(0.95, 1.05)))
             if rng.random() < 0.15:
                 reach = 1.0 - rng.uniform(0.03, 0.10)
         along = np.linspace(0.0, reach * arc[k, -1], count)

@@ -16,13 +16,22 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
-__all__ = ["plot_surfaces", "plot_arm_poses", "plot_robot_surfaces", "plot_module_parameters",
-           "plot_tips", "plot_errors", "plot_smoothing", "animate", "METHOD_LABELS"]
+__all__ = [
+    "METHOD_LABELS",
+    "animate",
+    "plot_arm_poses",
+    "plot_errors",
+    "plot_module_parameters",
+    "plot_robot_surfaces",
+    "plot_smoothing",
+    "plot_surfaces",
+    "plot_tips",
+]
 
 #: Display names of the refinement methods.
 METHOD_LABELS = {"rwr": "RWR", "power": "PoWER", "cmaes": "CMA-ES"}
@@ -186,7 +195,8 @@ def plot_arm_poses(chain, times=(0.0, 0.5, 1.0), frames_every: int = 8, *,
         i = _nearest(t, ts)
         colour = cmap(0.15 + 0.7 * k / max(n - 1, 1))
         p = points[i]
-        (h,) = ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=3, label=f"arm at t = {t[i]:.2f}")
+        (h,) = ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=3,
+                       label=f"arm at t = {t[i]:.2f}")
         handles.append(h)
         for j in links:
             origin = 0.5 * (p[j] + p[j + 1])  # link centre
@@ -400,11 +410,13 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
     for m in range(robot.n_modules):
         handles.append(Line2D([], [], color=_module_colour(m), lw=3, label=f"robot module {m + 1}"))
     if p1 is not None:
-        handles.append(Line2D([], [], color="0.3", lw=2, ls="--", label="dashed: before refinement"))
+        handles.append(Line2D([], [], color="0.3", lw=2, ls="--",
+                              label="dashed: before refinement"))
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 4), fontsize=9,
                frameon=False)
     if title is None:
-        title = "Octopus arm vs STIFF-FLOP robot (robot base frame); small dots: whole tip trajectories"
+        title = ("Octopus arm vs STIFF-FLOP robot (robot base frame); "
+                 "small dots: whole tip trajectories")
     fig.suptitle(title, fontsize=12)
     fig.subplots_adjust(left=0.0, right=0.97, top=0.88, bottom=0.17, wspace=0.0)
     return fig
@@ -492,7 +504,7 @@ def plot_smoothing(demo, arm, *, instants=(0.0, 0.33, 0.67, 1.0)) -> Figure:
     ax2.set_xlabel("first principal direction (mm)")
     ax2.set_ylabel("second principal direction (mm)")
     ax2.grid(alpha=0.3)
-    handles, labels = ax2.get_legend_handles_labels()
+    handles = ax2.get_legend_handles_labels()[0]
     handles += [Line2D([], [], color="0.3", marker="o", ls="", ms=3, label="tracked points"),
                 Line2D([], [], color="0.3", lw=2.2, label="smoothed surface")]
     ax2.legend(handles=handles, fontsize=8, loc="best")
@@ -525,9 +537,10 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
 
     The robot shown is the refined policy if given, else the transferred
     (initial) policy; the octopus tip trajectory is drawn in blue on both
-    panels. Written atomically. Returns the path.
+    panels. At most ``max_frames`` frames (evenly spaced time steps) with
+    fixed axis limits. Written atomically. Returns the path.
     """
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import PillowWriter
 
     path = Path(path)
     robot = transfer.robot
@@ -579,15 +592,20 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
             put(line, bb[i, m * per_module:(m + 1) * per_module + 1])
         put(rob_trail, tips[:i + 1])
         put(rob_tip, tips[i])
-        label.set_text(f"t = {t[i]:.2f}  (tip error {np.linalg.norm(tips[i] - octo_tips[i]):.1f} mm;"
+        err = np.linalg.norm(tips[i] - octo_tips[i])
+        label.set_text(f"t = {t[i]:.2f}  (tip error {err:.1f} mm;"
                        " blue dots: octopus tip trajectory)")
         return [arm_line, arm_tip, ghost, *mods, rob_trail, rob_tip, label]
 
-    anim = FuncAnimation(fig, update, frames=list(idx), blit=False)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.gif")
     os.close(fd)
     try:
-        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
+        # the writer directly, not FuncAnimation.save: that draws every frame twice
+        writer = PillowWriter(fps=fps)
+        with writer.saving(fig, tmp, dpi):
+            for i in idx:
+                update(int(i))
+                writer.grab_frame()
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import plots
 
-__all__ = ["write_report", "FIGURES"]
+__all__ = ["FIGURES", "write_report"]
 
 #: File name -> caption of every figure, in report order.
 FIGURES = {
@@ -239,10 +239,11 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None) -> s
         mean, std = s.get("tip_error_pct_mean") or [], s.get("tip_error_pct_std") or []
         if mean:
             sd = std[-1] if std else float("nan")
-            headline.append((f"tip error after {len(mean) - 1} iterations, "
-                             f"{plots.METHOD_LABELS.get(method, method)}",
+            label = plots.METHOD_LABELS.get(method, method)
+            headline.append((f"tip error after {len(mean) - 1} iterations, {label}",
                              f"{_num(mean[-1])} ± {_num(sd, '.2g')} %"))
-    headline.append(("constraint violations over every rollout", _num(m.get("constraint_violations"))))
+    headline.append(("constraint violations over every rollout",
+                     _num(m.get("constraint_violations"))))
     parts.append("<h2>Summary</h2>" + _kv_table(headline))
 
     # data and smoothing

@@ -33,18 +33,12 @@ The three bases have nearly the same number of coefficients per coordinate
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 from numpy.polynomial import legendre as _leg
+from threadpoolctl import threadpool_limits
 
 from ._validation import as_float_array, check_choice, check_float, check_int
 from .data import Demonstration
-
-try:
-    from threadpoolctl import threadpool_limits as _threadpool_limits
-except ImportError:  # only a matter of speed
-    _threadpool_limits = None
 
 __all__ = ["ArmMotion", "smooth"]
 
@@ -60,7 +54,8 @@ _PASSES = 3
 _DENSE = 257
 # A frame is "short" (lost its tip) if its length is below the trend by more
 # than this many robust standard deviations, and by at least _SHORT_MIN of
-# the arm length: losing less is indistinguishable from noise and harmless.
+# the median frame length: losing less is hard to tell from noise, and
+# stretching such a frame to s = 1 costs less than that fraction anyway.
 _SHORT_SIGMAS = 4.0
 _SHORT_MIN = 0.005
 
@@ -106,8 +101,8 @@ class ArmMotion:
         of the link lengths a link chain built on the grid will have).
     residual_rms_pct, residual_max_pct : float
         RMS and maximum 3-D distance between the input points (after moving
-        their base to the origin and any rescale) and the fitted surface at
-        their (s, t), in percent of ``arm_length``.
+        their frame's base to the origin and any rescale) and the fitted
+        surface at their (s, t), in percent of ``arm_length``.
     scale : float
         The global rescale factor applied to the demonstration (1.0 if none).
     degree : int or None
@@ -268,18 +263,17 @@ def _fit(surface, s, t, y, starts, offsets):
     """
     a = surface.design(s, t)
     counts = np.diff(np.append(starts, len(y)))
+    frame_of = np.repeat(np.arange(len(starts)), counts)
     if offsets:
         mean_a = np.add.reduceat(a, starts, axis=0) / counts[:, None]
         mean_y = np.add.reduceat(y, starts, axis=0) / counts[:, None]
-        rep = np.repeat(np.arange(len(starts)), counts)
-        coef = np.linalg.lstsq(a - mean_a[rep], y - mean_y[rep], rcond=None)[0]
+        coef = np.linalg.lstsq(a - mean_a[frame_of], y - mean_y[frame_of], rcond=None)[0]
         shift = mean_y - mean_a @ coef
     else:
         coef = np.linalg.lstsq(a, y, rcond=None)[0]
         shift = np.zeros((len(starts), 3))
-        rep = np.repeat(np.arange(len(starts)), counts)
     surface.coef = coef
-    return a @ coef + shift[rep], shift
+    return a @ coef + shift[frame_of], shift
 
 
 # ---------------------------------------------------------------------------
@@ -290,8 +284,8 @@ def _chord_arc(points):
     """Initial arc length of one frame: chords of a moving average.
 
     Chords of raw noisy points overestimate the length (every noise step adds
-    length) and scatter it along the arm; averaging up to 5 neighbours first
-    removes most of that. The window shrinks symmetrically towards the ends,
+    length) and scatter it along the arm; averaging each point with up to 2
+    neighbours on either side first removes most of that. The window shrinks symmetrically towards the ends,
     so points evenly spaced on a line are left exactly where they are. The
     passes that follow refine this estimate.
     """
@@ -396,7 +390,7 @@ def _local_quadratic(t, y, dist, use):
     so that a run of a few bad frames cannot pull it.
     """
     m = int(use.sum())
-    k = min(m, max(7, int(round(0.15 * m))))
+    k = min(m, max(7, round(0.15 * m)))
     order = min(2, k - 1)
     d = np.where(use[None, :], dist, np.inf)
     reach = 1.5 * np.sort(d, axis=1)[:, k - 1]
@@ -508,17 +502,11 @@ def smooth(demo, n_s: int = 50, n_t: int = 50, degree: int = 7, *, arm_length=No
         raise ValueError(
             f"degree must be below the fewest points in a frame ({fewest}), got {degree}")
 
-    with _one_blas_thread():
-        return _smooth(demo, n_s, n_t, degree, arm_length, base)
-
-
-def _one_blas_thread():
     # The least-squares problems here are small (about 10^4 x 64). A second
     # BLAS thread buys nothing, and on two cores with anything else running
     # it made each lstsq some 50 times slower (1 s instead of 18 ms).
-    if _threadpool_limits is None:
-        return contextlib.nullcontext()
-    return _threadpool_limits(limits=1, user_api="blas")
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _smooth(demo, n_s, n_t, degree, arm_length, base)
 
 
 def _smooth(demo, n_s, n_t, degree, arm_length, base):
