@@ -160,9 +160,13 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
     }
     out.mkdir(parents=True, exist_ok=True)
     if figures:
+        from .primitives import bend_propagation, combine, elongation
         from .report import write_report
+        bend, stretch = bend_propagation(), elongation()
+        prims = {"bend propagation": bend, "elongation": stretch,
+                 "bend + 0.5 elongation": combine({bend: 1.0, stretch: 0.5})}
         write_report(out, metrics, demo=demo, arm=arm, chain=chain, model=model,
-                     reproduction=reproduction, transfer=tr, experiment=exp)
+                     reproduction=reproduction, transfer=tr, experiment=exp, primitives=prims)
         lap("report")
     seconds["total"] = round(sum(seconds.values()), 4)
     metrics["seconds"] = seconds

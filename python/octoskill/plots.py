@@ -615,3 +615,46 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
     finally:
         plt.close(fig)
     return path
+
+
+def plot_primitives(models: dict, *, times=(0.0, 0.25, 0.5, 0.75, 1.0)) -> Figure:
+    """Manually designed primitives (paper Fig. 3), one row per primitive.
+
+    Left: the reproduced ``th_x`` (deg, the main bending plane's relative
+    rotation) over (s, t); middle: link length ``dL`` (mm); right: the arm in
+    its bending plane (y, z) at several instants, darker later.
+
+    Parameters
+    ----------
+    models : dict of str -> DSGMR
+        E.g. ``{"bend propagation": bend_propagation(), "elongation": elongation()}``.
+    """
+    models = dict(models)
+    if not models:
+        raise ValueError("models must hold at least one primitive")
+    fig, axes = plt.subplots(len(models), 3, figsize=(13, 3.4 * len(models)), squeeze=False,
+                             constrained_layout=True)
+    for row, (name, model) in zip(axes, models.items()):
+        chain = model.reproduce()
+        x = chain.x
+        s, t = chain.s, chain.t
+        for ax, values, label in ((row[0], np.degrees(x[..., 2]), "θx (deg)"),
+                                  (row[1], 1e3 * x[..., 3], "ΔL (mm)")):
+            mesh = ax.pcolormesh(s, t, values, shading="auto", cmap="viridis")
+            fig.colorbar(mesh, ax=ax, label=label)
+            ax.set_xlabel("arm index s (base 0, tip 1)")
+            ax.set_ylabel("time t")
+            ax.set_title(f"{name}: {label.split()[0]}")
+        pts = chain.positions()
+        ax = row[2]
+        for k, tv in enumerate(times):
+            j = _nearest(t, tv)
+            shade = plt.cm.copper(0.15 + 0.7 * k / max(1, len(times) - 1))
+            ax.plot(1e3 * pts[j, :, 1], 1e3 * pts[j, :, 2], color=shade, lw=2, label=f"t = {t[j]:.2f}")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("y (mm)")
+        ax.set_ylabel("z (mm)")
+        ax.set_title(f"{name}: arm, bending plane")
+        ax.legend(fontsize=8, loc="best")
+    fig.suptitle("Manually designed motion primitives reproduced by DS-GMR (paper Fig. 3)")
+    return fig

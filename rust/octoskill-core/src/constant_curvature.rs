@@ -101,7 +101,7 @@ pub fn backbone(
     if per_module == 0 {
         return Err(invalid("per_module", "needs at least one point per module"));
     }
-    if params.is_empty() || params.len() % (n_modules * 3) != 0 {
+    if params.is_empty() || !params.len().is_multiple_of(n_modules * 3) {
         return Err(invalid(
             "params",
             format!("expected n x {n_modules} x 3 values, got {}", params.len()),

@@ -80,7 +80,7 @@ impl Conditional {
         if k == 0 {
             return Err(invalid("priors", "needs at least one component"));
         }
-        if means.len() % k != 0 || means.is_empty() {
+        if !means.len().is_multiple_of(k) || means.is_empty() {
             return Err(invalid(
                 "means",
                 format!("expected K x D values with K = {k}, got {}", means.len()),
@@ -227,7 +227,7 @@ impl Conditional {
         mean: &mut [f64],
         cov: Option<(&mut [f64], CovarianceMode)>,
     ) -> Result<()> {
-        if x.len() % self.d_in != 0 {
+        if !x.len().is_multiple_of(self.d_in) {
             return Err(invalid(
                 "x",
                 format!("expected N x {} values, got {}", self.d_in, x.len()),
@@ -267,7 +267,7 @@ impl Conditional {
 
     /// Responsibilities `h_k(q)` for N queries, written as N x K.
     pub fn responsibilities(&self, x: &[f64], out: &mut [f64]) -> Result<()> {
-        if x.len() % self.d_in != 0 {
+        if !x.len().is_multiple_of(self.d_in) {
             return Err(invalid(
                 "x",
                 format!("expected N x {} values, got {}", self.d_in, x.len()),
@@ -410,7 +410,7 @@ fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
 /// (about 1e-308) is negligible next to the largest term, which is 1.
 #[inline(always)]
 pub fn exp_nonpositive<const FMA: bool>(x: f64) -> f64 {
-    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     // 1.5 * 2^52: adding it rounds to the nearest integer.
     const SHIFT: f64 = 6_755_399_441_055_744.0;
@@ -486,8 +486,8 @@ fn normalise<const FMA: bool>(s: &mut Scratch) {
             sum[b] += h[b];
         }
     }
-    for b in 0..BLOCK {
-        sum[b] = 1.0 / sum[b];
+    for v in sum.iter_mut() {
+        *v = 1.0 / *v;
     }
     for h in s.h.iter_mut() {
         for b in 0..BLOCK {

@@ -70,7 +70,7 @@ pub fn forward_kinematics(
     if n_links == 0 {
         return Err(invalid("n_links", "needs at least one link"));
     }
-    if x.is_empty() || x.len() % (n_links * 4) != 0 {
+    if x.is_empty() || !x.len().is_multiple_of(n_links * 4) {
         return Err(invalid(
             "x",
             format!("expected n_frames x {n_links} x 4 values, got {}", x.len()),

@@ -153,9 +153,9 @@ impl Problem {
             return Err(invalid("n_t", "needs at least 2 time steps"));
         }
         let l = self.limits;
-        if !(l.l0 > 0.0 && l.max_stretch >= 1.0 && l.max_beta > 0.0)
-            || !(l.l0.is_finite() && l.max_stretch.is_finite() && l.max_beta.is_finite())
-        {
+        let positive = l.l0 > 0.0 && l.max_stretch >= 1.0 && l.max_beta > 0.0;
+        let finite = l.l0.is_finite() && l.max_stretch.is_finite() && l.max_beta.is_finite();
+        if !(positive && finite) {
             return Err(invalid(
                 "limits",
                 "need L0 > 0, max_stretch >= 1, max_beta > 0",
@@ -297,7 +297,7 @@ impl Problem {
     pub fn rollouts(&self, policies: &[f64]) -> Result<Vec<Outcome>> {
         self.validate()?;
         let p = self.policy_len();
-        if policies.is_empty() || policies.len() % p != 0 {
+        if policies.is_empty() || !policies.len().is_multiple_of(p) {
             return Err(invalid(
                 "policies",
                 format!("expected n x {p} values, got {}", policies.len()),
