@@ -1,9 +1,8 @@
 """Shared fixtures: the default pipeline on the embedded synthetic reach, built once."""
 
 import numpy as np
-import pytest
-
 import octoskill as o
+import pytest
 from octoskill.pipeline import DEFAULTS
 
 

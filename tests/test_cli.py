@@ -6,9 +6,8 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
-
 import octoskill as o
+import pytest
 
 SMALL = ["--runs", "2", "--iterations", "3", "--quiet", "--no-figures"]
 

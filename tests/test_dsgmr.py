@@ -1,13 +1,11 @@
 """DS-GMR imitation: exact attractor, reproduction quality, estimator API, saved models."""
 
 import numpy as np
-import pytest
-from sklearn.mixture import GaussianMixture
-
 import octoskill as o
-from octoskill.attractor import attractor, integrate
-
+import pytest
 from conftest import pct_errors
+from octoskill.attractor import attractor, integrate
+from sklearn.mixture import GaussianMixture
 
 
 def test_chain_roundtrip(arm, chain):

@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
 from octoskill.link_chain import LinkChain, decompose
 from reference import chain_frames_reference, chain_positions_reference, rot_y
+from scipy.spatial.transform import Rotation
 
 
 def random_chain(seed, n_t=6, n_l=25, max_angle=0.5):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from octoskill.robot import StiffFlop, cc_transform
 from reference import cc_chain_reference, cc_transform_reference, rot_y, rot_z
 

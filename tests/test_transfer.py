@@ -1,9 +1,8 @@
 """Transfer to STIFF-FLOP and self-refinement."""
 
 import numpy as np
-import pytest
-
 import octoskill as o
+import pytest
 from octoskill.transfer import EVAL_TIMES, extract_modules, from_uve, to_uve
 
 
@@ -64,7 +63,7 @@ def test_rwr_beats_cmaes_and_reaches_two_percent(transferred):
     final = {m: exp.errors(m)[:, -1].mean() for m in exp.runs}
     assert final["rwr"] <= 2.0
     assert final["rwr"] < final["cmaes"]
-    for m, e in ((m, exp.errors(m)) for m in exp.runs):
+    for e in (exp.errors(m) for m in exp.runs):
         assert (np.diff(e, axis=1) <= 0).all()  # best so far never gets worse
     assert all(s["violations"] == 0 for s in exp.summary().values())
 

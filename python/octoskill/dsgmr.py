@@ -16,7 +16,8 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
 from ._validation import as_float_array, check_choice, check_float, check_int
-from .attractor import attractor as attractor_of, critical_damping, integrate
+from .attractor import attractor as attractor_of
+from .attractor import critical_damping, integrate
 from .gmr import gmr
 from .link_chain import LinkChain
 

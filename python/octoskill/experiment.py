@@ -61,6 +61,13 @@ def _batches(n_runs, n_jobs, batch_size):
     return [idx[i:i + batch_size] for i in range(0, n_runs, batch_size)]
 
 
+def _scaled(progress, n):
+    """A progress callback counting each lockstep step as ``n`` rollouts."""
+    if progress is None:
+        return None
+    return lambda k: progress(k * n)
+
+
 def run_experiment(problem=None, n_runs: int = 30, n_init: int = 20, n_iter: int = 40, *,
                    methods=METHODS, random_state=0, n_jobs=None, batch_size=None,
                    progress=None, **refine_kwargs) -> ExperimentResult:
@@ -101,8 +108,7 @@ def run_experiment(problem=None, n_runs: int = 30, n_init: int = 20, n_iter: int
     for m in methods:
         if n_jobs in (None, 1):
             out = [refine(problem, m, n_init, n_iter, seeds=[seeds[i] for i in b],
-                          progress=(lambda k, n=len(b): progress(k * n)) if progress else None,
-                          **refine_kwargs) for b in batches]
+                          progress=_scaled(progress, len(b)), **refine_kwargs) for b in batches]
         else:
             out = Parallel(n_jobs=n_jobs)(
                 delayed(refine)(problem, m, n_init, n_iter, seeds=[seeds[i] for i in b], **refine_kwargs)

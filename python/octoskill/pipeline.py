@@ -176,6 +176,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
 
 def _versions() -> dict:
     import sklearn
+
     from . import __version__
     return {"octoskill": __version__, "python": platform.python_version(),
             "numpy": np.__version__, "scikit-learn": sklearn.__version__}

@@ -185,7 +185,7 @@ def refine(problem, method: str = "rwr", n_init: int = 20, n_iter: int = 40, ran
             if progress:
                 progress(1)
         theta = np.zeros((n_runs, n_par))  # PoWER's current policy
-        for it in range(n_iter):
+        for _ in range(n_iter):
             n = runs.count
             z_new = np.empty((n_runs, n_par))
             for r in range(n_runs):

@@ -1,0 +1,53 @@
+"""Native kernels of octoskill (Rust, via pyo3). Private: use the ``octoskill`` API.
+
+Arrays are float64 and C-contiguous (the Python layer converts); errors in
+the arguments raise ``ValueError``, an internal panic ``RuntimeError``.
+"""
+
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+
+MAX_STEP: float
+
+def gmr(priors: F64, means: F64, covariances: F64, x: F64, in_dims: list[int], out_dims: list[int],
+        return_cov: bool = False, cov_mode: str = "moment") -> F64 | tuple[F64, F64]:
+    """Mean (N, d_out) and, if ``return_cov``, covariance (N, d_out, d_out)."""
+
+def gmr_responsibilities(priors: F64, means: F64, covariances: F64, x: F64, in_dims: list[int],
+                         out_dims: list[int]) -> F64:
+    """Responsibilities (N, K); rows sum to one."""
+
+def attractor(x: F64, dt: float, kp: float, kv: float) -> F64:
+    """Attractor of x (n_steps, n_channels), same shape."""
+
+def integrate(y: F64, dt: float, kp: float, kv: float, x0: F64, v0: F64,
+              substeps: int | None = None) -> F64:
+    """Semi-implicit Euler driven by y (n_steps, n_channels) from x0, v0 (n_channels,)."""
+
+def substeps(kp: float, kv: float, dt: float) -> int:
+    """Euler sub-steps per grid step chosen by ``integrate``."""
+
+def chain_positions(x: F64, base: F64, return_frames: bool = False) -> F64 | tuple[F64, F64]:
+    """Points (n_t, n_links + 1, 3) [and frames (n_t, n_links, 3, 3)] of x (n_t, n_links, 4)."""
+
+def cc_transforms(alpha: F64, beta: F64, length: F64) -> F64:
+    """Module transforms (n, 4, 4) from three (n,) arrays."""
+
+def cc_backbone(params: F64, per_module: int) -> F64:
+    """Points (n, n_modules * per_module + 1, 3) along chains params (n, n_modules, 3)."""
+
+class RolloutProblem:
+    """Everything a rollout needs but the policy vectors."""
+
+    def __init__(self, priors: F64, residual_cov: F64, s: F64, module_of_link: list[int], n_t: int,
+                 kp: float, kv: float, l0: float, max_stretch: float, max_beta: float,
+                 eval_times: list[float], targets: F64, gamma: float) -> None: ...
+    @property
+    def policy_len(self) -> int: ...
+    def rollouts(self, policies: F64) -> tuple[F64, F64, F64, npt.NDArray[np.bool_],
+                                                npt.NDArray[np.uint64]]:
+        """(reward (n,), error (n,), tips (n, n_eval, 3), projected (n,), violations (n,))."""
+    def motion(self, policy: F64) -> tuple[F64, bool]:
+        """Module parameters (n_t, n_modules, 3) and whether anything was projected."""
