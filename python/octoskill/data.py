@@ -26,12 +26,12 @@ import csv
 import errno
 import io
 import os
-import secrets
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from ._files import atomic_write
 from ._validation import as_float_array, check_float, check_int
 
 __all__ = [
@@ -401,46 +401,8 @@ def save_demonstration(demo: Demonstration, path, *, overwrite: bool = False) ->
     path, suffix = _path_and_suffix(path)
     if not isinstance(overwrite, bool):
         raise TypeError(f"overwrite must be True or False, got {overwrite!r}")
-    if not overwrite and os.path.lexists(path):
-        raise FileExistsError(errno.EEXIST, "file exists (pass overwrite=True to replace it)",
-                              str(path))
-    directory = path.parent
-    if not directory.is_dir():
-        raise FileNotFoundError(errno.ENOENT, "directory not found", str(directory))
-    tmp = directory / f".{path.name}.{secrets.token_hex(6)}.tmp"
-    # os.open with mode 0o666 lets the umask set the final permissions, as for
-    # any newly created file (tempfile would make it private, 0o600).
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            _WRITERS[suffix](demo, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if overwrite:
-            os.replace(tmp, path)
-        else:
-            _move_no_clobber(tmp, path)
-    finally:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, lambda fh: _WRITERS[suffix](demo, fh), overwrite=overwrite)
     return path
-
-
-def _move_no_clobber(tmp: Path, path: Path) -> None:
-    """Move ``tmp`` to ``path`` unless ``path`` appeared meanwhile."""
-    try:
-        # A hard link fails if the target exists, closing the race between the
-        # existence check and the move; the temporary name is removed after.
-        os.link(tmp, path)
-    except FileExistsError:
-        raise FileExistsError(errno.EEXIST, "file exists (pass overwrite=True to replace it)",
-                              str(path)) from None
-    except OSError:
-        # File systems without hard links: fall back to check-then-replace.
-        if os.path.lexists(path):
-            raise FileExistsError(errno.EEXIST, "file exists (pass overwrite=True to replace it)",
-                                  str(path)) from None
-        os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------------------

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._files import atomic_write
+
 __all__ = ["FORMAT_VERSION", "save_arrays", "load_arrays"]
 
 FORMAT_VERSION = 1
@@ -43,20 +45,16 @@ def _digest(kind: str, version: int, meta: str, arrays: dict) -> str:
 
 def save_arrays(path, kind: str, arrays: dict, meta: dict, *, overwrite: bool = False) -> Path:
     """Write a model file atomically; refuse to replace a file unless ``overwrite``."""
-    from .pipeline import atomic_write
-
     path = Path(path)
     if path.suffix != ".npz":
         raise ValueError(f"path must end in .npz, got {str(path)!r}")
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
     meta_s = json.dumps(meta, sort_keys=True)
     arrays = {k: np.asarray(v) for k, v in arrays.items()}
     buf = io.BytesIO()
     np.savez(buf, __format__=np.array("octoskill"), __kind__=np.array(kind),
              __version__=np.array(FORMAT_VERSION), __meta__=np.array(meta_s),
              __sha256__=np.array(_digest(kind, FORMAT_VERSION, meta_s, arrays)), **arrays)
-    atomic_write(path, buf.getvalue())
+    atomic_write(path, buf.getvalue(), overwrite=overwrite)
     return path
 
 

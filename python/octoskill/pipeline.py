@@ -7,14 +7,13 @@ measured in the README (``DEFAULTS``); every stage is timed.
 from __future__ import annotations
 
 import json
-import os
 import platform
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ._files import atomic_write
 from ._validation import check_int
 from .data import Demonstration, load_demonstration, synthetic_reach
 from .dsgmr import DSGMR
@@ -25,7 +24,7 @@ from .robot import StiffFlop
 from .smoothing import smooth
 from .transfer import transfer
 
-__all__ = ["run_demo", "imitation_errors", "default_transfer", "DEFAULTS", "atomic_write"]
+__all__ = ["run_demo", "imitation_errors", "default_transfer", "DEFAULTS"]
 
 #: Pipeline defaults, chosen by measurement (README, "Choosing the defaults").
 DEFAULTS = dict(n_s=50, n_t=50, degree=7, n_components=15, kp=600.0, robot_components=3,
@@ -47,19 +46,6 @@ def default_transfer(demo: Demonstration | None = None, random_state=0):
     return transfer(chain, StiffFlop(), method=DEFAULTS["transfer_method"],
                     n_components=DEFAULTS["robot_components"], kp=DEFAULTS["robot_kp"],
                     gamma=DEFAULTS["gamma"], random_state=random_state)
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file: never half-written."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int = 40, seed: int = 0,

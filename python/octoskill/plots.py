@@ -8,8 +8,6 @@ millimetres, angles in degrees.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -20,6 +18,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+
+from ._files import replacing
 
 __all__ = [
     "METHOD_LABELS",
@@ -525,12 +525,6 @@ def plot_smoothing(demo, arm, *, instants=(0.0, 0.33, 0.67, 1.0)) -> Figure:
 # Animation
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: int = 25,
             dpi: int = 80, per_module: int = 12) -> Path:
     """Animated GIF of the octopus arm (left) and the robot (right) over the motion.
@@ -597,21 +591,14 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
                        " blue dots: octopus tip trajectory)")
         return [arm_line, arm_tip, ghost, *mods, rob_trail, rob_tip, label]
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.gif")
-    os.close(fd)
     try:
-        # the writer directly, not FuncAnimation.save: that draws every frame twice
-        writer = PillowWriter(fps=fps)
-        with writer.saving(fig, tmp, dpi):
-            for i in idx:
-                update(int(i))
-                writer.grab_frame()
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with replacing(path) as tmp:
+            # the writer directly, not FuncAnimation.save: that draws every frame twice
+            writer = PillowWriter(fps=fps)
+            with writer.saving(fig, str(tmp), dpi):
+                for i in idx:
+                    update(int(i))
+                    writer.grab_frame()
     finally:
         plt.close(fig)
     return path

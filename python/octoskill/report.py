@@ -12,13 +12,12 @@ from __future__ import annotations
 import base64
 import html
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from . import plots
+from ._files import atomic_savefig, atomic_write
 
 __all__ = ["FIGURES", "write_report"]
 
@@ -79,45 +78,6 @@ figcaption { font-size: 0.92em; color: #444; margin-top: 0.3em; }
 
 # ---------------------------------------------------------------------------
 # Files
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _atomic_savefig(fig, path: Path, dpi: int) -> Path:
-    """Save a figure through a temporary file in the same directory, then close it."""
-    import matplotlib.pyplot as plt
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    finally:
-        plt.close(fig)
-    return path
-
-
-def _atomic_write_text(path: Path, text: str) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 # ---------------------------------------------------------------------------
@@ -377,8 +337,8 @@ def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, t
     ]
     written = []
     for name, draw in jobs:
-        written.append(_atomic_savefig(draw(), out / name, dpi))
+        written.append(atomic_savefig(draw(), out / name, dpi))
     written.append(plots.animate(transfer, out / "animation.gif", policy))
     text = _html(metrics, written, best_method, experiment)
-    written.append(_atomic_write_text(out / "report.html", text))
+    written.append(atomic_write(out / "report.html", text))
     return written
