@@ -318,12 +318,14 @@ impl Conditional {
 }
 
 /// Per-thread buffers for one block, allocated once per chunk.
+///
+/// The arithmetic itself works on stack arrays (see [`block`]): LLVM cannot
+/// prove that two heap rows do not overlap, and would not vectorise loops
+/// that read one and write another.
 struct Scratch {
     q: Vec<[f64; BLOCK]>,
     h: Vec<[f64; BLOCK]>,
-    acc: Vec<[f64; BLOCK]>,
-    mk: Vec<[f64; BLOCK]>,
-    cov: Vec<[f64; BLOCK]>,
+    mean: Vec<[f64; BLOCK]>,
 }
 
 impl Scratch {
@@ -331,9 +333,7 @@ impl Scratch {
         Scratch {
             q: vec![[0.0; BLOCK]; c.d_in],
             h: vec![[0.0; BLOCK]; c.k],
-            acc: vec![[0.0; BLOCK]; c.d_out],
-            mk: vec![[0.0; BLOCK]; c.d_out],
-            cov: vec![[0.0; BLOCK]; c.d_out * c.d_out],
+            mean: vec![[0.0; BLOCK]; c.d_out],
         }
     }
 
@@ -348,6 +348,9 @@ impl Scratch {
     }
 }
 
+/// Outputs up to which the covariance works entirely on the stack.
+const STACK_OUT: usize = 8;
+
 type BlockFn = unsafe fn(
     &Conditional,
     &mut Scratch,
@@ -360,8 +363,8 @@ type BlockFn = unsafe fn(
 fn block_kernel() -> BlockFn {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx2") && has!("fma") {
             return block_avx2;
         }
     }
@@ -462,11 +465,12 @@ fn log_weights<const FMA: bool>(c: &Conditional, s: &mut Scratch) {
             }
         }
         let ln = c.log_norm[comp];
-        let h = &mut s.h[comp];
+        let mut h = [0.0f64; BLOCK];
         for b in 0..BLOCK {
             // Cap the distance so that absurdly far queries stay finite.
             h[b] = madd::<FMA>(-0.5, sq[b].min(1e300), ln);
         }
+        s.h[comp] = h;
     }
 }
 
@@ -480,41 +484,43 @@ fn normalise<const FMA: bool>(s: &mut Scratch) {
         }
     }
     let mut sum = [0.0f64; BLOCK];
-    for h in s.h.iter_mut() {
+    for row in s.h.iter_mut() {
+        let mut h = *row;
         for b in 0..BLOCK {
             h[b] = exp_nonpositive::<FMA>(h[b] - max[b]);
             sum[b] += h[b];
         }
+        *row = h;
     }
     for v in sum.iter_mut() {
         *v = 1.0 / *v;
     }
-    for h in s.h.iter_mut() {
+    for row in s.h.iter_mut() {
+        let mut h = *row;
         for b in 0..BLOCK {
             h[b] *= sum[b];
         }
+        *row = h;
     }
 }
 
-/// Component mean `m_k(q)` for every lane, into `out` (d_out rows).
+/// Output `o` of component `comp`'s regression, `m_k(q)_o`, for every lane.
 #[inline(always)]
-fn component_mean<const FMA: bool>(
+fn component_row<const FMA: bool>(
     c: &Conditional,
     comp: usize,
+    o: usize,
     q: &[[f64; BLOCK]],
-    out: &mut [[f64; BLOCK]],
-) {
+) -> [f64; BLOCK] {
     let (d_in, d_out) = (c.d_in, c.d_out);
-    for (o, row) in out.iter_mut().enumerate() {
-        let a = &c.regression[(comp * d_out + o) * d_in..(comp * d_out + o + 1) * d_in];
-        let b0 = c.intercept[comp * d_out + o];
-        *row = [b0; BLOCK];
-        for (i, qi) in q.iter().enumerate() {
-            for b in 0..BLOCK {
-                row[b] = madd::<FMA>(a[i], qi[b], row[b]);
-            }
+    let a = &c.regression[(comp * d_out + o) * d_in..(comp * d_out + o + 1) * d_in];
+    let mut row = [c.intercept[comp * d_out + o]; BLOCK];
+    for (ai, qi) in a.iter().zip(q) {
+        for b in 0..BLOCK {
+            row[b] = madd::<FMA>(*ai, qi[b], row[b]);
         }
     }
+    row
 }
 
 #[inline(always)]
@@ -526,75 +532,100 @@ fn block<const FMA: bool>(
     mean: &mut [f64],
     cov: Option<(&mut [f64], CovarianceMode)>,
 ) {
-    let d_out = c.d_out;
+    let (k, d_out) = (c.k, c.d_out);
     s.load(c, xb, nb);
     log_weights::<FMA>(c, s);
     normalise::<FMA>(s);
 
-    for row in s.acc.iter_mut() {
-        *row = [0.0; BLOCK];
-    }
-    for comp in 0..c.k {
-        component_mean::<FMA>(c, comp, &s.q, &mut s.mk);
-        let h = &s.h[comp];
-        for (acc, mk) in s.acc.iter_mut().zip(&s.mk) {
+    for o in 0..d_out {
+        let mut acc = [0.0f64; BLOCK];
+        for comp in 0..k {
+            let m = component_row::<FMA>(c, comp, o, &s.q);
+            let h = &s.h[comp];
             for b in 0..BLOCK {
-                acc[b] = madd::<FMA>(h[b], mk[b], acc[b]);
+                acc[b] = madd::<FMA>(h[b], m[b], acc[b]);
             }
         }
-    }
-    for b in 0..nb {
-        for o in 0..d_out {
-            mean[b * d_out + o] = s.acc[o][b];
+        for b in 0..nb {
+            mean[b * d_out + o] = acc[b];
         }
+        s.mean[o] = acc;
     }
 
     let Some((cov, mode)) = cov else { return };
-    for row in s.cov.iter_mut() {
-        *row = [0.0; BLOCK];
-    }
-    for comp in 0..c.k {
-        let cc = &c.cond_cov[comp * d_out * d_out..(comp + 1) * d_out * d_out];
-        let h = &s.h[comp];
-        match mode {
-            CovarianceMode::MomentMatching => {
-                component_mean::<FMA>(c, comp, &s.q, &mut s.mk);
-                // Centre on the mixture mean: no cancellation in the spread term.
-                for (mk, m) in s.mk.iter_mut().zip(&s.acc) {
-                    for b in 0..BLOCK {
-                        mk[b] -= m[b];
-                    }
-                }
-                for o1 in 0..d_out {
-                    for o2 in o1..d_out {
-                        let (c12, m1, m2) = (cc[o1 * d_out + o2], &s.mk[o1], &s.mk[o2]);
-                        let row = &mut s.cov[o1 * d_out + o2];
+    let w = d_out * d_out;
+    let mut put = |o1: usize, o2: usize, row: &[f64; BLOCK]| {
+        for b in 0..nb {
+            cov[b * w + o1 * d_out + o2] = row[b];
+            cov[b * w + o2 * d_out + o1] = row[b];
+        }
+    };
+    match mode {
+        CovarianceMode::SquaredWeights => {
+            for o1 in 0..d_out {
+                for o2 in o1..d_out {
+                    let mut acc = [0.0f64; BLOCK];
+                    for comp in 0..k {
+                        let c12 = c.cond_cov[comp * w + o1 * d_out + o2];
+                        let h = &s.h[comp];
                         for b in 0..BLOCK {
-                            row[b] = madd::<FMA>(h[b], madd::<FMA>(m1[b], m2[b], c12), row[b]);
+                            acc[b] = madd::<FMA>(h[b] * h[b], c12, acc[b]);
                         }
                     }
-                }
-            }
-            CovarianceMode::SquaredWeights => {
-                for o1 in 0..d_out {
-                    for o2 in o1..d_out {
-                        let c12 = cc[o1 * d_out + o2];
-                        let row = &mut s.cov[o1 * d_out + o2];
-                        for b in 0..BLOCK {
-                            row[b] = madd::<FMA>(h[b] * h[b], c12, row[b]);
-                        }
-                    }
+                    put(o1, o2, &acc);
                 }
             }
         }
-    }
-    let w = d_out * d_out;
-    for b in 0..nb {
-        for o1 in 0..d_out {
-            for o2 in o1..d_out {
-                let v = s.cov[o1 * d_out + o2][b];
-                cov[b * w + o1 * d_out + o2] = v;
-                cov[b * w + o2 * d_out + o1] = v;
+        CovarianceMode::MomentMatching if d_out <= STACK_OUT => {
+            // sum_k h_k (C_k + d_k d_k^T), d_k = m_k - mean: centred, no cancellation.
+            let mut acc = [[0.0f64; BLOCK]; STACK_OUT * (STACK_OUT + 1) / 2];
+            let mut dev = [[0.0f64; BLOCK]; STACK_OUT];
+            for comp in 0..k {
+                for (o, d) in dev.iter_mut().enumerate().take(d_out) {
+                    let m = component_row::<FMA>(c, comp, o, &s.q);
+                    let centre = &s.mean[o];
+                    for b in 0..BLOCK {
+                        d[b] = m[b] - centre[b];
+                    }
+                }
+                let h = &s.h[comp];
+                let mut p = 0;
+                for o1 in 0..d_out {
+                    for o2 in o1..d_out {
+                        let c12 = c.cond_cov[comp * w + o1 * d_out + o2];
+                        let (d1, d2, a) = (&dev[o1], &dev[o2], &mut acc[p]);
+                        for b in 0..BLOCK {
+                            a[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), a[b]);
+                        }
+                        p += 1;
+                    }
+                }
+            }
+            let mut p = 0;
+            for o1 in 0..d_out {
+                for o2 in o1..d_out {
+                    put(o1, o2, &acc[p]);
+                    p += 1;
+                }
+            }
+        }
+        CovarianceMode::MomentMatching => {
+            // Many outputs: recompute the two deviations of each entry.
+            for o1 in 0..d_out {
+                for o2 in o1..d_out {
+                    let mut acc = [0.0f64; BLOCK];
+                    for comp in 0..k {
+                        let c12 = c.cond_cov[comp * w + o1 * d_out + o2];
+                        let m1 = component_row::<FMA>(c, comp, o1, &s.q);
+                        let m2 = component_row::<FMA>(c, comp, o2, &s.q);
+                        let (e1, e2, h) = (&s.mean[o1], &s.mean[o2], &s.h[comp]);
+                        for b in 0..BLOCK {
+                            let d12 = (m1[b] - e1[b]) * (m2[b] - e2[b]);
+                            acc[b] = madd::<FMA>(h[b], d12 + c12, acc[b]);
+                        }
+                    }
+                    put(o1, o2, &acc);
+                }
             }
         }
     }

@@ -149,6 +149,12 @@ impl Problem {
                 return Err(invalid("module_of_link", format!("module {m} has no link")));
             }
         }
+        if self.module_of_link.windows(2).any(|w| w[1] < w[0]) {
+            return Err(invalid(
+                "module_of_link",
+                "modules must be contiguous runs of links, base to tip",
+            ));
+        }
         if self.n_t < 2 {
             return Err(invalid("n_t", "needs at least 2 time steps"));
         }
@@ -191,15 +197,10 @@ impl Problem {
         (means.to_vec(), cov)
     }
 
-    /// Module parameters `[alpha, beta, L]` over the grid, (n_t, n_modules, 3),
-    /// after projection onto the limits; also whether anything was projected.
-    pub fn motion(&self, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
-        check_len("policy", policy.len(), self.policy_len())?;
-        check_finite("policy", policy)?;
-        let (means, cov) = self.gmm(policy);
-        let cond = Conditional::new(&self.priors, &means, &cov, &[0, 1], &[2, 3, 4])?;
-        let (n_t, n_l, n_m) = (self.n_t, self.s.len(), self.n_modules);
-        let mut q = Vec::with_capacity(n_t * n_l * 2);
+    /// The GMR queries `(s, t)` of the grid, (n_t * n_links, 2).
+    fn grid(&self) -> Vec<f64> {
+        let n_t = self.n_t;
+        let mut q = Vec::with_capacity(n_t * self.s.len() * 2);
         for j in 0..n_t {
             let t = j as f64 / (n_t - 1) as f64;
             for &s in &self.s {
@@ -207,19 +208,44 @@ impl Problem {
                 q.push(t);
             }
         }
+        q
+    }
+
+    /// Module parameters `[alpha, beta, L]` over the grid, (n_t, n_modules, 3),
+    /// after projection onto the limits; also whether anything was projected.
+    pub fn motion(&self, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
+        self.validate()?;
+        self.motion_on(&self.grid(), policy)
+    }
+
+    fn motion_on(&self, q: &[f64], policy: &[f64]) -> Result<(Vec<f64>, bool)> {
+        check_len("policy", policy.len(), self.policy_len())?;
+        check_finite("policy", policy)?;
+        let (means, cov) = self.gmm(policy);
+        let cond = Conditional::new(&self.priors, &means, &cov, &[0, 1], &[2, 3, 4])?;
+        let (n_t, n_l, n_m) = (self.n_t, self.s.len(), self.n_modules);
         let mut y = vec![0.0; n_t * n_l * 3];
-        cond.predict(&q, &mut y, None)?;
-        // Module averages of the attractor: (n_t, n_modules * 3).
-        let mut counts = vec![0.0; n_m];
-        for &m in &self.module_of_link {
-            counts[m] += 1.0;
-        }
+        cond.predict(q, &mut y, None)?;
+        // Module averages of the attractor: (n_t, n_modules * 3). Modules are
+        // contiguous runs of links (validated), so each is a plain sum.
         let mut ym = vec![0.0; n_t * n_m * 3];
-        for j in 0..n_t {
-            for (i, &m) in self.module_of_link.iter().enumerate() {
-                for c in 0..3 {
-                    ym[(j * n_m + m) * 3 + c] += y[(j * n_l + i) * 3 + c] / counts[m];
+        for (row, out) in y.chunks_exact(n_l * 3).zip(ym.chunks_exact_mut(n_m * 3)) {
+            let mut start = 0;
+            for (m, o) in out.chunks_exact_mut(3).enumerate() {
+                let end = start
+                    + self.module_of_link[start..]
+                        .iter()
+                        .take_while(|&&k| k == m)
+                        .count();
+                let mut acc = [0.0; 3];
+                for link in row[start * 3..end * 3].chunks_exact(3) {
+                    acc[0] += link[0];
+                    acc[1] += link[1];
+                    acc[2] += link[2];
                 }
+                let inv = 1.0 / (end - start) as f64;
+                o.copy_from_slice(&[acc[0] * inv, acc[1] * inv, acc[2] * inv]);
+                start = end;
             }
         }
         let dt = 1.0 / (n_t - 1) as f64;
@@ -249,7 +275,12 @@ impl Problem {
 
     /// One rollout.
     pub fn rollout(&self, policy: &[f64]) -> Result<Outcome> {
-        let (params, projected) = self.motion(policy)?;
+        self.validate()?;
+        self.rollout_on(&self.grid(), policy)
+    }
+
+    fn rollout_on(&self, q: &[f64], policy: &[f64]) -> Result<Outcome> {
+        let (params, projected) = self.motion_on(q, policy)?;
         let n_m = self.n_modules;
         let violations = params
             .chunks_exact(3)
@@ -303,9 +334,10 @@ impl Problem {
                 format!("expected n x {p} values, got {}", policies.len()),
             ));
         }
+        let q = self.grid();
         policies
             .par_chunks(p)
-            .map(|pol| self.rollout(pol))
+            .map(|pol| self.rollout_on(&q, pol))
             .collect()
     }
 }
