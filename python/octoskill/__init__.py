@@ -22,11 +22,11 @@ from .link_chain import LinkChain, decompose
 from .refinement import RefinementResult, refine
 from .robot import StiffFlop, cc_transform
 from .smoothing import ArmMotion, smooth
-from .transfer import RefinementProblem, Transfer, transfer
+from .transfer import RefinementProblem, RobotPolicy, Transfer, transfer
 
 __all__ = [
     "ArmMotion", "DSGMR", "Demonstration", "ExperimentResult", "LinkChain", "RefinementProblem",
-    "RefinementResult", "StiffFlop", "Transfer", "attractor", "cc_transform", "decompose", "gmr",
-    "integrate", "load_demonstration", "refine", "run_experiment", "save_demonstration", "smooth",
-    "synthetic_reach", "transfer",
+    "RefinementResult", "RobotPolicy", "StiffFlop", "Transfer", "attractor", "cc_transform",
+    "decompose", "gmr", "integrate", "load_demonstration", "refine", "run_experiment",
+    "save_demonstration", "smooth", "synthetic_reach", "transfer",
 ]

@@ -1,13 +1,17 @@
 """Command line: ``octoskill demo`` and friends.
 
-Errors in what the user gave (a missing file, bad data, a non-empty output
-directory) print one line on stderr and exit with code 2; no traceback.
+``demo`` runs everything; ``fit`` saves the octopus DS-GMR model of a
+recording, ``transfer`` saves the (refined) robot policy and ``plot`` draws
+either saved file. Errors in what the user gave (a missing file, bad data, a
+non-empty output directory, an existing output file without ``--force``)
+print one line on stderr and exit with code 2; no traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 __all__ = ["main"]
 
@@ -35,7 +39,155 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("file", metavar="FILE")
     s.add_argument("--seed", type=int, default=0, metavar="N")
     s.add_argument("--force", action="store_true", help="overwrite FILE")
+
+    f = sub.add_parser("fit", help="fit the octopus DS-GMR model to a recording and save it")
+    _data_arguments(f)
+    f.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
+    f.add_argument("--components", type=_components, default=None, metavar="K",
+                   help="Gaussians K, or 'bic' (default 15)")
+    f.add_argument("--kp", type=float, default=None, metavar="KP", help="stiffness kP (default 600)")
+    f.add_argument("--seed", type=int, default=0, metavar="N", help="seed of EM and of --synthetic (default 0)")
+    f.add_argument("--force", action="store_true", help="replace MODEL.npz")
+    f.add_argument("--quiet", action="store_true", help="no summary line")
+
+    t = sub.add_parser("transfer", help="transfer a recording to the robot, refine it and save the policy")
+    _data_arguments(t)
+    t.add_argument("--out", required=True, metavar="POLICY.npz", help="policy file to write")
+    t.add_argument("--method", choices=("chord", "base", "journal"), default="chord",
+                   help="module extraction (default chord)")
+    t.add_argument("--refine", choices=("rwr", "power", "cmaes", "none"), default="rwr",
+                   help="refinement method, or none to keep the transferred policy (default rwr)")
+    t.add_argument("--iterations", type=int, default=40, metavar="N", help="refinement iterations (default 40)")
+    t.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random step (default 0)")
+    t.add_argument("--force", action="store_true", help="replace POLICY.npz")
+    t.add_argument("--quiet", action="store_true", help="no summary line")
+
+    g = sub.add_parser("plot", help="draw a saved model (fit, demo) or robot policy (transfer, demo)")
+    g.add_argument("file", metavar="MODEL_OR_POLICY.npz")
+    g.add_argument("--out", required=True, metavar="DIR", help="directory of the PNG figures")
+    g.add_argument("--force", action="store_true", help="write into a non-empty output directory")
+    g.add_argument("--quiet", action="store_true", help="no summary line")
     return p
+
+
+def _data_arguments(p):
+    p.add_argument("data", nargs="?", metavar="DATA", help="recording (.npz, .csv, .mat)")
+    p.add_argument("--synthetic", action="store_true", help="use the embedded synthetic reach instead of DATA")
+
+
+def _components(text):
+    if text == "bic":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid K: {text!r} (a positive integer or 'bic')") from None
+
+
+def _chain(args):
+    """The smoothed, decomposed recording of ``fit`` / ``transfer`` (demo's settings)."""
+    from .data import load_demonstration, synthetic_reach
+    from .link_chain import decompose
+    from .pipeline import DEFAULTS
+    from .smoothing import smooth
+
+    if args.synthetic == (args.data is not None):
+        raise ValueError("give a recording DATA or --synthetic (one of them)")
+    demo = synthetic_reach(seed=args.seed) if args.synthetic else load_demonstration(args.data)
+    return decompose(smooth(demo, DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"]))
+
+
+def _out_file(path, force) -> Path:
+    """Check an output model file before the work: .npz, its directory exists, no clobbering."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ValueError(f"--out must end in .npz, got {str(path)!r}")
+    if path.is_dir():
+        raise ValueError(f"--out {path} is a directory")
+    if not path.parent.is_dir():
+        raise ValueError(f"--out {path}: directory {path.parent} does not exist")
+    if path.exists() and not force:
+        raise ValueError(f"--out {path} exists; use --force to replace it")
+    return path
+
+
+def _fit(args):
+    from .dsgmr import DSGMR
+    from .pipeline import DEFAULTS, imitation_errors
+
+    out = _out_file(args.out, args.force)
+    chain = _chain(args)
+    k = DEFAULTS["n_components"] if args.components is None else args.components
+    kp = DEFAULTS["kp"] if args.kp is None else args.kp
+    model = DSGMR(k, kp=kp, random_state=args.seed).fit(chain)
+    err = imitation_errors(chain, model.reproduce())
+    model.save(out, overwrite=args.force)
+    if not args.quiet:
+        print(f"imitation RMS {err['rms_pct']:.2f} %, max {err['max_pct']:.2f} % of arm length "
+              f"(K = {model.n_components_}, kP = {model.kp:g}); model written to {out}", file=sys.stderr)
+
+
+def _transfer(args):
+    from .pipeline import DEFAULTS
+    from .refinement import refine
+    from .robot import StiffFlop
+    from .transfer import RobotPolicy, transfer
+
+    out = _out_file(args.out, args.force)
+    if args.iterations < 0:
+        raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
+    chain = _chain(args)
+    tr = transfer(chain, StiffFlop(), method=args.method, n_components=DEFAULTS["robot_components"],
+                  kp=DEFAULTS["robot_kp"], gamma=DEFAULTS["gamma"], random_state=args.seed)
+    result = None
+    if args.refine != "none":
+        result = refine(tr.problem, args.refine, n_iter=args.iterations, random_state=args.seed)
+    policy = RobotPolicy.from_transfer(tr, result)
+    policy.save(out, overwrite=args.force)
+    if not args.quiet:
+        msg = f"transfer ({tr.method}) tip error {tr.initial_tip_error_pct:.2f} %"
+        if result is not None:
+            msg += f"; after {args.iterations} iterations of {args.refine}: {result.error_pct[-1]:.3g} %"
+        print(f"{msg} of arm length; policy written to {out}", file=sys.stderr)
+
+
+def _plot(args):
+    import numpy as np
+
+    from . import plots
+    from ._files import atomic_savefig
+    from .dsgmr import DSGMR
+    from .link_chain import LinkChain
+    from .persistence import file_kind
+    from .pipeline import check_out_dir
+    from .transfer import RobotPolicy
+
+    out = check_out_dir(args.out, args.force)
+    kind = file_kind(args.file)
+    jobs = []
+    if kind == "DSGMR":
+        chain = DSGMR.load(args.file).reproduce()
+        if not isinstance(chain, LinkChain):
+            raise ValueError(f"{args.file} holds a DS-GMR model of surfaces, not of an arm: nothing to draw")
+        jobs = [("surfaces.png", lambda: plots.plot_surfaces({"reproduction": chain},
+                                                             "DS-GMR reproduction over (s, t)")),
+                ("arm_poses.png", lambda: plots.plot_arm_poses(chain))]
+    elif kind == "RobotPolicy":
+        pol = RobotPolicy.load(args.file)
+        tr = pol.as_transfer()
+        refined = None if np.array_equal(pol.policy, pol.problem.policy0) else pol.policy
+        jobs = [("module_parameters.png", lambda: plots.plot_module_parameters(tr, refined))]
+        if tr.octopus is not None:
+            jobs.append(("tips.png", lambda: plots.plot_tips(tr, refined)))
+            if tr.link_surfaces is not None:
+                jobs.append(("robot_surfaces.png", lambda: plots.plot_robot_surfaces(tr)))
+    else:
+        raise ValueError(f"{args.file} holds a {kind}; plot draws DSGMR models and RobotPolicy files")
+    out.mkdir(parents=True, exist_ok=True)
+    for name, draw in jobs:
+        atomic_savefig(draw(), out / name, 110)
+    if not args.quiet:
+        print(f"wrote {', '.join(name for name, _ in jobs)} to {out}", file=sys.stderr)
 
 
 def main(argv=None) -> int:
@@ -56,6 +208,12 @@ def main(argv=None) -> int:
         elif args.command == "synthetic":
             from .data import save_demonstration, synthetic_reach
             save_demonstration(synthetic_reach(seed=args.seed), args.file, overwrite=args.force)
+        elif args.command == "fit":
+            _fit(args)
+        elif args.command == "transfer":
+            _transfer(args)
+        elif args.command == "plot":
+            _plot(args)
     except (ValueError, TypeError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"octoskill: error: {msg}", file=sys.stderr)

@@ -28,7 +28,7 @@ import numpy as np
 
 from ._files import atomic_write
 
-__all__ = ["FORMAT_VERSION", "save_arrays", "load_arrays"]
+__all__ = ["FORMAT_VERSION", "save_arrays", "load_arrays", "file_kind"]
 
 FORMAT_VERSION = 1
 
@@ -56,6 +56,25 @@ def save_arrays(path, kind: str, arrays: dict, meta: dict, *, overwrite: bool = 
              __sha256__=np.array(_digest(kind, FORMAT_VERSION, meta_s, arrays)), **arrays)
     atomic_write(path, buf.getvalue(), overwrite=overwrite)
     return path
+
+
+def file_kind(path) -> str:
+    """What an octoskill model file holds (``"DSGMR"``, ``"RobotPolicy"``), without verifying it.
+
+    :func:`load_arrays` does the verification when the file is loaded.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no model file at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "__format__" not in z.files or str(z["__format__"]) != "octoskill" or "__kind__" not in z.files:
+                raise ValueError(f"{path} is not an octoskill model file")
+            return str(z["__kind__"])
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        if str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path} is not a readable octoskill model file ({exc})") from None
 
 
 def load_arrays(path, kind: str) -> tuple[dict, dict]:

@@ -1,7 +1,10 @@
 """The whole paper in one call: imitation, transfer, refinement, report.
 
 :func:`run_demo` is what ``octoskill demo`` runs. Defaults are those
-measured in the README (``DEFAULTS``); every stage is timed.
+measured in the README (``DEFAULTS``); every stage is timed. Besides the
+metrics, figures and report it saves the octopus model (``model.npz``,
+:meth:`DSGMR.save`) and the best refined RWR policy (``policy.npz``,
+:meth:`RobotPolicy.save`).
 """
 
 from __future__ import annotations
@@ -22,9 +25,12 @@ from .link_chain import decompose
 from .refinement import METHODS
 from .robot import StiffFlop
 from .smoothing import smooth
-from .transfer import transfer
+from .transfer import RobotPolicy, transfer
 
-__all__ = ["run_demo", "imitation_errors", "default_transfer", "DEFAULTS"]
+__all__ = ["run_demo", "imitation_errors", "default_transfer", "DEFAULTS", "MODEL_FILE", "POLICY_FILE"]
+
+#: Names of the saved octopus model and robot policy in the output directory.
+MODEL_FILE, POLICY_FILE = "model.npz", "policy.npz"
 
 #: Pipeline defaults, chosen by measurement (README, "Choosing the defaults").
 DEFAULTS = dict(n_s=50, n_t=50, degree=7, n_components=15, kp=600.0, robot_components=3,
@@ -48,9 +54,19 @@ def default_transfer(demo: Demonstration | None = None, random_state=0):
                     gamma=DEFAULTS["gamma"], random_state=random_state)
 
 
+def check_out_dir(out, force: bool) -> Path:
+    """An output directory: refused if it is a file, or non-empty without ``force``."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise ValueError(f"--out {out} is not empty; use --force to write into it")
+    return out
+
+
 def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int = 40, seed: int = 0,
              force: bool = False, progress: bool = False, figures: bool = True) -> dict:
-    """Run the whole pipeline and write ``metrics.json`` (and the figures and report) to ``out``.
+    """Run the whole pipeline; write ``metrics.json``, ``model.npz``, ``policy.npz``, figures, report.
 
     Parameters
     ----------
@@ -78,11 +94,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
     runs = check_int(runs, "runs", minimum=1)
     iterations = check_int(iterations, "iterations", minimum=0)
     seed = check_int(seed, "seed", minimum=0)
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise ValueError(f"--out {out} is not empty; use --force to write into it")
+    out = check_out_dir(out, force)
 
     seconds = {}
     clock = time.perf_counter()
@@ -145,6 +157,9 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
         "versions": _versions(),
     }
     out.mkdir(parents=True, exist_ok=True)
+    best = min(exp.runs["rwr"], key=lambda r: r.error_pct[-1])
+    model.save(out / MODEL_FILE, overwrite=force)
+    RobotPolicy.from_transfer(tr, best).save(out / POLICY_FILE, overwrite=force)
     if figures:
         from .primitives import bend_propagation, combine, elongation
         from .report import write_report

@@ -269,24 +269,27 @@ def plot_module_parameters(transfer, refined_policy=None, *,
                            title: str = "Module parameters over time") -> Figure:
     """alpha, beta (deg) and L (mm) per module over t, with the robot's limits dashed.
 
-    Solid: the parameters extracted from the octopus (``transfer.params``);
-    dotted: the transferred DS-GMR policy rolled out
+    Solid: the parameters extracted from the octopus (``transfer.params``,
+    skipped if ``None``); dotted: the transferred DS-GMR policy rolled out
     (``transfer.problem.motion(transfer.problem.policy0)``); dash-dot: a
     refined policy, if given.
     """
     robot = transfer.robot
-    params = np.asarray(transfer.params)
-    t = np.linspace(0.0, 1.0, params.shape[0])
+    params = getattr(transfer, "params", None)
     rolled = _motion(transfer, transfer.problem.policy0)
     refined = None if refined_policy is None else _motion(transfer, refined_policy)
+    shape = np.shape(params if params is not None else rolled)
+    t = np.linspace(0.0, 1.0, shape[0])
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharex=True)
     conv = (np.degrees, np.degrees, lambda v: _MM * v)
     labels = (r"bending direction $\alpha$ (deg)", r"bending angle $\beta$ (deg)",
               "module length L (mm)")
     for k, ax in enumerate(axes):
-        for m in range(params.shape[1]):
+        for m in range(shape[1]):
             c = _module_colour(m)
-            ax.plot(t, conv[k](params[:, m, k]), color=c, lw=2, label=f"module {m + 1}: extracted")
+            if params is not None:
+                ax.plot(t, conv[k](np.asarray(params)[:, m, k]), color=c, lw=2,
+                        label=f"module {m + 1}: extracted")
             if rolled is not None:
                 ax.plot(t, conv[k](rolled[:, m, k]), color=c, lw=1.3, ls=":",
                         label=f"module {m + 1}: DS-GMR policy")
