@@ -1,0 +1,232 @@
+"""octoskill against numpy and the `gmr` package, measured in one run.
+
+    python benches/bench.py [--quick]
+
+Prints, for the same inputs: throughput of octoskill's GMR kernel, of a
+careful vectorised numpy implementation (chunked, log domain, per-component
+matrices precomputed, GEMM-shaped) and of the `gmr` package; rollouts per
+second against a numpy rollout of the same policies; and the whole
+30-run RWR experiment with octoskill's rollouts against the same experiment
+with numpy rollouts. Every pair is checked to agree before it is timed.
+Timings are the best of several repeats (the machine may be shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy.special import logsumexp
+
+import octoskill as o
+from octoskill.pipeline import default_transfer
+from octoskill.refinement import refine, run_seeds
+from octoskill.transfer import EVAL_TIMES
+
+
+def best_time(fn, repeat=5, min_time=0.2):
+    """Best wall time of one call of ``fn`` over ``repeat`` rounds."""
+    fn()  # warm-up
+    best = np.inf
+    for _ in range(repeat):
+        n, t0 = 0, time.perf_counter()
+        while True:
+            fn()
+            n += 1
+            dt = time.perf_counter() - t0
+            if dt >= min_time:
+                break
+        best = min(best, dt / n)
+    return best
+
+
+# --------------------------------------------------------------------------- numpy GMR
+class NumpyGMR:
+    """GMR in numpy, written to be fast: every step is one GEMM over a chunk.
+
+    The log weight of component k is a quadratic polynomial in the query,
+    ``log w_k = c_k + g_k . q + q^T Q_k q``, so with the features
+    ``phi(q) = [1, q_i, q_i q_j (i <= j)]`` all K of them are ``phi @ W``;
+    the mean is ``[h, h q_1, ..., h q_d] @ [b; A_1; ...; A_d]``.
+    """
+
+    def __init__(self, priors, means, covs, in_dims, out_dims):
+        i, oo = np.asarray(in_dims), np.asarray(out_dims)
+        d_in = len(i)
+        mu = means[:, i]
+        s_ii = covs[:, i][:, :, i]
+        s_oi = covs[:, oo][:, :, i]
+        prec = np.linalg.inv(s_ii)
+        _, logdet = np.linalg.slogdet(s_ii)
+        c = np.log(priors / priors.sum()) - 0.5 * logdet - 0.5 * d_in * np.log(2 * np.pi) \
+            - 0.5 * np.einsum("ki,kij,kj->k", mu, prec, mu)
+        g = np.einsum("kij,kj->ki", prec, mu)
+        self.pairs = [(a, b) for a in range(d_in) for b in range(a, d_in)]
+        quad = np.stack([-0.5 * prec[:, a, b] * (1 if a == b else 2) for a, b in self.pairs], axis=1)
+        self.w = np.concatenate([c[:, None], g, quad], axis=1).T             # (F, K)
+        a_mat = np.linalg.solve(s_ii, np.swapaxes(s_oi, 1, 2)).transpose(0, 2, 1)  # (K, do, di)
+        b_vec = means[:, oo] - np.einsum("koi,ki->ko", a_mat, mu)
+        self.ab = np.concatenate([b_vec[None], a_mat.transpose(2, 0, 1)], axis=0)   # (di+1, K, do)
+        self.c = covs[:, oo][:, :, oo] - np.einsum("koi,kpi->kop", a_mat, s_oi)
+        self.k, self.d_in, self.d_out = len(priors), d_in, len(oo)
+
+    def __call__(self, x, return_cov=False, chunk=4096):
+        n, k, do = len(x), self.k, self.d_out
+        mean = np.empty((n, do))
+        cov = np.empty((n, do, do)) if return_cov else None
+        ab_flat = self.ab.reshape(-1, do)                                    # ((di+1) K, do)
+        for s in range(0, n, chunk):
+            q = x[s:s + chunk]
+            q1 = np.hstack([np.ones((len(q), 1)), q])
+            phi = np.hstack([q1] + [q[:, [a]] * q[:, [b]] for a, b in self.pairs])
+            logw = phi @ self.w
+            logw -= logw.max(axis=1, keepdims=True)
+            h = np.exp(logw)
+            h /= h.sum(axis=1, keepdims=True)
+            hq = (q1[:, :, None] * h[:, None, :]).reshape(len(q), -1)      # (n, (di+1) K)
+            m = hq @ ab_flat
+            mean[s:s + chunk] = m
+            if return_cov:
+                mk = (q1 @ self.ab.reshape(self.d_in + 1, -1)).reshape(len(q), k, do)
+                spread = np.matmul((h[:, :, None] * mk).transpose(0, 2, 1), mk)
+                cov[s:s + chunk] = (h @ self.c.reshape(k, -1)).reshape(-1, do, do) + spread \
+                    - m[:, :, None] * m[:, None, :]
+        return (mean, cov) if return_cov else mean
+
+
+# --------------------------------------------------------------------------- numpy rollouts
+class NumpyRollouts:
+    """The rollout of octoskill's RefinementProblem, in numpy, vectorised over the grid."""
+
+    def __init__(self, problem):
+        a = problem._args
+        self.problem = problem
+        self.a = a
+        n_l = len(a["s"])
+        tt, ss = np.meshgrid(np.linspace(0, 1, a["n_t"]), a["s"], indexing="ij")
+        self.q = np.column_stack([ss.ravel(), tt.ravel()])
+        self.mol = np.asarray(a["module_of_link"])
+        self.n_m = self.mol.max() + 1
+        self.n_l = n_l
+        for name in ("policy0", "scale", "targets", "arm_length", "n_params", "gamma"):
+            setattr(self, name, getattr(problem, name))
+
+    def one(self, policy):
+        a, k, d = self.a, len(self.a["priors"]), 5
+        means = policy[:k * d].reshape(k, d)
+        w = policy[k * d:].reshape(k, d)
+        cov = a["residual_cov"] + w[:, :, None] * w[:, None, :]
+        y = NumpyGMR(a["priors"], means, cov, [0, 1], [2, 3, 4])(self.q).reshape(a["n_t"], self.n_l, 3)
+        ym = np.stack([y[:, self.mol == m].mean(axis=1) for m in range(self.n_m)], axis=1)
+        n_t, dt = a["n_t"], 1.0 / (a["n_t"] - 1)
+        kp, kv = a["kp"], a["kv"]
+        sub = o._core.substeps(kp, kv, dt)
+        h = dt / sub
+        x = np.empty_like(ym)
+        x[0] = ym[0]
+        v = np.zeros_like(ym[0])
+        for j in range(n_t - 1):
+            xj = x[j].copy()
+            for _ in range(sub):
+                v += h * (kp * (ym[j] - xj) - kv * v)
+                xj += h * v
+            x[j + 1] = xj
+        l0 = a["l0"]
+        beta = np.hypot(x[..., 0], x[..., 1])
+        scale = np.where(beta > a["max_beta"], a["max_beta"] / np.maximum(beta, 1e-300), 1.0)
+        u, vv = x[..., 0] * scale, x[..., 1] * scale
+        length = np.clip(l0 * (1 + x[..., 2]), l0, a["max_stretch"] * l0)
+        t = np.linspace(0, 1, n_t)
+        tips = []
+        for te in EVAL_TIMES:
+            ui = np.array([np.interp(te, t, u[:, m]) for m in range(self.n_m)])
+            vi = np.array([np.interp(te, t, vv[:, m]) for m in range(self.n_m)])
+            li = np.array([np.interp(te, t, length[:, m]) for m in range(self.n_m)])
+            params = np.stack([np.arctan2(vi, ui), np.hypot(ui, vi), li], axis=-1)
+            tips.append(self.problem.robot.tip(params))
+        tips = np.array(tips)
+        err = np.linalg.norm(tips - a["targets"], axis=1)
+        return np.exp(-a["gamma"] * err).mean(), err.mean(), tips
+
+    def rollouts(self, policies):
+        p = np.atleast_2d(policies)
+        out = [self.one(pol) for pol in p]
+        reward = np.array([r[0] for r in out])
+        error = np.array([r[1] for r in out])
+        return dict(reward=reward, error=error, error_pct=100 * error / self.arm_length,
+                    tips=np.array([r[2] for r in out]), projected=np.zeros(len(p), bool),
+                    violations=np.zeros(len(p), int))
+
+
+def random_model(rng, k, d):
+    a = rng.normal(size=(k, d, d))
+    covs = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(d)
+    return rng.dirichlet(np.ones(k)), rng.normal(size=(k, d)), covs
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    rows = []
+
+    print("GMR, 2 inputs, 4 outputs (M points/s; ratio = octoskill / other)")
+    n_big = 50_000 if args.quick else 250_000
+    for k in (3, 10):
+        pri, mu, cov = random_model(rng, k, 6)
+        for n in (2_500, n_big):
+            x = rng.normal(size=(n, 2))
+            ref = NumpyGMR(pri, mu, cov, [0, 1], [2, 3, 4, 5])
+            m_o, c_o = o.gmr(pri, mu, cov, x, [0, 1], [2, 3, 4, 5], return_cov=True)
+            m_n, c_n = ref(x, return_cov=True)
+            assert np.allclose(m_o, m_n, rtol=1e-10, atol=1e-12) and np.allclose(c_o, c_n, rtol=1e-9, atol=1e-12)
+            # Both sides may use every core: rayon for octoskill, BLAS threads for numpy.
+            t_o = best_time(lambda: o.gmr(pri, mu, cov, x, [0, 1], [2, 3, 4, 5]))
+            t_oc = best_time(lambda: o.gmr(pri, mu, cov, x, [0, 1], [2, 3, 4, 5], return_cov=True))
+            t_n = best_time(lambda: ref(x))
+            t_nc = best_time(lambda: ref(x, return_cov=True))
+            line = (f"  K={k:2d} N={n:7d}  octoskill {n / t_o / 1e6:7.1f} (cov {n / t_oc / 1e6:6.1f})"
+                    f"  numpy {n / t_n / 1e6:6.1f} (cov {n / t_nc / 1e6:5.1f})"
+                    f"  ratio {t_n / t_o:5.1f}x (cov {t_nc / t_oc:4.1f}x)")
+            if n == 2_500:
+                line += f"  one call {1e6 * t_o:6.1f} us"
+            if k == 10 and n == n_big:
+                import gmr as gmr_pkg
+                g = gmr_pkg.GMM(k, priors=pri, means=mu, covariances=cov)
+                xs = x[:20_000]
+                assert np.allclose(g.predict(np.array([0, 1]), xs), m_o[:20_000], rtol=1e-10, atol=1e-12)
+                t_g = best_time(lambda: g.predict(np.array([0, 1]), xs), repeat=3) * n / len(xs)
+                xc = x[:200]
+                t_gc = best_time(lambda: [g.condition([0, 1], q).to_mvn() for q in xc], repeat=2) * n / len(xc)
+                line += (f"\n  gmr package: {n / t_g / 1e6:.2f} M points/s mean ({t_g / t_o:.0f}x slower),"
+                         f" {n / t_gc:.0f} points/s with covariance ({t_gc / t_oc:.0f}x slower)")
+            print(line)
+            rows.append((k, n, t_o, t_n))
+
+    print("\nRollouts (K = 3, 50 x 50 grid, 2 modules)")
+    tr = default_transfer()
+    prob = tr.problem
+    npr = NumpyRollouts(prob)
+    pol = prob.policy0 + rng.normal(0, 0.05, (2000 if not args.quick else 500, prob.n_params)) * prob.scale
+    out_o, out_n = prob.rollouts(pol[:50]), npr.rollouts(pol[:50])
+    assert np.allclose(out_o["error"], out_n["error"], rtol=1e-9, atol=1e-12)
+    t_o = best_time(lambda: prob.rollouts(pol), repeat=3)
+    t_n1 = best_time(lambda: npr.rollouts(pol[:20]), repeat=2) / 20
+    print(f"  octoskill {len(pol) / t_o:9.0f} rollouts/s ({1e6 * t_o / len(pol):.1f} us each); "
+          f"numpy {1 / t_n1:7.0f} rollouts/s ({1e3 * t_n1:.2f} ms each); ratio {t_n1 * len(pol) / t_o:.0f}x")
+
+    print("\nRWR experiment, 30 runs x 60 rollouts (20 initial + 40 iterations)")
+    seeds = run_seeds(0, 30)
+    res_o = refine(prob, "rwr", seeds=seeds)
+    res_n = refine(npr, "rwr", seeds=seeds)
+    diff = max(np.abs(a.error_pct - b.error_pct).max() for a, b in zip(res_o, res_n))
+    t_o = best_time(lambda: refine(prob, "rwr", seeds=seeds), repeat=3, min_time=0)
+    t_n = best_time(lambda: refine(npr, "rwr", seeds=seeds), repeat=1, min_time=0)
+    print(f"  octoskill {t_o:.3f} s, numpy rollouts {t_n:.2f} s: ratio {t_n / t_o:.1f}x "
+          f"(largest difference of the error curves: {diff:.1e} %)")
+
+
+if __name__ == "__main__":
+    main()
