@@ -17,8 +17,6 @@ import argparse
 import time
 
 import numpy as np
-from scipy.special import logsumexp
-
 import octoskill as o
 from octoskill.pipeline import default_transfer
 from octoskill.refinement import refine, run_seeds
