@@ -15,7 +15,7 @@ import numpy as np
 
 def as_float_array(value, name: str, *, ndim: int | None = None,
                    shape: Sequence[int | None] | None = None,
-                   allow_nan: bool = False, min_size: int = 1) -> np.ndarray:
+                   allow_nan: bool = False, min_size: int = 1, check_values: bool = True) -> np.ndarray:
     """Convert ``value`` to a C-contiguous float64 array and check it.
 
     Parameters
@@ -33,7 +33,34 @@ def as_float_array(value, name: str, *, ndim: int | None = None,
         Whether NaN entries are allowed (inf never is).
     min_size : int
         Minimum number of elements.
+    check_values : bool
+        Check for NaN and inf here; ``False`` where the native kernel checks
+        them anyway (and names the argument), to keep small calls cheap.
     """
+    if isinstance(value, np.ndarray) and value.dtype == np.float64 and value.flags.c_contiguous:
+        arr = value  # the common case: nothing to convert
+    else:
+        arr = _convert(value, name)
+    if ndim is not None and arr.ndim != ndim:
+        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
+    if shape is not None:
+        if arr.ndim != len(shape) or any(w is not None and w != a for w, a in zip(shape, arr.shape)):
+            want = "(" + ", ".join("n" if w is None else str(w) for w in shape) + ")"
+            raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if arr.size < min_size:
+        raise ValueError(f"{name} must have at least {min_size} element(s), got shape {arr.shape}")
+    if not check_values:
+        return arr
+    if allow_nan:
+        if np.isinf(arr).any():
+            raise ValueError(f"{name} must not contain inf")
+    elif not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    return arr
+
+
+def _convert(value, name: str) -> np.ndarray:
+    """Lists, integer, float32, Fortran-ordered or strided arrays -> C float64."""
     if isinstance(value, (str, bytes)) or value is None:
         raise TypeError(f"{name} must be an array of numbers, got {type(value).__name__}")
     try:
@@ -44,21 +71,7 @@ def as_float_array(value, name: str, *, ndim: int | None = None,
         raise TypeError(f"{name} must be an array of real numbers, got dtype {arr.dtype}")
     if np.issubdtype(arr.dtype, np.complexfloating):
         raise TypeError(f"{name} must be real, got complex dtype {arr.dtype}")
-    arr = np.asarray(arr, dtype=np.float64, order="C")  # keeps 0-d arrays 0-d
-    if ndim is not None and arr.ndim != ndim:
-        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
-    if shape is not None:
-        if arr.ndim != len(shape) or any(w is not None and w != a for w, a in zip(shape, arr.shape)):
-            want = "(" + ", ".join("n" if w is None else str(w) for w in shape) + ")"
-            raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    if arr.size < min_size:
-        raise ValueError(f"{name} must have at least {min_size} element(s), got shape {arr.shape}")
-    if allow_nan:
-        if np.isinf(arr).any():
-            raise ValueError(f"{name} must not contain inf")
-    elif not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    return arr
+    return np.asarray(arr, dtype=np.float64, order="C")  # keeps 0-d arrays 0-d
 
 
 def check_int(value, name: str, *, minimum: int | None = None, maximum: int | None = None) -> int:

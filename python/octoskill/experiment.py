@@ -9,7 +9,7 @@ numbers depend only on the experiment seed and the run's index.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from joblib import Parallel, delayed
@@ -34,7 +34,6 @@ class ExperimentResult:
     n_init: int
     n_iter: int
     seed: int
-    extra: dict = field(default_factory=dict)
 
     def errors(self, method: str) -> np.ndarray:
         """Best-so-far tip error per run and iteration, % of arm length, (n_runs, n_iter + 1)."""

@@ -22,7 +22,7 @@ __all__ = ["gmr", "responsibilities"]
 
 
 def _dims(value, name, d):
-    raw = np.atleast_1d(np.asarray(value, dtype=object)).ravel()
+    raw = value if isinstance(value, (list, tuple)) else np.atleast_1d(np.asarray(value, dtype=object)).ravel()
     if not all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in raw):
         raise TypeError(f"{name} must be a sequence of integer indices, got {value!r}")
     dims = [int(i) for i in raw]
@@ -36,27 +36,25 @@ def _dims(value, name, d):
 
 
 def _model(priors, means, covariances, in_dims, out_dims, x):
-    priors = as_float_array(priors, "priors", ndim=1)
+    # Shapes here; values (finite, non-negative priors, symmetric and positive
+    # definite covariances, finite queries) are checked by the native kernel,
+    # whose errors name the argument too.
+    priors = as_float_array(priors, "priors", ndim=1, check_values=False)
     k = priors.shape[0]
-    means = as_float_array(means, "means", ndim=2)
+    means = as_float_array(means, "means", ndim=2, check_values=False)
     if means.shape[0] != k:
         raise ValueError(f"means must have shape (K={k}, D), got {means.shape}")
     d = means.shape[1]
-    covariances = as_float_array(covariances, "covariances", shape=(k, d, d))
-    if (priors < 0).any() or priors.sum() <= 0:
-        raise ValueError("priors must be non-negative and not all zero")
+    covariances = as_float_array(covariances, "covariances", shape=(k, d, d), check_values=False)
     in_dims = _dims(in_dims, "in_dims", d)
     out_dims = _dims(out_dims, "out_dims", d)
     if set(in_dims) & set(out_dims):
         raise ValueError(f"in_dims and out_dims must be disjoint, got {in_dims} and {out_dims}")
-    asym = np.abs(covariances - np.swapaxes(covariances, 1, 2)).max(axis=(1, 2))
-    if (asym > 1e-10 * np.abs(covariances).max(axis=(1, 2))).any():
-        raise ValueError("covariances must be symmetric")
-    x = as_float_array(x, "x")
+    x = as_float_array(x, "x", check_values=False)
     if x.ndim == 1 and len(in_dims) == 1:
         x = x[:, None]
-    if x.ndim != 2 or x.shape[1] != len(in_dims):
-        raise ValueError(f"x must have shape (N, {len(in_dims)}) to match in_dims, got {x.shape}")
+    if x.ndim != 2 or x.shape[1] != len(in_dims) or x.shape[0] == 0:
+        raise ValueError(f"x must have shape (N >= 1, {len(in_dims)}) to match in_dims, got {x.shape}")
     return priors, means, covariances, in_dims, out_dims, x
 
 

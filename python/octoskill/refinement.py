@@ -26,7 +26,7 @@ its own seed, never on which other runs share its batch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -74,7 +74,6 @@ class RefinementResult:
     n_projected: int
     n_violations: int
     seed: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 def run_seeds(random_state, n_runs: int) -> list[np.random.SeedSequence]:
