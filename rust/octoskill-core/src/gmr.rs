@@ -145,8 +145,8 @@ impl Conditional {
             let s_ii = block(in_dims, in_dims);
             let s_io = block(in_dims, out_dims);
             let s_oo = block(out_dims, out_dims);
-            let asym = (&s_ii - s_ii.transpose()).amax();
-            if asym > 1e-8 * s_ii.amax().max(f64::MIN_POSITIVE) {
+            let full = DMatrix::from_row_slice(d, d, cov);
+            if (&full - full.transpose()).amax() > 1e-10 * full.amax().max(f64::MIN_POSITIVE) {
                 return Err(invalid(
                     "covariances",
                     format!("component {comp} is not symmetric"),
