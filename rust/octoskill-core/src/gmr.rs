@@ -61,6 +61,8 @@ pub struct Conditional {
     intercept: Vec<f64>,
     /// Conditional covariance `C_k`, (K, d_out, d_out).
     cond_cov: Vec<f64>,
+    /// Upper-triangle entries `(o1, o2)`, `o1 <= o2`, of an output covariance.
+    pairs: Vec<(usize, usize)>,
 }
 
 impl Conditional {
@@ -134,6 +136,9 @@ impl Conditional {
             regression: Vec::with_capacity(k * d_out * d_in),
             intercept: Vec::with_capacity(k * d_out),
             cond_cov: Vec::with_capacity(k * d_out * d_out),
+            pairs: (0..d_out)
+                .flat_map(|o1| (o1..d_out).map(move |o2| (o1, o2)))
+                .collect(),
         };
         let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
         for comp in 0..k {
@@ -326,6 +331,10 @@ struct Scratch {
     q: Vec<[f64; BLOCK]>,
     h: Vec<[f64; BLOCK]>,
     mean: Vec<[f64; BLOCK]>,
+    /// Deviations `m_k - mean` of one component, d_out rows.
+    dev: Vec<[f64; BLOCK]>,
+    /// Covariance accumulators, one row per entry of `Conditional::pairs`.
+    cov: Vec<[f64; BLOCK]>,
 }
 
 impl Scratch {
@@ -334,6 +343,8 @@ impl Scratch {
             q: vec![[0.0; BLOCK]; c.d_in],
             h: vec![[0.0; BLOCK]; c.k],
             mean: vec![[0.0; BLOCK]; c.d_out],
+            dev: vec![[0.0; BLOCK]; c.d_out],
+            cov: vec![[0.0; BLOCK]; c.pairs.len()],
         }
     }
 
@@ -347,9 +358,6 @@ impl Scratch {
         }
     }
 }
-
-/// Outputs up to which the covariance works entirely on the stack.
-const STACK_OUT: usize = 8;
 
 type BlockFn = unsafe fn(
     &Conditional,
@@ -553,80 +561,53 @@ fn block<const FMA: bool>(
     }
 
     let Some((cov, mode)) = cov else { return };
+    // Rows are copied in and out of locals: LLVM vectorises loops over
+    // distinct locals, not over rows of buffers it cannot tell apart.
     let w = d_out * d_out;
-    let mut put = |o1: usize, o2: usize, row: &[f64; BLOCK]| {
-        for b in 0..nb {
-            cov[b * w + o1 * d_out + o2] = row[b];
-            cov[b * w + o2 * d_out + o1] = row[b];
-        }
-    };
-    match mode {
-        CovarianceMode::SquaredWeights => {
-            for o1 in 0..d_out {
-                for o2 in o1..d_out {
-                    let mut acc = [0.0f64; BLOCK];
-                    for comp in 0..k {
-                        let c12 = c.cond_cov[comp * w + o1 * d_out + o2];
-                        let h = &s.h[comp];
-                        for b in 0..BLOCK {
-                            acc[b] = madd::<FMA>(h[b] * h[b], c12, acc[b]);
-                        }
-                    }
-                    put(o1, o2, &acc);
+    for row in s.cov.iter_mut() {
+        *row = [0.0; BLOCK];
+    }
+    for comp in 0..k {
+        let mut h = s.h[comp];
+        let cc = &c.cond_cov[comp * w..(comp + 1) * w];
+        match mode {
+            CovarianceMode::SquaredWeights => {
+                for v in h.iter_mut() {
+                    *v *= *v;
                 }
-            }
-        }
-        CovarianceMode::MomentMatching if d_out <= STACK_OUT => {
-            // sum_k h_k (C_k + d_k d_k^T), d_k = m_k - mean: centred, no cancellation.
-            let mut acc = [[0.0f64; BLOCK]; STACK_OUT * (STACK_OUT + 1) / 2];
-            let mut dev = [[0.0f64; BLOCK]; STACK_OUT];
-            for comp in 0..k {
-                for (o, d) in dev.iter_mut().enumerate().take(d_out) {
-                    let m = component_row::<FMA>(c, comp, o, &s.q);
-                    let centre = &s.mean[o];
+                for (row, &(o1, o2)) in s.cov.iter_mut().zip(&c.pairs) {
+                    let (c12, mut a) = (cc[o1 * d_out + o2], *row);
                     for b in 0..BLOCK {
-                        d[b] = m[b] - centre[b];
+                        a[b] = madd::<FMA>(h[b], c12, a[b]);
                     }
-                }
-                let h = &s.h[comp];
-                let mut p = 0;
-                for o1 in 0..d_out {
-                    for o2 in o1..d_out {
-                        let c12 = c.cond_cov[comp * w + o1 * d_out + o2];
-                        let (d1, d2, a) = (&dev[o1], &dev[o2], &mut acc[p]);
-                        for b in 0..BLOCK {
-                            a[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), a[b]);
-                        }
-                        p += 1;
-                    }
+                    *row = a;
                 }
             }
-            let mut p = 0;
-            for o1 in 0..d_out {
-                for o2 in o1..d_out {
-                    put(o1, o2, &acc[p]);
-                    p += 1;
+            CovarianceMode::MomentMatching => {
+                // sum_k h_k (C_k + d_k d_k^T), d_k = m_k - mean: centred, no cancellation.
+                for o in 0..d_out {
+                    let (m, centre) = (component_row::<FMA>(c, comp, o, &s.q), s.mean[o]);
+                    let mut e = [0.0f64; BLOCK];
+                    for b in 0..BLOCK {
+                        e[b] = m[b] - centre[b];
+                    }
+                    s.dev[o] = e;
+                }
+                for (row, &(o1, o2)) in s.cov.iter_mut().zip(&c.pairs) {
+                    let c12 = cc[o1 * d_out + o2];
+                    let (d1, d2, mut a) = (s.dev[o1], s.dev[o2], *row);
+                    for b in 0..BLOCK {
+                        a[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), a[b]);
+                    }
+                    *row = a;
                 }
             }
         }
-        CovarianceMode::MomentMatching => {
-            // Many outputs: recompute the two deviations of each entry.
-            for o1 in 0..d_out {
-                for o2 in o1..d_out {
-                    let mut acc = [0.0f64; BLOCK];
-                    for comp in 0..k {
-                        let c12 = c.cond_cov[comp * w + o1 * d_out + o2];
-                        let m1 = component_row::<FMA>(c, comp, o1, &s.q);
-                        let m2 = component_row::<FMA>(c, comp, o2, &s.q);
-                        let (e1, e2, h) = (&s.mean[o1], &s.mean[o2], &s.h[comp]);
-                        for b in 0..BLOCK {
-                            let d12 = (m1[b] - e1[b]) * (m2[b] - e2[b]);
-                            acc[b] = madd::<FMA>(h[b], d12 + c12, acc[b]);
-                        }
-                    }
-                    put(o1, o2, &acc);
-                }
-            }
+    }
+    for (b, out) in cov.chunks_exact_mut(w).take(nb).enumerate() {
+        for (row, &(o1, o2)) in s.cov.iter().zip(&c.pairs) {
+            out[o1 * d_out + o2] = row[b];
+            out[o2 * d_out + o1] = row[b];
         }
     }
 }
