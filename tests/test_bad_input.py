@@ -186,51 +186,6 @@ def case(entry, label, call, exc, names, bug=None, isolate=False):
     CASES.append(Case(entry, label, call, exc, names, bug, isolate))
 
 
-# Bug reasons (shared by several cases) --------------------------------------
-BUG_LINKCHAIN_DURATION = ("LinkChain.__init__ does float(duration) without checking: negative, NaN and "
-                          "'2' are accepted, 'abc' raises numpy's message without 'duration'")
-BUG_LINKCHAIN_FRAMES = "LinkChain.__init__ stores any frames value (not checked against 'parallel'/'frenet')"
-BUG_LINKCHAIN_DL = "LinkChain.__init__ accepts negative link lengths dL (x[..., 3] < 0)"
-BUG_ATTRACTOR_ST = ("DSGMR.attractor converts s, t with np.asarray(dtype=float) and leaves the checks to gmr: "
-                    "NaN/inf/None s is reported as 'x: must be finite', s='a' as 's and t must broadcast "
-                    "together, got shapes () and ()', a complex s gets numpy's float() message")
-BUG_PATH_NONE = ("DSGMR.save/load pass path to pathlib.Path unchecked: path=None gives "
-                 "'expected str, bytes or os.PathLike object, not NoneType' without 'path'")
-BUG_SAVE_OVERWRITE = ("DSGMR.save(path, overwrite='no') treats any truthy value as True and replaces the "
-                      "existing file (save_demonstration checks that overwrite is a bool)")
-BUG_ANTIPARALLEL = ("decompose: _min_rotation divides by 1 + cos(angle), so a link that turns back by pi "
-                    "(or a base_rotation whose z opposes the first link) gives LinAlgError "
-                    "'SVD did not converge' instead of a ValueError naming arm / base_rotation")
-BUG_SMOOTH_ZERO = ("smooth: a demonstration whose frames have zero length (all points equal) divides by "
-                   "zero and raises LinAlgError 'SVD did not converge in Linear Least Squares', "
-                   "which does not name demo")
-BUG_SUBSTEPS_OVERFLOW = ("integrate(substeps=10**30): check_int accepts any int, then the binding's usize "
-                         "conversion raises OverflowError 'int too big to convert'")
-BUG_PER_MODULE = ("StiffFlop.backbone(per_module=...) has no upper bound: 10**30 -> OverflowError, "
-                  "2**62 -> the output size overflows usize and a Rust panic surfaces as RuntimeError "
-                  "('capacity overflow' / 'range end index out of range')")
-BUG_PER_MODULE_ABORT = ("StiffFlop.backbone(params, per_module=10**11) aborts the interpreter (SIGABRT, "
-                        "'memory allocation of 4800000000024 bytes failed'): the binding allocates "
-                        "n * (n_modules * per_module + 1) * 3 doubles with no size check")
-BUG_SUBSTEP_HANG = ("integrate: the automatic substeps = ceil(max(sqrt(kp), kv/2) dt / 0.5) is unbounded "
-                    "(a saturating cast to usize), so dt=1e300, kp=1e300 or kv=1e300 loops for ever "
-                    "instead of raising ValueError; DSGMR(kp=1e30).fit hangs the same way")
-BUG_PRIM_UNCHECKED = ("primitives.bend_propagation/elongation do not check n_t and kp: n_t=1, n_t='a', "
-                      "kp=-1, kp=nan return a model, the error comes later from reproduce() (or a "
-                      "ZeroDivisionError) without naming the argument")
-BUG_REFINE_SEED = ("refine/run_experiment pass random_state to int()/SeedSequence unchecked: 'x' gives "
-                   "\"invalid literal for int()\", -1 gives SeedSequence's message, 1.5 is silently 1")
-BUG_REFINE_ANNEAL = "refine(anneal='no') is bool('no') = True: a string is accepted as a flag"
-BUG_NJOBS = "run_experiment(n_jobs='x') raises int()'s \"invalid literal\" message without 'n_jobs'"
-BUG_METHODS_EMPTY = "run_experiment(methods=[]) runs nothing and returns an empty result instead of raising"
-BUG_ERRORS_KEY = "ExperimentResult.errors('x') raises KeyError('x') instead of a ValueError naming method"
-BUG_COMBINE_LIST = ("primitives.combine([model]) indexes the list with the model: TypeError 'list indices "
-                    "must be integers or slices' without 'weights'")
-BUG_MAT_SHORT = ("load_demonstration of a 21-byte text file named .mat: scipy's loadmat raises IndexError "
-                 "('index out of range' in _get_matfile_version), which _load_mat does not catch")
-BUG_GAMMA_STR = "transfer(gamma='x') raises float()'s message 'could not convert string to float' without 'gamma'"
-
-
 # Demonstration --------------------------------------------------------------
 E = "Demonstration"
 case(E, "times str", lambda c: o.Demonstration("abc", frames()), T, "times")
@@ -312,8 +267,7 @@ case(E, "npz empty", lambda c: o.load_demonstration(
     c.npz("e.npz", t=np.zeros(0), points=np.zeros((0, 4, 3)))), V, "e.npz")
 case(E, "mat empty", lambda c: o.load_demonstration(c.write("e.mat", b"")), V, "e.mat")
 case(E, "mat random bytes", lambda c: o.load_demonstration(c.write("r.mat", bytes(range(256)) * 2)), V, "r.mat")
-case(E, "mat short text", lambda c: o.load_demonstration(c.write("g.mat", b"not a mat file at all")), V, "g.mat",
-     bug=BUG_MAT_SHORT)
+case(E, "mat short text", lambda c: o.load_demonstration(c.write("g.mat", b"not a mat file at all")), V, "g.mat")
 case(E, "name int", lambda c: o.load_demonstration(c.write("ok.csv", CSV_OK), name=5), VT, "name")
 
 # save_demonstration ---------------------------------------------------------
@@ -355,7 +309,7 @@ for arg, bad, exc in [("n_s", 2, V), ("n_s", 0, V), ("n_s", True, T), ("n_s", 50
 case(E, "degree >= fewest points", lambda c: o.smooth(o.Demonstration(np.arange(10.0), frames(10, 4)),
                                                       degree=4), V, "degree")
 case(E, "zero-length frames", lambda c: o.smooth(o.Demonstration(np.arange(10.0), [np.zeros((5, 3))] * 10),
-                                                 degree=3), V, "demo", bug=BUG_SMOOTH_ZERO)
+                                                 degree=3), V, "demo")
 
 # decompose ------------------------------------------------------------------
 E = "decompose"
@@ -382,10 +336,9 @@ case(E, "base_rotation NaN", lambda c: o.decompose(straight_arm(), base_rotation
      "base_rotation")
 case(E, "base_rotation str", lambda c: o.decompose(straight_arm(), base_rotation="eye"), T, "base_rotation")
 case(E, "link folds back by pi", lambda c: o.decompose(
-    np.stack([np.array([[0, 0, 0], [0, 0, 1], [0, 0, 0.5], [0, 0, 0.2]], float)] * 3)), V, "arm",
-    bug=BUG_ANTIPARALLEL)
+    np.stack([np.array([[0, 0, 0], [0, 0, 1], [0, 0, 0.5], [0, 0, 0.2]], float)] * 3)), V, "arm")
 case(E, "base_rotation opposes first link", lambda c: o.decompose(
-    straight_arm(), base_rotation=np.diag([1.0, -1.0, -1.0])), V, "base_rotation", bug=BUG_ANTIPARALLEL)
+    straight_arm(), base_rotation=np.diag([1.0, -1.0, -1.0])), V, "base_rotation")
 
 # LinkChain ------------------------------------------------------------------
 E = "LinkChain"
@@ -404,13 +357,12 @@ case(E, "base_rotation reflection", lambda c: o.LinkChain(link_x(), np.diag([1.0
      "base_rotation")
 case(E, "base_rotation not orthonormal", lambda c: o.LinkChain(link_x(), np.ones((3, 3))), V, "base_rotation")
 case(E, "base_rotation inf", lambda c: o.LinkChain(link_x(), np.full((3, 3), INF)), V, "base_rotation")
-case(E, "duration -1", lambda c: o.LinkChain(link_x(), duration=-1.0), V, "duration", bug=BUG_LINKCHAIN_DURATION)
-case(E, "duration NaN", lambda c: o.LinkChain(link_x(), duration=NAN), V, "duration", bug=BUG_LINKCHAIN_DURATION)
-case(E, "duration 'abc'", lambda c: o.LinkChain(link_x(), duration="abc"), VT, "duration",
-     bug=BUG_LINKCHAIN_DURATION)
-case(E, "duration '2'", lambda c: o.LinkChain(link_x(), duration="2"), T, "duration", bug=BUG_LINKCHAIN_DURATION)
-case(E, "frames 'x'", lambda c: o.LinkChain(link_x(), frames="x"), V, "frames", bug=BUG_LINKCHAIN_FRAMES)
-case(E, "negative link length", lambda c: o.LinkChain(-link_x()), V, "x", bug=BUG_LINKCHAIN_DL)
+case(E, "duration -1", lambda c: o.LinkChain(link_x(), duration=-1.0), V, "duration")
+case(E, "duration NaN", lambda c: o.LinkChain(link_x(), duration=NAN), V, "duration")
+case(E, "duration 'abc'", lambda c: o.LinkChain(link_x(), duration="abc"), VT, "duration")
+case(E, "duration '2'", lambda c: o.LinkChain(link_x(), duration="2"), T, "duration")
+case(E, "frames 'x'", lambda c: o.LinkChain(link_x(), frames="x"), V, "frames")
+case(E, "negative link length", lambda c: o.LinkChain(-link_x()), V, "x")
 E = "LinkChain.positions"
 case(E, "return_frames str", lambda c: o.LinkChain(link_x()).positions(return_frames="yes"), T, "return_frames")
 case(E, "return_frames int", lambda c: o.LinkChain(link_x()).positions(return_frames=1), T, "return_frames")
@@ -429,8 +381,7 @@ for arg, bad, exc in [("n_components", 0, V), ("n_components", -3, V), ("n_compo
                       ("random_state", "x", T), ("random_state", 1.5, T)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.DSGMR(**{a: b}).fit(c.chain), exc, arg)
 case(E, "K larger than the data", lambda c: o.DSGMR(10_000).fit(c.chain), V, "n_components")
-case(E, "kp=1e30 (sub-steps)", lambda c: o.DSGMR(3, kp=1e30, n_init=2).fit(c.chain), V, "kp",
-     bug=BUG_SUBSTEP_HANG, isolate=True)
+case(E, "kp=1e30 (sub-steps)", lambda c: o.DSGMR(3, kp=1e30, n_init=2).fit(c.chain), V, "kp", isolate=True)
 E = "DSGMR.fit"
 case(E, "chain None", lambda c: o.DSGMR(3).fit(None), T, "chain")
 case(E, "chain list", lambda c: o.DSGMR(3).fit(link_x().tolist()), T, "chain")
@@ -448,12 +399,12 @@ E = "DSGMR.attractor"
 case(E, "not fitted", lambda c: o.DSGMR().attractor(0.5, 0.5), (RuntimeError,), "fit")
 case(E, "s and t do not broadcast", lambda c: c.model.attractor([0.1, 0.2], [0.1, 0.2, 0.3]), V, "s and t")
 case(E, "cov_mode 'x'", lambda c: c.model.attractor(0.5, 0.5, cov_mode="x"), V, "cov_mode")
-case(E, "s NaN", lambda c: c.model.attractor(NAN, 0.5), V, "s", bug=BUG_ATTRACTOR_ST)
-case(E, "t inf", lambda c: c.model.attractor(0.5, INF), V, "t", bug=BUG_ATTRACTOR_ST)
-case(E, "s None", lambda c: c.model.attractor(None, 0.5), VT, "s", bug=BUG_ATTRACTOR_ST)
+case(E, "s NaN", lambda c: c.model.attractor(NAN, 0.5), V, "s")
+case(E, "t inf", lambda c: c.model.attractor(0.5, INF), V, "t")
+case(E, "s None", lambda c: c.model.attractor(None, 0.5), VT, "s")
 # "s must": the current message, "s and t must broadcast together", names s but is wrong.
-case(E, "s str", lambda c: c.model.attractor("a", 0.5), VT, "s must", bug=BUG_ATTRACTOR_ST)
-case(E, "s complex", lambda c: c.model.attractor(0.5 + 1j, 0.5), T, "s", bug=BUG_ATTRACTOR_ST)
+case(E, "s str", lambda c: c.model.attractor("a", 0.5), VT, "s must")
+case(E, "s complex", lambda c: c.model.attractor(0.5 + 1j, 0.5), T, "s")
 E = "DSGMR.reproduce"
 case(E, "not fitted", lambda c: o.DSGMR().reproduce(), (RuntimeError,), "fit")
 case(E, "initial 'x'", lambda c: c.model.reproduce(initial="x"), V, "initial")
@@ -463,9 +414,8 @@ case(E, "not fitted", lambda c: o.DSGMR().save(c.path("unfitted.npz")), (Runtime
 case(E, "suffix not .npz", lambda c: c.model.save(c.path("m.txt")), V, "path")
 case(E, "file exists", lambda c: c.model.save(c.existing), (FileExistsError,), "existing.npz")
 case(E, "missing directory", lambda c: c.model.save(c.path("nodir/m.npz")), (FileNotFoundError,), "nodir")
-case(E, "path None", lambda c: c.model.save(None), T, "path", bug=BUG_PATH_NONE)
-case(E, "overwrite 'no'", lambda c: c.model.save(c.model_file, overwrite="no"), T, "overwrite",
-     bug=BUG_SAVE_OVERWRITE)
+case(E, "path None", lambda c: c.model.save(None), T, "path")
+case(E, "overwrite 'no'", lambda c: c.model.save(c.model_file, overwrite="no"), T, "overwrite")
 E = "DSGMR.load"
 case(E, "missing file", lambda c: o.DSGMR.load(c.path("missing.npz")), (FileNotFoundError,), "missing.npz")
 case(E, "garbage", lambda c: o.DSGMR.load(c.write("garbage.npz", b"\x00" * 64)), V, "garbage.npz")
@@ -477,7 +427,7 @@ case(E, "another kind", lambda c: o.DSGMR.load(save_arrays(c.path("kind.npz"), "
                                                            overwrite=True)), V, "kind.npz")
 case(E, "newer format", lambda c: o.DSGMR.load(c.npz("newer.npz", **{
     **dict(np.load(c.model_file)), "__version__": np.array(99)})), V, "newer")
-case(E, "path None", lambda c: o.DSGMR.load(None), T, "path", bug=BUG_PATH_NONE)
+case(E, "path None", lambda c: o.DSGMR.load(None), T, "path")
 
 # gmr ------------------------------------------------------------------------
 E = "gmr"
@@ -579,14 +529,10 @@ for label, args, kw, exc, arg in [
     ("substeps str", (Y, 0.1, 100.0), dict(substeps="4"), T, "substeps"),
 ]:
     case(E, label, lambda c, a=args, k=kw: o.integrate(*a, **k), exc, arg)
-case(E, "substeps 10**30", lambda c: o.integrate(Y, 0.1, 100.0, substeps=10**30), V, "substeps",
-     bug=BUG_SUBSTEPS_OVERFLOW)
-case(E, "dt 1e300 (automatic sub-steps)", lambda c: o.integrate(Y, 1e300, 1.0), V, "dt",
-     bug=BUG_SUBSTEP_HANG, isolate=True)
-case(E, "kp 1e300 (automatic sub-steps)", lambda c: o.integrate(Y, 0.1, 1e300), V, "kp",
-     bug=BUG_SUBSTEP_HANG, isolate=True)
-case(E, "kv 1e300 (automatic sub-steps)", lambda c: o.integrate(Y, 0.1, 1.0, kv=1e300), V, "kv",
-     bug=BUG_SUBSTEP_HANG, isolate=True)
+case(E, "substeps 10**30", lambda c: o.integrate(Y, 0.1, 100.0, substeps=10**30), V, "substeps")
+case(E, "dt 1e300 (automatic sub-steps)", lambda c: o.integrate(Y, 1e300, 1.0), V, "dt", isolate=True)
+case(E, "kp 1e300 (automatic sub-steps)", lambda c: o.integrate(Y, 0.1, 1e300), V, "kp", isolate=True)
+case(E, "kv 1e300 (automatic sub-steps)", lambda c: o.integrate(Y, 0.1, 1.0, kv=1e300), V, "kv", isolate=True)
 
 # cc_transform ---------------------------------------------------------------
 E = "cc_transform"
@@ -623,12 +569,9 @@ E = "StiffFlop.backbone"
 case(E, "per_module 0", lambda c: c.robot.backbone(c.params, per_module=0), V, "per_module")
 case(E, "per_module True", lambda c: c.robot.backbone(c.params, per_module=True), T, "per_module")
 case(E, "per_module 2.5", lambda c: c.robot.backbone(c.params, per_module=2.5), T, "per_module")
-case(E, "per_module 10**30", lambda c: c.robot.backbone(c.params, per_module=10**30), V, "per_module",
-     bug=BUG_PER_MODULE)
-case(E, "per_module 2**62", lambda c: c.robot.backbone(c.params, per_module=2**62), V, "per_module",
-     bug=BUG_PER_MODULE)
-case(E, "per_module 10**11", lambda c: c.robot.backbone(c.params, per_module=10**11), V, "per_module",
-     bug=BUG_PER_MODULE_ABORT, isolate=True)
+case(E, "per_module 10**30", lambda c: c.robot.backbone(c.params, per_module=10**30), V, "per_module")
+case(E, "per_module 2**62", lambda c: c.robot.backbone(c.params, per_module=2**62), V, "per_module")
+case(E, "per_module 10**11", lambda c: c.robot.backbone(c.params, per_module=10**11), V, "per_module", isolate=True)
 
 # transfer -------------------------------------------------------------------
 E = "transfer"
@@ -643,7 +586,7 @@ for arg, bad, exc in [("method", "x", V), ("method", None, V), ("scale", "x", V)
                       ("gamma", 0.0, V), ("gamma", -30.0, V), ("gamma", NAN, V), ("n_links", 1, V),
                       ("n_links", 2.5, T), ("random_state", "x", T)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.transfer(c.chain, **{a: b}), exc, arg)
-case(E, "gamma='x'", lambda c: o.transfer(c.chain, gamma="x"), VT, "gamma", bug=BUG_GAMMA_STR)
+case(E, "gamma='x'", lambda c: o.transfer(c.chain, gamma="x"), VT, "gamma")
 E = "RefinementProblem.rollouts"
 for label, bad, exc in [("policies wrong width", lambda c: np.zeros((2, c.problem.n_params + 1)), V),
                         ("policies 3-D", lambda c: np.zeros((2, 1, c.problem.n_params)), V),
@@ -695,9 +638,8 @@ for arg, bad, exc in [("method", "x", V), ("method", None, V), ("n_init", 1, V),
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.refine(c.problem, **{a: b}), exc, arg)
 for bad in ("x", -1, 1.5):
     case(E, f"random_state={bad!r}", lambda c, b=bad: o.refine(c.problem, n_init=2, n_iter=0, random_state=b),
-         VT, "random_state", bug=BUG_REFINE_SEED)
-case(E, "anneal='no'", lambda c: o.refine(c.problem, n_init=2, n_iter=0, anneal="no"), T, "anneal",
-     bug=BUG_REFINE_ANNEAL)
+         VT, "random_state")
+case(E, "anneal='no'", lambda c: o.refine(c.problem, n_init=2, n_iter=0, anneal="no"), T, "anneal")
 E = "run_experiment"
 case(E, "problem str", lambda c: o.run_experiment("problem", n_runs=1), T, "problem")
 for arg, bad, exc in [("n_runs", 0, V), ("n_runs", True, T), ("n_runs", 2.5, T), ("methods", ["x"], V),
@@ -706,12 +648,12 @@ for arg, bad, exc in [("n_runs", 0, V), ("n_runs", True, T), ("n_runs", 2.5, T),
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.run_experiment(c.problem, **{"n_runs": 1, a: b}), exc, arg)
 case(E, "unknown keyword", lambda c: o.run_experiment(c.problem, n_runs=1, bogus=1), T, "bogus")
 case(E, "random_state='x'", lambda c: o.run_experiment(c.problem, n_runs=1, random_state="x"), VT,
-     "random_state", bug=BUG_REFINE_SEED)
-case(E, "n_jobs='x'", lambda c: o.run_experiment(c.problem, n_runs=1, n_jobs="x"), VT, "n_jobs", bug=BUG_NJOBS)
+     "random_state")
+case(E, "n_jobs='x'", lambda c: o.run_experiment(c.problem, n_runs=1, n_jobs="x"), VT, "n_jobs")
 case(E, "methods=[]", lambda c: o.run_experiment(c.problem, n_runs=1, n_init=2, n_iter=0, methods=[]), V,
-     "methods", bug=BUG_METHODS_EMPTY)
+     "methods")
 E = "ExperimentResult.errors"
-case(E, "unknown method", lambda c: c.experiment.errors("x"), V, "method", bug=BUG_ERRORS_KEY)
+case(E, "unknown method", lambda c: c.experiment.errors("x"), V, "method")
 
 # ArmMotion ------------------------------------------------------------------
 E = "ArmMotion"
@@ -729,15 +671,13 @@ for arg, bad, exc in [("bend", NAN, V), ("bend", "x", T), ("width", 0.0, V), ("w
                       ("arm_length", -0.2, V), ("arm_length", INF, V), ("n_links", 1, V), ("n_links", True, T)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: prim.bend_propagation(**{a: b}), exc, arg)
 for arg, bad, exc in [("n_t", 1, V), ("n_t", "a", T), ("kp", -1.0, V), ("kp", NAN, V)]:
-    case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: prim.bend_propagation(**{a: b}), exc, arg,
-         bug=BUG_PRIM_UNCHECKED)
+    case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: prim.bend_propagation(**{a: b}), exc, arg)
 E = "primitives.elongation"
 for arg, bad, exc in [("strain", -1.0, V), ("strain", NAN, V), ("region", 0.0, V), ("region", 1.5, V),
                       ("arm_length", 0.0, V), ("n_links", 0, V), ("n_links", 2.5, T)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: prim.elongation(**{a: b}), exc, arg)
 for arg, bad, exc in [("n_t", 0, V), ("kp", 0.0, V)]:
-    case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: prim.elongation(**{a: b}), exc, arg,
-         bug=BUG_PRIM_UNCHECKED)
+    case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: prim.elongation(**{a: b}), exc, arg)
 E = "primitives.combine"
 case(E, "empty dict", lambda c: prim.combine({}), V, "weights")
 case(E, "None", lambda c: prim.combine(None), V, "weights")
@@ -748,7 +688,7 @@ case(E, "weight NaN", lambda c: prim.combine({c.model: NAN}), V, "weights")
 case(E, "weight bool", lambda c: prim.combine({c.model: True}), T, "weights")
 case(E, "weight str", lambda c: prim.combine({c.model: "1"}), T, "weights")
 case(E, "different grids", lambda c: prim.combine({c.model: 1.0, prim.elongation(): 1.0}), V, "grid_shape_")
-case(E, "list of models", lambda c: prim.combine([c.model]), VT, "weights", bug=BUG_COMBINE_LIST)
+case(E, "list of models", lambda c: prim.combine([c.model]), VT, "weights")
 
 CASE_COUNTS = dict(collections.Counter(c.entry for c in CASES))
 BUG_COUNT = sum(c.bug is not None for c in CASES)

@@ -4,8 +4,8 @@
   covariance is symmetric positive semi-definite, for random models
   (K = 1..6, component condition numbers up to 1e10) and queries up to 1e8
   away from every component; K = 1 is the Gaussian conditional; scaling all
-  priors by 10**(+-300) changes nothing (priors near the float maximum do:
-  a strict xfail).
+  priors by 10**(+-300) changes nothing, nor do priors near the float
+  maximum.
 - decompose -> LinkChain.positions returns the arm to 1e-9 x its length, for
   random smooth, straight and static arms, parallel and Frenet frames.
 - cc_transform is finite with an orthonormal, proper rotation for any finite
@@ -33,7 +33,6 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import octoskill as o
-import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from octoskill.gmr import gmr, responsibilities
@@ -141,10 +140,6 @@ def test_gmr_priors_are_scale_free(problem, log_scale):
                                atol=1e-9 * np.abs(means).max())
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "gmr normalises priors by their sum, which overflows for priors near the float maximum: "
-    "priors [1e308, 1e308, 1e307] give ln(0) for every component, uniform responsibilities (1/3 each) and a "
-    "wrong mean, silently (expected: the result for [1, 1, 0.1])"))
 def test_gmr_huge_priors():
     p = np.array([1.0, 1.0, 0.1])
     m = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
@@ -313,11 +308,6 @@ def test_rollouts_never_violate_limits(transferred, seed, magnitude, part, n):
         assert problem.robot.within_limits(problem.motion(policy)).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "RefinementProblem.rollouts: a policy whose eigencomponents sit 1e8 x scale from the transfer (threshold "
-    "about 6.6e6) makes the rebuilt input block sqrt(l1) v1 v1^T + residual numerically singular; the whole "
-    "batch then fails with ValueError 'covariances: component 1 is not positive definite (input block)', an "
-    "argument the caller never passed, instead of a finite reward for that policy"))
 def test_rollouts_huge_eigencomponents(transferred):
     problem = transferred.problem
     z = np.random.default_rng(1).standard_normal((200, problem.n_params)) * 1e8

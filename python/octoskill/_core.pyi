@@ -10,6 +10,7 @@ import numpy.typing as npt
 F64 = npt.NDArray[np.float64]
 
 MAX_STEP: float
+MAX_SUBSTEPS: int
 
 def gmr(priors: F64, means: F64, covariances: F64, x: F64, in_dims: list[int], out_dims: list[int],
         return_cov: bool = False, cov_mode: str = "moment") -> F64 | tuple[F64, F64]:

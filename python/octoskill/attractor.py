@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_float_array, check_float
+from ._validation import as_float_array, check_float, check_int
 
 __all__ = ["attractor", "integrate", "critical_damping"]
 
@@ -85,8 +85,7 @@ def integrate(y, dt: float, kp: float, kv: float | None = None, *, x0=None, v0=N
     x0 = y[0] if x0 is None else as_float_array(x0, "x0", shape=y.shape[1:] or None)
     v0 = np.zeros(y.shape[1:]) if v0 is None else as_float_array(v0, "v0", shape=y.shape[1:] or None)
     if substeps is not None:
-        from ._validation import check_int
-        substeps = check_int(substeps, "substeps", minimum=1)
+        substeps = check_int(substeps, "substeps", minimum=1, maximum=_core.MAX_SUBSTEPS)
     flat = y.reshape(y.shape[0], -1)
     out = _core.integrate(flat, dt, kp, kv, np.ravel(x0), np.ravel(v0), substeps)
     return out.reshape(y.shape)

@@ -241,7 +241,8 @@ def _load_mat(path: Path, name) -> Demonstration:
 
     try:
         data = loadmat(path)
-    except (MatReadError, ValueError, TypeError, EOFError, NotImplementedError) as exc:
+    except (MatReadError, ValueError, TypeError, EOFError, NotImplementedError, IndexError,
+            KeyError, OverflowError) as exc:
         raise ValueError(f"{path}: not a readable MATLAB file ({_one_line(exc)})") from None
     found = [k for k in data if not k.startswith("__")]
     missing = [k for k in ("t", "points") if k not in data]

@@ -219,8 +219,10 @@ class DSGMR:
             Only if ``return_cov``.
         """
         self._check_fitted()
+        s = as_float_array(s, "s", min_size=0)
+        t = as_float_array(t, "t", min_size=0)
         try:
-            s, t = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(t, dtype=float))
+            s, t = np.broadcast_arrays(s, t)
         except ValueError:
             raise ValueError(f"s and t must broadcast together, got shapes {np.shape(s)} and {np.shape(t)}") from None
         q = np.column_stack([s.ravel(), t.ravel()])

@@ -37,6 +37,8 @@ class ExperimentResult:
 
     def errors(self, method: str) -> np.ndarray:
         """Best-so-far tip error per run and iteration, % of arm length, (n_runs, n_iter + 1)."""
+        if method not in self.runs:
+            raise ValueError(f"method must be one of {sorted(self.runs)}, got {method!r}")
         return np.array([r.error_pct for r in self.runs[method]])
 
     def summary(self) -> dict:
@@ -93,8 +95,17 @@ def run_experiment(problem=None, n_runs: int = 30, n_init: int = 20, n_iter: int
         Passed to :func:`octoskill.refine` (``n_best``, ``sigma_init``, ...).
     """
     n_runs = check_int(n_runs, "n_runs", minimum=1)
+    if n_jobs is not None:
+        n_jobs = check_int(n_jobs, "n_jobs")
+        if n_jobs == 0:
+            raise ValueError("n_jobs must be a positive number of workers, -1 for all, or None")
+    if random_state is not None:
+        random_state = check_int(random_state, "random_state", minimum=0)
     if isinstance(methods, str):
         methods = (methods,)
+    methods = tuple(methods)
+    if not methods:
+        raise ValueError(f"methods must name at least one of {METHODS}")
     for m in methods:
         if m not in METHODS:
             raise ValueError(f"methods must be among {METHODS}, got {m!r}")

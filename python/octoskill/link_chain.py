@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_float_array, check_choice
+from ._validation import as_float_array, check_choice, check_float
 
 __all__ = ["LinkChain", "decompose", "base_frame"]
 
@@ -53,10 +53,12 @@ class LinkChain:
         if (np.abs(base_rotation.T @ base_rotation - np.eye(3)).max() > 1e-9
                 or np.linalg.det(base_rotation) < 0):
             raise ValueError("base_rotation must be a rotation matrix (orthonormal, det +1)")
+        if (x[..., 3] <= 0).any():
+            raise ValueError("x: link lengths dL (x[..., 3]) must be > 0")
         self.x = x
         self.base_rotation = base_rotation
-        self.duration = float(duration)
-        self.frames = frames
+        self.duration = check_float(duration, "duration", positive=True)
+        self.frames = check_choice(frames, "frames", ("parallel", "frenet"))
 
     @property
     def n_t(self) -> int:
@@ -109,6 +111,9 @@ def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     v = np.cross(a, b)
     c = np.einsum("ij,ij->i", a, b)
+    if (1.0 + c < 1e-9).any():
+        raise ValueError("a link turns back by 180 degrees onto the previous one (or onto the base "
+                         "direction): no bending is that sharp")
     vx = np.zeros((len(a), 3, 3))
     vx[:, 0, 1], vx[:, 0, 2] = -v[:, 2], v[:, 1]
     vx[:, 1, 0], vx[:, 1, 2] = v[:, 2], -v[:, 0]
@@ -184,7 +189,11 @@ def decompose(arm, frames: str = "parallel", base_rotation=None) -> LinkChain:
     rot = np.empty((n_t, n_l, 3, 3))
     prev = np.broadcast_to(rb, (n_t, 3, 3))
     for i in range(n_l):
-        r = _min_rotation(prev[:, :, 2], u[:, i]) @ prev
+        try:
+            r = _min_rotation(prev[:, :, 2], u[:, i]) @ prev
+        except ValueError as exc:
+            name = "base_rotation" if i == 0 and base_rotation is not None else "arm"
+            raise ValueError(f"{name}: {exc}") from None
         if frames == "frenet":
             r = _frenet_twist(r, u, i)
         # Re-orthonormalise: keeps round-off from accumulating along the chain.

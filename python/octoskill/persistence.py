@@ -33,6 +33,12 @@ __all__ = ["FORMAT_VERSION", "save_arrays", "load_arrays", "file_kind"]
 FORMAT_VERSION = 1
 
 
+def _path(path) -> Path:
+    if not isinstance(path, (str, Path)) and not hasattr(path, "__fspath__"):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    return Path(path)
+
+
 def _digest(kind: str, version: int, meta: str, arrays: dict) -> str:
     h = hashlib.sha256()
     h.update(f"{kind}\0{version}\0{meta}\0".encode())
@@ -45,7 +51,9 @@ def _digest(kind: str, version: int, meta: str, arrays: dict) -> str:
 
 def save_arrays(path, kind: str, arrays: dict, meta: dict, *, overwrite: bool = False) -> Path:
     """Write a model file atomically; refuse to replace a file unless ``overwrite``."""
-    path = Path(path)
+    path = _path(path)
+    if not isinstance(overwrite, bool):
+        raise TypeError(f"overwrite must be True or False, got {overwrite!r}")
     if path.suffix != ".npz":
         raise ValueError(f"path must end in .npz, got {str(path)!r}")
     meta_s = json.dumps(meta, sort_keys=True)
@@ -63,7 +71,7 @@ def file_kind(path) -> str:
 
     :func:`load_arrays` does the verification when the file is loaded.
     """
-    path = Path(path)
+    path = _path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no model file at {path}")
     try:
@@ -79,7 +87,7 @@ def file_kind(path) -> str:
 
 def load_arrays(path, kind: str) -> tuple[dict, dict]:
     """Read and verify a model file; returns ``(arrays, meta)``."""
-    path = Path(path)
+    path = _path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no model file at {path}")
     try:

@@ -44,6 +44,10 @@ def _model(priors, means, covs, kp, n_t, n_links):
     return m
 
 
+def _grid_and_gain(n_t, kp):
+    return check_int(n_t, "n_t", minimum=3), check_float(kp, "kp", positive=True)
+
+
 def _background(link_length, n_links):
     mean = [0.5, 0.5, 0.0, 0.0, 0.0, link_length]
     cov = np.diag([0.3, 0.3, 1e-4, 1e-4, 1e-4, (0.02 * link_length) ** 2])
@@ -68,6 +72,7 @@ def bend_propagation(bend: float = 0.08, width: float = 0.06, *, arm_length: flo
         Stiffness of the dynamical system.
     """
     bend = check_float(bend, "bend")
+    n_t, kp = _grid_and_gain(n_t, kp)
     width = check_float(width, "width", positive=True)
     n_links = check_int(n_links, "n_links", minimum=2)
     dl = check_float(arm_length, "arm_length", positive=True) / n_links
@@ -94,6 +99,7 @@ def elongation(strain: float = 0.5, region: float = 0.4, *, arm_length: float = 
         Extent of the stretched part from the base, as a fraction of s.
     """
     strain = check_float(strain, "strain", minimum=-0.9)
+    n_t, kp = _grid_and_gain(n_t, kp)
     region = check_float(region, "region", positive=True, maximum=1.0)
     n_links = check_int(n_links, "n_links", minimum=2)
     dl = check_float(arm_length, "arm_length", positive=True) / n_links
@@ -112,6 +118,8 @@ def combine(weights: dict) -> DSGMR:
     """
     if not weights:
         raise ValueError("weights must name at least one primitive")
+    if not isinstance(weights, dict):
+        raise TypeError(f"weights must be a dict of DSGMR model -> weight, got {type(weights).__name__}")
     models = list(weights)
     for m in models:
         if not isinstance(m, DSGMR) or not hasattr(m, "means_"):

@@ -78,7 +78,7 @@ class RefinementResult:
 
 def run_seeds(random_state, n_runs: int) -> list[np.random.SeedSequence]:
     """Independent seed sequences for runs ``0..n_runs-1`` of one experiment seed."""
-    base = 0 if random_state is None else int(random_state)
+    base = 0 if random_state is None else check_int(random_state, "random_state", minimum=0)
     return [np.random.SeedSequence(base, spawn_key=(r,)) for r in range(n_runs)]
 
 
@@ -162,7 +162,11 @@ def refine(problem, method: str = "rwr", n_init: int = 20, n_iter: int = 40, ran
     sigma_init = check_float(DEFAULTS["sigma_init"] if sigma_init is None else sigma_init,
                              "sigma_init", positive=True)
     sigma0 = check_float(DEFAULTS["sigma0"] if sigma0 is None else sigma0, "sigma0", nonnegative=True)
-    anneal = DEFAULTS["anneal"] if anneal is None else bool(anneal)
+    anneal = DEFAULTS["anneal"] if anneal is None else anneal
+    if not isinstance(anneal, bool):
+        raise TypeError(f"anneal must be True or False, got {anneal!r}")
+    if random_state is not None:
+        random_state = check_int(random_state, "random_state", minimum=0)
     if not hasattr(problem, "rollouts") or not hasattr(problem, "policy0"):
         raise TypeError(f"problem must be a RefinementProblem (Transfer.problem), got {type(problem).__name__}")
     single = seeds is None

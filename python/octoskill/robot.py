@@ -144,7 +144,7 @@ class StiffFlop:
     def backbone(self, params, per_module: int = 20) -> np.ndarray:
         """Points along the backbone, shape params.shape[:-2] + (n_modules * per_module + 1, 3)."""
         p = self._params(params)
-        per_module = check_int(per_module, "per_module", minimum=1)
+        per_module = check_int(per_module, "per_module", minimum=1, maximum=100_000)
         lead = p.shape[:-2]
         flat = p.reshape(-1, self.n_modules, 3)
         pts = _core.cc_backbone(flat, per_module)

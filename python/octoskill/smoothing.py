@@ -497,6 +497,9 @@ def smooth(demo, n_s: int = 50, n_t: int = 50, degree: int = 7, *, arm_length=No
     if degree >= demo.n_frames:
         raise ValueError(
             f"degree must be below the number of frames ({demo.n_frames}), got {degree}")
+    spans = [float(np.linalg.norm(np.diff(f, axis=0), axis=1).sum()) for f in demo.frames]
+    if min(spans) <= 1e-12 * max(max(spans), 1e-300):
+        raise ValueError(f"demo: frame {int(np.argmin(spans))} has zero length (all its points coincide)")
     fewest = int(demo.n_points.min())
     if degree >= fewest:
         raise ValueError(

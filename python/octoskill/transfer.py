@@ -282,6 +282,7 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     """
     if not isinstance(chain, LinkChain):
         raise TypeError(f"chain must be a LinkChain, got {type(chain).__name__}")
+    gamma = check_float(gamma, "gamma", positive=True)
     robot = StiffFlop() if robot is None else robot
     if not isinstance(robot, StiffFlop):
         raise TypeError(f"robot must be a StiffFlop, got {type(robot).__name__}")

@@ -18,7 +18,10 @@
 //! arm index and a link variable) is an independent scalar system, and the
 //! channel loop is innermost so that it vectorises.
 
-use crate::error::{check_finite, check_len, invalid, Result};
+use crate::error::{check_finite, check_len, invalid, size, Result};
+
+/// Most Euler sub-steps per grid step; more means gains absurd for the grid.
+pub const MAX_SUBSTEPS: usize = 100_000;
 
 /// Largest `sqrt(kP) dt` of one Euler step; coarser steps are sub-divided.
 ///
@@ -61,10 +64,28 @@ impl Gains {
     /// Number of Euler sub-steps needed for a grid step `dt`.
     ///
     /// The fastest rate of the system is `sqrt(kP)`, or `kV / 2` when it is
-    /// over-damped; either must stay within [`MAX_STEP`] per sub-step.
-    pub fn substeps(&self, dt: f64) -> usize {
+    /// over-damped; either must stay within [`MAX_STEP`] per sub-step. More
+    /// than [`MAX_SUBSTEPS`] is an error: the gains do not fit the grid.
+    pub fn substeps(&self, dt: f64) -> Result<usize> {
         let rate = self.kp.sqrt().max(0.5 * self.kv);
-        ((rate * dt) / MAX_STEP).ceil().max(1.0) as usize
+        let n = ((rate * dt) / MAX_STEP).ceil().max(1.0);
+        if n.is_finite() && n <= MAX_SUBSTEPS as f64 {
+            Ok(n as usize)
+        } else {
+            let what = if self.kp.sqrt() >= 0.5 * self.kv {
+                "kp"
+            } else {
+                "kv"
+            };
+            Err(invalid(
+                what,
+                format!(
+                    "needs more than {MAX_SUBSTEPS} Euler sub-steps per grid step dt = {dt:.3e}: \
+                     kp = {:.3e}, kv = {:.3e} are too stiff for the time grid",
+                    self.kp, self.kv
+                ),
+            ))
+        }
     }
 }
 
@@ -84,7 +105,7 @@ fn check_grid(x_len: usize, n_steps: usize, n_channels: usize, dt: f64) -> Resul
             format!("must be a finite number > 0, got {dt}"),
         ));
     }
-    check_len("x", x_len, n_steps * n_channels)
+    check_len("x", x_len, size("n_steps", &[n_steps, n_channels])?)
 }
 
 /// Attractor `y` of a motion `x`, both (n_steps, n_channels).
@@ -143,8 +164,11 @@ pub fn integrate(
     check_len("x0", x0.len(), n_channels)?;
     check_len("v0", v0.len(), n_channels)?;
     check_len("out", x.len(), y.len())?;
-    if substeps == 0 {
-        return Err(invalid("substeps", "must be at least 1"));
+    if substeps == 0 || substeps > MAX_SUBSTEPS {
+        return Err(invalid(
+            "substeps",
+            format!("must be between 1 and {MAX_SUBSTEPS}, got {substeps}"),
+        ));
     }
     check_finite("y", y)?;
     check_finite("x0", x0)?;
@@ -200,7 +224,7 @@ mod tests {
             })
             .collect();
         let g = Gains::critical(200.0).unwrap();
-        assert_eq!(g.substeps(dt), 1);
+        assert_eq!(g.substeps(dt).unwrap(), 1);
         let mut y = vec![0.0; x.len()];
         attractor(&x, n, nc, dt, g, &mut y).unwrap();
         let mut back = vec![0.0; x.len()];
@@ -217,7 +241,7 @@ mod tests {
     fn constant_attractor_converges_with_substeps() {
         let g = Gains::critical(1e4).unwrap();
         let (n, dt) = (50, 1.0 / 49.0);
-        let sub = g.substeps(dt);
+        let sub = g.substeps(dt).unwrap();
         assert!(sub > 1);
         let y = vec![1.0; n];
         let mut x = vec![0.0; n];
@@ -235,7 +259,18 @@ mod tests {
         let (n, dt) = (500, 0.04);
         let y = vec![1.0; n];
         let mut x = vec![0.0; n];
-        integrate(&y, n, 1, dt, g, g.substeps(dt), &[0.0], &[0.0], &mut x).unwrap();
+        integrate(
+            &y,
+            n,
+            1,
+            dt,
+            g,
+            g.substeps(dt).unwrap(),
+            &[0.0],
+            &[0.0],
+            &mut x,
+        )
+        .unwrap();
         assert!((x[n - 1] - 1.0).abs() < 1e-6, "{}", x[n - 1]);
     }
 

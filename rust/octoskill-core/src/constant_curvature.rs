@@ -12,7 +12,7 @@
 //! modules is `T = T_1 T_2 ...`, each `alpha` measured in the previous
 //! module's tip frame.
 
-use crate::error::{check_finite, check_len, invalid, Result};
+use crate::error::{check_finite, check_len, invalid, size, Result};
 
 /// `sin(u) / u`, smooth and exact to round-off through `u = 0`.
 #[inline]
@@ -101,15 +101,18 @@ pub fn backbone(
     if per_module == 0 {
         return Err(invalid("per_module", "needs at least one point per module"));
     }
-    if params.is_empty() || !params.len().is_multiple_of(n_modules * 3) {
+    let per_cfg = size("n_modules", &[n_modules, 3])?;
+    if params.is_empty() || !params.len().is_multiple_of(per_cfg) {
         return Err(invalid(
             "params",
             format!("expected n x {n_modules} x 3 values, got {}", params.len()),
         ));
     }
-    let n_cfg = params.len() / (n_modules * 3);
-    let n_pts = n_modules * per_module + 1;
-    check_len("out", out.len(), n_cfg * n_pts * 3)?;
+    let n_cfg = params.len() / per_cfg;
+    let n_pts = size("per_module", &[n_modules, per_module])?
+        .checked_add(1)
+        .ok_or_else(|| invalid("per_module", "size too large"))?;
+    check_len("out", out.len(), size("per_module", &[n_cfg, n_pts, 3])?)?;
     check_finite("params", params)?;
     for (cfg, o) in params
         .chunks_exact(n_modules * 3)

@@ -58,3 +58,11 @@ pub(crate) fn check_finite(name: &'static str, values: &[f64]) -> Result<()> {
         Err(invalid(name, "must be finite (no NaN or inf)"))
     }
 }
+
+/// Product of sizes, or an error naming `name` if it overflows `usize`.
+pub(crate) fn size(name: &'static str, factors: &[usize]) -> Result<usize> {
+    factors
+        .iter()
+        .try_fold(1usize, |acc, &f| acc.checked_mul(f))
+        .ok_or_else(|| invalid(name, "size too large"))
+}

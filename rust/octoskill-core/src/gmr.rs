@@ -96,10 +96,13 @@ impl Conditional {
         if priors.iter().any(|&p| p < 0.0) {
             return Err(invalid("priors", "must be non-negative"));
         }
-        let total: f64 = priors.iter().sum();
-        if total <= 0.0 {
+        // Normalise by the largest prior first: the sum of priors near
+        // f64::MAX would overflow.
+        let largest = priors.iter().fold(0.0f64, |a, &b| a.max(b));
+        if largest <= 0.0 {
             return Err(invalid("priors", "must not all be zero"));
         }
+        let total: f64 = priors.iter().map(|p| p / largest).sum();
         if in_dims.is_empty() {
             return Err(invalid("in_dims", "needs at least one input dimension"));
         }

@@ -12,7 +12,7 @@
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use crate::error::{check_finite, check_len, invalid, Result};
+use crate::error::{check_finite, check_len, invalid, size, Result};
 
 /// Frames per parallel task; shorter motions run on the calling thread.
 const PAR_MIN_FRAMES: usize = 64;
@@ -70,15 +70,20 @@ pub fn forward_kinematics(
     if n_links == 0 {
         return Err(invalid("n_links", "needs at least one link"));
     }
-    if x.is_empty() || !x.len().is_multiple_of(n_links * 4) {
+    let per_frame = size("n_links", &[n_links, 4])?;
+    if x.is_empty() || !x.len().is_multiple_of(per_frame) {
         return Err(invalid(
             "x",
             format!("expected n_frames x {n_links} x 4 values, got {}", x.len()),
         ));
     }
-    let n_frames = x.len() / (n_links * 4);
+    let n_frames = x.len() / per_frame;
     check_len("base", base.len(), 9)?;
-    check_len("points", points.len(), n_frames * (n_links + 1) * 3)?;
+    check_len(
+        "points",
+        points.len(),
+        size("n_links", &[n_frames, n_links + 1, 3])?,
+    )?;
     check_finite("x", x)?;
     check_finite("base", base)?;
     let base = Matrix3::from_row_slice(base);

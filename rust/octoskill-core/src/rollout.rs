@@ -158,6 +158,7 @@ impl Problem {
         if self.n_t < 2 {
             return Err(invalid("n_t", "needs at least 2 time steps"));
         }
+        self.gains.substeps(1.0 / (self.n_t - 1) as f64)?;
         let l = self.limits;
         let positive = l.l0 > 0.0 && l.max_stretch >= 1.0 && l.max_beta > 0.0;
         let finite = l.l0.is_finite() && l.max_stretch.is_finite() && l.max_beta.is_finite();
@@ -188,10 +189,14 @@ impl Problem {
         let mut cov = self.residual_cov.clone();
         for c in 0..k {
             let w = &comps[c * DIM..(c + 1) * DIM];
+            // A tiny ridge keeps R + w w^T numerically positive definite
+            // however far the search pushes w (relative size 1e-12).
+            let ridge = 1e-12 * w.iter().map(|v| v * v).sum::<f64>();
             for i in 0..DIM {
                 for j in 0..DIM {
                     cov[c * DIM * DIM + i * DIM + j] += w[i] * w[j];
                 }
+                cov[c * DIM * DIM + i * DIM + i] += ridge;
             }
         }
         (means.to_vec(), cov)
@@ -253,16 +258,8 @@ impl Problem {
         let mut x = vec![0.0; ym.len()];
         let mut v = vec![0.0; nc];
         let x0 = ym[..nc].to_vec();
-        integrate_unchecked(
-            &ym,
-            nc,
-            dt,
-            self.gains,
-            self.gains.substeps(dt),
-            &x0,
-            &mut v,
-            &mut x,
-        );
+        let substeps = self.gains.substeps(dt)?;
+        integrate_unchecked(&ym, nc, dt, self.gains, substeps, &x0, &mut v, &mut x);
         let mut projected = false;
         let mut params = vec![0.0; x.len()];
         for (xm, pm) in x.chunks_exact(3).zip(params.chunks_exact_mut(3)) {

@@ -380,8 +380,7 @@ proptest! {
         start in -1e3..1e3f64,
     ) {
         let g = Gains::critical(kp).unwrap();
-        let sub = g.substeps(dt);
-        prop_assume!(sub <= 100_000);
+        let sub = g.substeps(dt).unwrap();
         prop_assert!(kp.sqrt() * dt / sub as f64 <= MAX_STEP * (1.0 + 1e-12));
         let y = vec![target; n_steps];
         let mut x = vec![0.0; n_steps];
@@ -747,79 +746,65 @@ proptest! {
 }
 
 // ---------------------------------------------------------------------------
-// Known bugs (strict: each test asserts the bug; when it is fixed the test fails and must be inverted)
+// Former bugs, now errors (or right answers) instead of panics
 
-/// KNOWN BUG: `forward_kinematics(x, n_links = usize::MAX / 2, ...)` computes `n_links * 4`
-/// unchecked: in a debug build it panics ("attempt to multiply with overflow") instead
-/// of returning `Err(InvalidArgument { name: "n_links" })`.
-#[cfg(debug_assertions)]
+/// `forward_kinematics` with an absurd `n_links` is an error, in any build.
 #[test]
-fn known_bug_forward_kinematics_size_overflow_panics() {
-    let r = std::panic::catch_unwind(|| {
-        let mut points = vec![0.0; 6];
-        forward_kinematics(
-            &[0.0, 0.0, 0.0, 1.0],
-            usize::MAX / 2,
-            &ID3,
-            &mut points,
-            None,
-        )
-    });
-    assert!(r.is_err(), "fixed: now {r:?}; assert an Err instead");
+fn forward_kinematics_size_overflow_is_error() {
+    let mut points = vec![0.0; 6];
+    let r = forward_kinematics(
+        &[0.0, 0.0, 0.0, 1.0],
+        usize::MAX / 2,
+        &ID3,
+        &mut points,
+        None,
+    );
+    assert!(r.is_err(), "{r:?}");
 }
 
-/// KNOWN BUG: `backbone(params, n_modules = 2, per_module = 2^63 + 1, out)` computes
-/// `n_modules * per_module + 1` unchecked. Debug: "attempt to multiply with overflow".
-/// Release: it wraps to 3 points, the length check passes for a 9-value `out`, and
-/// `backbone_one` then indexes past it ("range end index 12 out of range for slice of
-/// length 9"). Expected: `Err(InvalidArgument { name: "per_module" })`. Reached from
-/// Python through `StiffFlop.backbone(params, per_module=2**63 + 1)` (RuntimeError).
+/// `backbone` with `per_module = 2^63 + 1` is an error naming `per_module`, not a
+/// wrapped size that indexes past `out`.
 #[test]
-fn known_bug_backbone_size_overflow_panics() {
-    let r = std::panic::catch_unwind(|| {
-        let mut out = vec![0.0; 9];
-        let params = [0.1, 0.2, 0.05, 0.1, 0.2, 0.05];
-        backbone(&params[..6], 2, (1usize << 63) + 1, &mut out)
-    });
-    assert!(r.is_err(), "fixed: now {r:?}; assert an Err instead");
+fn backbone_size_overflow_is_error() {
+    let mut out = vec![0.0; 9];
+    let params = [0.1, 0.2, 0.05, 0.1, 0.2, 0.05];
+    let r = backbone(&params[..6], 2, (1usize << 63) + 1, &mut out);
+    assert!(
+        matches!(
+            r,
+            Err(octoskill_core::Error::InvalidArgument {
+                name: "per_module",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
 }
 
-/// KNOWN BUG: `attractor` / `integrate` compute `n_steps * n_channels` unchecked: with
-/// `n_steps = usize::MAX` a debug build panics ("attempt to multiply with overflow")
-/// instead of returning an `Err`.
-#[cfg(debug_assertions)]
+/// `attractor` / `integrate` with `n_steps = usize::MAX` are errors.
 #[test]
-fn known_bug_attractor_size_overflow_panics() {
+fn attractor_size_overflow_is_error() {
     let g = Gains::critical(10.0).unwrap();
-    let r = std::panic::catch_unwind(|| {
-        let mut y = vec![0.0; 4];
-        attractor(&[0.0; 4], usize::MAX, 2, 0.1, g, &mut y)
-    });
-    assert!(r.is_err(), "fixed: now {r:?}; assert an Err instead");
-    let r = std::panic::catch_unwind(|| {
-        let mut x = vec![0.0; 4];
-        integrate(
-            &[0.0; 4],
-            usize::MAX,
-            2,
-            0.1,
-            g,
-            1,
-            &[0.0; 2],
-            &[0.0; 2],
-            &mut x,
-        )
-    });
-    assert!(r.is_err(), "fixed: now {r:?}; assert an Err instead");
+    let mut y = vec![0.0; 4];
+    assert!(attractor(&[0.0; 4], usize::MAX, 2, 0.1, g, &mut y).is_err());
+    let mut x = vec![0.0; 4];
+    let r = integrate(
+        &[0.0; 4],
+        usize::MAX,
+        2,
+        0.1,
+        g,
+        1,
+        &[0.0; 2],
+        &[0.0; 2],
+        &mut x,
+    );
+    assert!(r.is_err());
 }
 
-/// KNOWN BUG: priors are normalised by their sum, which overflows to inf for priors
-/// near f64::MAX: `[1e308, 1e308, 1e307]` gives every component `ln(0) = -inf`, the
-/// responsibilities come out uniform (1/3 each) and the mean is wrong, silently.
-/// Expected: the same result as for `[1, 1, 0.1]` (normalise by the largest prior first).
-/// The same in Python: `octoskill.gmr(priors * 1e308, ...)`.
+/// Priors near f64::MAX give the same responsibilities as the same priors scaled down.
 #[test]
-fn known_bug_huge_priors_give_uniform_weights() {
+fn huge_priors_are_normalised_without_overflow() {
     let means = [0.0, 0.0, 1.0, 1.0, 2.0, 2.0];
     let covs = [1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0];
     let x = [0.5, 1.9];
@@ -832,9 +817,16 @@ fn known_bug_huge_priors_give_uniform_weights() {
         c.responsibilities(&x, out).unwrap();
     }
     assert!((h[0][2] - 0.018).abs() < 1e-3, "{:?}", h[0]);
-    assert!(
-        h[1].iter().all(|v| (v - 1.0 / 3.0).abs() < 1e-12),
-        "fixed: now {:?}; assert h[1] == h[0]",
-        h[1]
-    );
+    for (a, b) in h[0].iter().zip(&h[1]) {
+        assert!((a - b).abs() < 1e-14, "{:?} vs {:?}", h[0], h[1]);
+    }
+}
+
+/// Gains far too stiff for the grid are an error, not an endless loop.
+#[test]
+fn absurd_gains_are_error() {
+    for (kp, kv, dt) in [(1e300, 1.0, 0.1), (1.0, 1e300, 0.1), (1.0, 1.0, 1e300)] {
+        let g = Gains::new(kp, kv).unwrap();
+        assert!(g.substeps(dt).is_err(), "kp={kp} kv={kv} dt={dt}");
+    }
 }

@@ -16,7 +16,7 @@ use octoskill_core::attractor::{self as dynamics, Gains};
 use octoskill_core::gmr::{Conditional, CovarianceMode};
 use octoskill_core::rollout::{Limits, Problem};
 use octoskill_core::{constant_curvature, link_chain, Error};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
 fn to_py(err: Error) -> PyErr {
@@ -48,6 +48,23 @@ fn slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
 ) -> PyResult<&'a [T]> {
     a.as_slice()
         .map_err(|_| PyTypeError::new_err(format!("{name} must be a C-contiguous array")))
+}
+
+/// A zeroed buffer of `n` values; an impossible size is `MemoryError`, not an abort.
+fn zeros(n: usize) -> PyResult<Vec<f64>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n)
+        .map_err(|_| PyMemoryError::new_err(format!("cannot allocate an output of {n} values")))?;
+    v.resize(n, 0.0);
+    Ok(v)
+}
+
+/// `a * b * ...` for an output size, or `ValueError` naming `name`.
+fn out_size(name: &str, factors: &[usize]) -> PyResult<usize> {
+    factors
+        .iter()
+        .try_fold(1usize, |acc, &f| acc.checked_mul(f))
+        .ok_or_else(|| PyValueError::new_err(format!("{name}: output size too large")))
 }
 
 fn shape_err(name: &str, want: &str, got: &[usize]) -> PyErr {
@@ -99,17 +116,15 @@ fn gmr<'py>(
         slice(&covariances, "covariances")?,
         slice(&x, "x")?,
     );
-    let (mean, cov) = run(py, || {
+    let mut mean = zeros(out_size("x", &[n, d_out])?)?;
+    let mut cov = match return_cov {
+        true => Some(zeros(out_size("x", &[n, d_out, d_out])?)?),
+        false => None,
+    };
+    let (mean, cov) = run(py, move || {
         let cond = Conditional::new(p, m, c, &in_dims, &out_dims)?;
-        let mut mean = vec![0.0; n * d_out];
-        if return_cov {
-            let mut cov = vec![0.0; n * d_out * d_out];
-            cond.predict(q, &mut mean, Some((&mut cov, mode)))?;
-            Ok((mean, Some(cov)))
-        } else {
-            cond.predict(q, &mut mean, None)?;
-            Ok((mean, None))
-        }
+        cond.predict(q, &mut mean, cov.as_deref_mut().map(|c| (c, mode)))?;
+        Ok((mean, cov))
     })?;
     let mean = Array2::from_shape_vec((n, d_out), mean)
         .expect("shape matches length")
@@ -144,9 +159,9 @@ fn gmr_responsibilities<'py>(
         slice(&covariances, "covariances")?,
         slice(&x, "x")?,
     );
-    let h = run(py, || {
+    let mut h = zeros(out_size("x", &[n, k])?)?;
+    let h = run(py, move || {
         let cond = Conditional::new(p, m, c, &in_dims, &out_dims)?;
-        let mut h = vec![0.0; n * k];
         cond.responsibilities(q, &mut h)?;
         Ok(h)
     })?;
@@ -166,9 +181,9 @@ fn attractor<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (n, nc) = (x.shape()[0], x.shape()[1]);
     let xs = slice(&x, "x")?;
-    let y = run(py, || {
+    let mut y = zeros(xs.len())?;
+    let y = run(py, move || {
         let g = Gains::new(kp, kv)?;
-        let mut y = vec![0.0; n * nc];
         dynamics::attractor(xs, n, nc, dt, g, &mut y)?;
         Ok(y)
     })?;
@@ -193,10 +208,13 @@ fn integrate<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (n, nc) = (y.shape()[0], y.shape()[1]);
     let (ys, x0s, v0s) = (slice(&y, "y")?, slice(&x0, "x0")?, slice(&v0, "v0")?);
-    let x = run(py, || {
+    let mut x = zeros(ys.len())?;
+    let x = run(py, move || {
         let g = Gains::new(kp, kv)?;
-        let sub = substeps.unwrap_or_else(|| g.substeps(dt));
-        let mut x = vec![0.0; n * nc];
+        let sub = match substeps {
+            Some(n) => n,
+            None => g.substeps(dt)?,
+        };
         dynamics::integrate(ys, n, nc, dt, g, sub, x0s, v0s, &mut x)?;
         Ok(x)
     })?;
@@ -208,7 +226,9 @@ fn integrate<'py>(
 /// Number of Euler sub-steps the integrator takes per grid step.
 #[pyfunction]
 fn substeps(kp: f64, kv: f64, dt: f64) -> PyResult<usize> {
-    Ok(Gains::new(kp, kv).map_err(to_py)?.substeps(dt))
+    Gains::new(kp, kv)
+        .and_then(|g| g.substeps(dt))
+        .map_err(to_py)
 }
 
 /// Link-chain forward kinematics: points (n_t, n_links + 1, 3) [, frames].
@@ -229,16 +249,14 @@ fn chain_positions<'py>(
         return Err(shape_err("base", "(3, 3)", base.shape()));
     }
     let (xs, bs) = (slice(&x, "x")?, slice(&base, "base")?);
-    let (pts, frames) = run(py, || {
-        let mut pts = vec![0.0; nt * (nl + 1) * 3];
-        if return_frames {
-            let mut f = vec![0.0; nt * nl * 9];
-            link_chain::forward_kinematics(xs, nl, bs, &mut pts, Some(&mut f))?;
-            Ok((pts, Some(f)))
-        } else {
-            link_chain::forward_kinematics(xs, nl, bs, &mut pts, None)?;
-            Ok((pts, None))
-        }
+    let mut pts = zeros(out_size("x", &[nt, nl + 1, 3])?)?;
+    let mut frames = match return_frames {
+        true => Some(zeros(out_size("x", &[nt, nl, 9])?)?),
+        false => None,
+    };
+    let (pts, frames) = run(py, move || {
+        link_chain::forward_kinematics(xs, nl, bs, &mut pts, frames.as_deref_mut())?;
+        Ok((pts, frames))
     })?;
     let pts: Bound<'py, PyArray3<f64>> = Array3::from_shape_vec((nt, nl + 1, 3), pts)
         .expect("shape matches length")
@@ -268,8 +286,8 @@ fn cc_transforms<'py>(
         slice(&beta, "beta")?,
         slice(&length, "length")?,
     );
-    let out = run(py, || {
-        let mut out = vec![0.0; n * 16];
+    let mut out = zeros(out_size("alpha", &[n, 16])?)?;
+    let out = run(py, move || {
         constant_curvature::transforms(a, b, l, &mut out)?;
         Ok(out)
     })?;
@@ -291,9 +309,11 @@ fn cc_backbone<'py>(
         return Err(shape_err("params", "(n, n_modules, 3)", s));
     }
     let ps = slice(&params, "params")?;
-    let n_pts = nm * per_module + 1;
-    let out = run(py, || {
-        let mut out = vec![0.0; n * n_pts * 3];
+    let n_pts = out_size("per_module", &[nm, per_module])?
+        .checked_add(1)
+        .ok_or_else(|| PyValueError::new_err("per_module: output size too large"))?;
+    let mut out = zeros(out_size("per_module", &[n, n_pts, 3])?)?;
+    let out = run(py, move || {
         constant_curvature::backbone(ps, nm, per_module, &mut out)?;
         Ok(out)
     })?;
@@ -425,5 +445,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(cc_backbone, m)?)?;
     m.add_class::<RolloutProblem>()?;
     m.add("MAX_STEP", dynamics::MAX_STEP)?;
+    m.add("MAX_SUBSTEPS", dynamics::MAX_SUBSTEPS)?;
     Ok(())
 }
