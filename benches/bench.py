@@ -24,18 +24,21 @@ from octoskill.transfer import EVAL_TIMES
 
 
 def best_time(fn, repeat=5, min_time=0.2):
-    """Best wall time of one call of ``fn`` over ``repeat`` rounds."""
+    """Fastest single call of ``fn``, over calls for at least ``min_time`` s per round.
+
+    The minimum, not the mean: on a shared machine the other processes only
+    ever add time.
+    """
     fn()  # warm-up
     best = np.inf
     for _ in range(repeat):
-        n, t0 = 0, time.perf_counter()
+        t_round = time.perf_counter()
         while True:
+            t0 = time.perf_counter()
             fn()
-            n += 1
-            dt = time.perf_counter() - t0
-            if dt >= min_time:
+            best = min(best, time.perf_counter() - t0)
+            if time.perf_counter() - t_round >= min_time:
                 break
-        best = min(best, dt / n)
     return best
 
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ._validation import check_choice, check_float, check_int
 
@@ -97,24 +98,42 @@ class _Runs:
         self.violations = np.zeros(n_runs, dtype=int)
 
     def evaluate(self, z):
-        """Roll out one policy per run, z of shape (n_runs, n_params)."""
+        """Roll out policies of every run in one call: z of shape (n_runs, n_params)
+        (one step) or (n_runs, n_steps, n_params)."""
+        z = z[:, None] if z.ndim == 2 else z
+        n_steps = z.shape[1]
         p = self.problem
-        out = p.rollouts(p.policy0 + z * p.scale)
-        i = self.count
+        out = p.rollouts((p.policy0 + z * p.scale).reshape(-1, z.shape[2]))
+        i = slice(self.count, self.count + n_steps)
         self.z[:, i] = z
-        self.tips[:, i] = out["tips"].reshape(self.n, 9)
-        self.reward[:, i] = out["reward"]
-        self.error[:, i] = out["error_pct"]
-        self.projected += out["projected"].astype(int)
-        self.violations += out["violations"].astype(int)
-        self.count += 1
+        self.tips[:, i] = out["tips"].reshape(self.n, n_steps, 9)
+        self.reward[:, i] = out["reward"].reshape(self.n, n_steps)
+        self.error[:, i] = out["error_pct"].reshape(self.n, n_steps)
+        self.projected += out["projected"].reshape(self.n, n_steps).sum(axis=1)
+        self.violations += out["violations"].reshape(self.n, n_steps).sum(axis=1).astype(int)
+        self.count += n_steps
 
 
 def _weighted_gaussian(x, w):
-    w = w / w.sum()
-    mu = w @ x
-    d = x - mu
-    return mu, (d * w[:, None]).T @ d
+    """Weighted mean (R, D) and covariance (R, D, D) of x (R, M, D), weights w (R, M) summing to 1."""
+    mu = (w[:, None, :] @ x)[:, 0]
+    d = x - mu[:, None]
+    return mu, np.swapaxes(d * w[:, :, None], 1, 2) @ d
+
+
+def _sqrt_factor(c):
+    """``L`` with ``L L^T = c`` per run: Cholesky, or eigenvectors where c is only semi-definite."""
+    try:
+        return np.linalg.cholesky(c)
+    except np.linalg.LinAlgError:
+        out = np.empty_like(c)
+        for r, cr in enumerate(c):
+            try:
+                out[r] = np.linalg.cholesky(cr)
+            except np.linalg.LinAlgError:
+                lam, vec = np.linalg.eigh(cr)
+                out[r] = vec * np.sqrt(np.clip(lam, 0.0, None))
+        return out
 
 
 def refine(problem, method: str = "rwr", n_init: int = 20, n_iter: int = 40, random_state=None, *,
@@ -175,49 +194,56 @@ def refine(problem, method: str = "rwr", n_init: int = 20, n_iter: int = 40, ran
     rngs = [np.random.default_rng(s) for s in seeds]
     n_runs, n_par, budget = len(seeds), problem.n_params, n_init + n_iter
     runs = _Runs(problem, n_runs, budget)
-    target = problem.targets.ravel() / problem.arm_length
+    # One BLAS thread: the batched algebra here is small, and idle BLAS threads
+    # spinning between calls would take the cores from the Rust rollouts.
+    with threadpool_limits(1):
+        target = problem.targets.ravel() / problem.arm_length
 
-    if method == "cmaes":
-        _cmaes(runs, rngs, sigma_init, budget, progress)
-    else:
-        # Initial rollouts: the transfer itself, then random policies around it.
-        for i in range(n_init):
-            z = np.zeros((n_runs, n_par)) if i == 0 else np.stack(
-                [g.normal(0.0, sigma_init, n_par) for g in rngs])
-            runs.evaluate(z)
+        if method == "cmaes":
+            _cmaes(runs, rngs, sigma_init, budget, progress)
+        else:
+            # Initial rollouts: the transfer itself, then random policies around it,
+            # all in one call (each run draws its own, in order).
+            z0 = np.zeros((n_runs, n_init, n_par))
+            for r, g in enumerate(rngs):
+                for i in range(1, n_init):
+                    z0[r, i] = g.normal(0.0, sigma_init, n_par)
+            runs.evaluate(z0)
             if progress:
-                progress(1)
-        theta = np.zeros((n_runs, n_par))  # PoWER's current policy
-        for _ in range(n_iter):
-            n = runs.count
-            z_new = np.empty((n_runs, n_par))
-            for r in range(n_runs):
-                best = np.argsort(-runs.reward[r, :n], kind="stable")[:n_best]
-                w = runs.reward[r, best]
-                s0 = sigma0
+                progress(n_init)
+            theta = np.zeros((n_runs, n_par))  # PoWER's current policy
+            rows = np.arange(n_runs)[:, None]
+            eye = np.eye(n_par)
+            for _ in range(n_iter):
+                n = runs.count
+                # All runs at once (batched linear algebra); each run's numbers
+                # still depend only on its own rollouts and generator.
+                best = np.argsort(-runs.reward[:, :n], axis=1, kind="stable")[:, :n_best]
+                w = runs.reward[rows, best]
+                w = w / w.sum(axis=1, keepdims=True)
+                s0 = np.full(n_runs, sigma0)
                 if anneal:
-                    s0 *= runs.error[r, :n].min() / runs.error[r, 0]
+                    s0 *= runs.error[:, :n].min(axis=1) / runs.error[:, 0]
+                zb = runs.z[rows, best]                                         # (R, M, P)
                 if method == "rwr":
-                    xi = np.hstack([runs.tips[r, best] / problem.arm_length, runs.z[r, best]])
+                    xi = np.concatenate([runs.tips[rows, best] / problem.arm_length, zb], axis=2)
                     mu, cov = _weighted_gaussian(xi, w)
-                    cov[np.diag_indices(9)] += 1e-8  # outcome block: regularise only
-                    cov[9:, 9:] += s0**2 * np.eye(n_par)
-                    sii, sio = cov[:9, :9], cov[:9, 9:]
-                    gain = np.linalg.solve(sii, sio).T
-                    m = mu[9:] + gain @ (target - mu[:9])
-                    c = cov[9:, 9:] - gain @ sio
+                    cov[:, np.arange(9), np.arange(9)] += 1e-8  # outcome block: regularise only
+                    cov[:, 9:, 9:] += s0[:, None, None] ** 2 * eye
+                    sio = cov[:, :9, 9:]
+                    gain = np.swapaxes(np.linalg.solve(cov[:, :9, :9], sio), 1, 2)  # (R, P, 9)
+                    m = mu[:, 9:] + (gain @ (target - mu[:, :9])[:, :, None])[:, :, 0]
+                    c = cov[:, 9:, 9:] - gain @ sio
                 else:
-                    d = runs.z[r, best] - theta[r]
-                    theta[r] = theta[r] + (w @ d) / w.sum()
-                    m = theta[r]
-                    _, c = _weighted_gaussian(runs.z[r, best], w)
-                    c += s0**2 * np.eye(n_par)
-                c = 0.5 * (c + c.T)
-                z_new[r] = rngs[r].multivariate_normal(m, c, method="cholesky") if _is_pd(c) else \
-                    rngs[r].multivariate_normal(m, c, method="eigh")
-            runs.evaluate(z_new)
-            if progress:
-                progress(1)
+                    theta = theta + (w[:, None, :] @ (zb - theta[:, None]))[:, 0]
+                    m = theta
+                    _, c = _weighted_gaussian(zb, w)
+                    c += s0[:, None, None] ** 2 * eye
+                c = 0.5 * (c + np.swapaxes(c, 1, 2))
+                z = np.stack([g.standard_normal(n_par) for g in rngs])
+                runs.evaluate(m + (_sqrt_factor(c) @ z[:, :, None])[:, :, 0])
+                if progress:
+                    progress(1)
 
     results = []
     for r in range(n_runs):
@@ -231,14 +257,6 @@ def refine(problem, method: str = "rwr", n_init: int = 20, n_iter: int = 40, ran
             n_violations=int(runs.violations[r]),
             seed=int(seeds[r].generate_state(1)[0])))
     return results[0] if single else results
-
-
-def _is_pd(c):
-    try:
-        np.linalg.cholesky(c)
-        return True
-    except np.linalg.LinAlgError:
-        return False
 
 
 def _cmaes(runs, rngs, sigma_init, budget, progress):

@@ -32,7 +32,7 @@ use crate::error::{check_finite, check_len, invalid, Error, Result};
 /// Queries processed together; the inner loops run over this many points.
 pub const BLOCK: usize = 32;
 /// Queries per parallel task; smaller inputs run on the calling thread.
-const CHUNK: usize = 4096;
+const CHUNK: usize = 1024;
 
 /// How the output covariance is combined from the components.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
