@@ -607,10 +607,14 @@ fn block<const FMA: bool>(
             }
         }
     }
-    for (b, out) in cov.chunks_exact_mut(w).take(nb).enumerate() {
-        for (row, &(o1, o2)) in s.cov.iter().zip(&c.pairs) {
-            out[o1 * d_out + o2] = row[b];
-            out[o2 * d_out + o1] = row[b];
+    // Entry by entry, point by point: simple strided stores, no index maths
+    // in the inner loop (the bounds are checked once per entry).
+    for (row, &(o1, o2)) in s.cov.iter().zip(&c.pairs) {
+        let (upper, lower) = (o1 * d_out + o2, o2 * d_out + o1);
+        assert!(upper < w && lower < w);
+        for (v, out) in row.iter().zip(cov.chunks_exact_mut(w)).take(nb) {
+            out[upper] = *v;
+            out[lower] = *v;
         }
     }
 }
