@@ -254,7 +254,7 @@ class Transfer:
 
 
 def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = "chord",
-             scale="auto", n_components: int = 3, kp: float = 100.0, gamma: float = 30.0,
+             scale="auto", n_components: int = 3, kp: float = 400.0, gamma: float = 30.0,
              n_links: int | None = None, random_state=0) -> Transfer:
     """Move a learnt arm motion onto a robot of constant-curvature modules.
 
@@ -272,7 +272,9 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     n_components : int
         K of the robot's DS-GMR model (3 in the paper).
     kp : float
-        Stiffness of the robot's dynamical system (normalised time).
+        Stiffness of the robot's dynamical system (normalised time); 400
+        gave the transferred K = 3 policy 1.84 % tip error against 3.75 % at
+        100 (README, "Choosing the defaults").
     gamma : float
         Reward bandwidth, 1/m.
     n_links : int, optional
