@@ -273,7 +273,7 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
         K of the robot's DS-GMR model (3 in the paper).
     kp : float
         Stiffness of the robot's dynamical system (normalised time); 400
-        gave the transferred K = 3 policy 1.84 % tip error against 3.75 % at
+        gave the transferred K = 3 policy 1.84 % tip error against 3.64 % at
         100 (README, "Choosing the defaults").
     gamma : float
         Reward bandwidth, 1/m.
