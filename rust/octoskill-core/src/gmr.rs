@@ -284,7 +284,7 @@ impl Conditional {
         let n = x.len() / self.d_in;
         check_len("out", out.len(), n * self.k)?;
         check_finite("x", x)?;
-        let mut s = Scratch::new(self);
+        let mut s = Scratch::new(self, false);
         for (xb, ob) in x
             .chunks(BLOCK * self.d_in)
             .zip(out.chunks_mut(BLOCK * self.k))
@@ -309,7 +309,7 @@ impl Conditional {
         mean: &mut [f64],
         mut cov: Option<(&mut [f64], CovarianceMode)>,
     ) {
-        let mut s = Scratch::new(self);
+        let mut s = Scratch::new(self, cov.is_some());
         let (d_in, d_out) = (self.d_in, self.d_out);
         for (i, xb) in x.chunks(BLOCK * d_in).enumerate() {
             let nb = xb.len() / d_in;
@@ -334,20 +334,18 @@ struct Scratch {
     q: Vec<[f64; BLOCK]>,
     h: Vec<[f64; BLOCK]>,
     mean: Vec<[f64; BLOCK]>,
-    /// Deviations `m_k - mean` of one component, d_out rows.
+    /// Component means `m_k`, then their deviations `m_k - mean`, K x d_out
+    /// rows; only when a covariance is asked for.
     dev: Vec<[f64; BLOCK]>,
-    /// Covariance accumulators, one row per entry of `Conditional::pairs`.
-    cov: Vec<[f64; BLOCK]>,
 }
 
 impl Scratch {
-    fn new(c: &Conditional) -> Self {
+    fn new(c: &Conditional, with_cov: bool) -> Self {
         Scratch {
             q: vec![[0.0; BLOCK]; c.d_in],
             h: vec![[0.0; BLOCK]; c.k],
             mean: vec![[0.0; BLOCK]; c.d_out],
-            dev: vec![[0.0; BLOCK]; c.d_out],
-            cov: vec![[0.0; BLOCK]; c.pairs.len()],
+            dev: vec![[0.0; BLOCK]; if with_cov { c.k * c.d_out } else { 0 }],
         }
     }
 
@@ -548,6 +546,7 @@ fn block<const FMA: bool>(
     log_weights::<FMA>(c, s);
     normalise::<FMA>(s);
 
+    let keep = cov.is_some();
     for o in 0..d_out {
         let mut acc = [0.0f64; BLOCK];
         for comp in 0..k {
@@ -555,6 +554,9 @@ fn block<const FMA: bool>(
             let h = &s.h[comp];
             for b in 0..BLOCK {
                 acc[b] = madd::<FMA>(h[b], m[b], acc[b]);
+            }
+            if keep {
+                s.dev[comp * d_out + o] = m;
             }
         }
         for b in 0..nb {
@@ -564,55 +566,43 @@ fn block<const FMA: bool>(
     }
 
     let Some((cov, mode)) = cov else { return };
-    // Rows are copied in and out of locals: LLVM vectorises loops over
-    // distinct locals, not over rows of buffers it cannot tell apart.
     let w = d_out * d_out;
-    for row in s.cov.iter_mut() {
-        *row = [0.0; BLOCK];
-    }
-    for comp in 0..k {
-        let mut h = s.h[comp];
-        let cc = &c.cond_cov[comp * w..(comp + 1) * w];
-        match mode {
-            CovarianceMode::SquaredWeights => {
-                for v in h.iter_mut() {
-                    *v *= *v;
+    if mode == CovarianceMode::MomentMatching {
+        // Centre on the mixture mean: no cancellation in the spread term.
+        for comp in 0..k {
+            for o in 0..d_out {
+                let (mut e, centre) = (s.dev[comp * d_out + o], s.mean[o]);
+                for b in 0..BLOCK {
+                    e[b] -= centre[b];
                 }
-                for (row, &(o1, o2)) in s.cov.iter_mut().zip(&c.pairs) {
-                    let (c12, mut a) = (cc[o1 * d_out + o2], *row);
-                    for b in 0..BLOCK {
-                        a[b] = madd::<FMA>(h[b], c12, a[b]);
-                    }
-                    *row = a;
-                }
-            }
-            CovarianceMode::MomentMatching => {
-                // sum_k h_k (C_k + d_k d_k^T), d_k = m_k - mean: centred, no cancellation.
-                for o in 0..d_out {
-                    let (m, centre) = (component_row::<FMA>(c, comp, o, &s.q), s.mean[o]);
-                    let mut e = [0.0f64; BLOCK];
-                    for b in 0..BLOCK {
-                        e[b] = m[b] - centre[b];
-                    }
-                    s.dev[o] = e;
-                }
-                for (row, &(o1, o2)) in s.cov.iter_mut().zip(&c.pairs) {
-                    let c12 = cc[o1 * d_out + o2];
-                    let (d1, d2, mut a) = (s.dev[o1], s.dev[o2], *row);
-                    for b in 0..BLOCK {
-                        a[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), a[b]);
-                    }
-                    *row = a;
-                }
+                s.dev[comp * d_out + o] = e;
             }
         }
     }
-    // Entry by entry, point by point: simple strided stores, no index maths
-    // in the inner loop (the bounds are checked once per entry).
-    for (row, &(o1, o2)) in s.cov.iter().zip(&c.pairs) {
+    // Entry by entry, the sum over components in a local accumulator, then
+    // simple strided stores (bounds checked once per entry).
+    for &(o1, o2) in &c.pairs {
+        let mut acc = [0.0f64; BLOCK];
+        for comp in 0..k {
+            let (c12, h) = (c.cond_cov[comp * w + o1 * d_out + o2], &s.h[comp]);
+            match mode {
+                CovarianceMode::SquaredWeights => {
+                    for b in 0..BLOCK {
+                        acc[b] = madd::<FMA>(h[b] * h[b], c12, acc[b]);
+                    }
+                }
+                CovarianceMode::MomentMatching => {
+                    // sum_k h_k (C_k + d_k d_k^T), d_k = m_k - mean.
+                    let (d1, d2) = (&s.dev[comp * d_out + o1], &s.dev[comp * d_out + o2]);
+                    for b in 0..BLOCK {
+                        acc[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), acc[b]);
+                    }
+                }
+            }
+        }
         let (upper, lower) = (o1 * d_out + o2, o2 * d_out + o1);
         assert!(upper < w && lower < w);
-        for (v, out) in row.iter().zip(cov.chunks_exact_mut(w)).take(nb) {
+        for (v, out) in acc.iter().zip(cov.chunks_exact_mut(w)).take(nb) {
             out[upper] = *v;
             out[lower] = *v;
         }
