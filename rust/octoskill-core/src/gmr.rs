@@ -334,8 +334,8 @@ struct Scratch {
     q: Vec<[f64; BLOCK]>,
     h: Vec<[f64; BLOCK]>,
     mean: Vec<[f64; BLOCK]>,
-    /// Component means `m_k`, then their deviations `m_k - mean`, K x d_out
-    /// rows; only when a covariance is asked for.
+    /// Deviations `m_k - mean` of every component, K x d_out rows; only when
+    /// a covariance is asked for.
     dev: Vec<[f64; BLOCK]>,
 }
 
@@ -546,7 +546,6 @@ fn block<const FMA: bool>(
     log_weights::<FMA>(c, s);
     normalise::<FMA>(s);
 
-    let keep = cov.is_some();
     for o in 0..d_out {
         let mut acc = [0.0f64; BLOCK];
         for comp in 0..k {
@@ -554,9 +553,6 @@ fn block<const FMA: bool>(
             let h = &s.h[comp];
             for b in 0..BLOCK {
                 acc[b] = madd::<FMA>(h[b], m[b], acc[b]);
-            }
-            if keep {
-                s.dev[comp * d_out + o] = m;
             }
         }
         for b in 0..nb {
@@ -568,10 +564,12 @@ fn block<const FMA: bool>(
     let Some((cov, mode)) = cov else { return };
     let w = d_out * d_out;
     if mode == CovarianceMode::MomentMatching {
-        // Centre on the mixture mean: no cancellation in the spread term.
+        // Deviations from the mixture mean (recomputed: storing them in the
+        // mean pass would stop that loop from vectorising). Centred: no
+        // cancellation in the spread term.
         for comp in 0..k {
             for o in 0..d_out {
-                let (mut e, centre) = (s.dev[comp * d_out + o], s.mean[o]);
+                let (mut e, centre) = (component_row::<FMA>(c, comp, o, &s.q), s.mean[o]);
                 for b in 0..BLOCK {
                     e[b] -= centre[b];
                 }
