@@ -325,6 +325,85 @@ impl Conditional {
     }
 }
 
+/// Queries laid out once in blocks of [`BLOCK`] (structure of arrays), for a
+/// grid that many models are evaluated on (the rollouts).
+#[derive(Debug, Clone)]
+pub struct Blocks {
+    d_in: usize,
+    n: usize,
+    rows: Vec<[f64; BLOCK]>,
+}
+
+impl Blocks {
+    /// Arrange N x d_in queries (row major); the last block is padded with
+    /// the last query.
+    pub fn new(x: &[f64], d_in: usize) -> Result<Self> {
+        if d_in == 0 || x.is_empty() || !x.len().is_multiple_of(d_in) {
+            return Err(invalid(
+                "x",
+                format!("expected N >= 1 x {d_in} values, got {}", x.len()),
+            ));
+        }
+        check_finite("x", x)?;
+        let n = x.len() / d_in;
+        let mut rows = Vec::with_capacity(n.div_ceil(BLOCK) * d_in);
+        for xb in x.chunks(BLOCK * d_in) {
+            let nb = xb.len() / d_in;
+            for i in 0..d_in {
+                let mut row = [0.0; BLOCK];
+                for (b, v) in row.iter_mut().enumerate() {
+                    *v = xb[b.min(nb - 1) * d_in + i];
+                }
+                rows.push(row);
+            }
+        }
+        Ok(Blocks { d_in, n, rows })
+    }
+
+    /// Number of queries.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether there are no queries (never: [`Blocks::new`] refuses that).
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+}
+
+impl Conditional {
+    /// Conditional mean of every block of `q`, handed to
+    /// `f(first_query, n_valid, rows)` with `rows` the d_out output rows of
+    /// [`BLOCK`] lanes (lanes past `n_valid` are padding). Runs on the
+    /// calling thread.
+    pub fn for_each_block_mean(
+        &self,
+        q: &Blocks,
+        mut f: impl FnMut(usize, usize, &[[f64; BLOCK]]),
+    ) -> Result<()> {
+        if q.d_in != self.d_in {
+            return Err(invalid(
+                "x",
+                format!(
+                    "blocks hold {} inputs, the model takes {}",
+                    q.d_in, self.d_in
+                ),
+            ));
+        }
+        let kernel = rows_kernel();
+        let mut s = Scratch::new(self, false);
+        for (i, rows) in q.rows.chunks_exact(self.d_in).enumerate() {
+            s.q.copy_from_slice(rows);
+            // SAFETY: `rows_kernel` only returns the AVX2/FMA variant after
+            // checking at run time that the CPU supports those features.
+            unsafe { kernel(self, &mut s) };
+            let first = i * BLOCK;
+            f(first, BLOCK.min(q.n - first), &s.mean);
+        }
+        Ok(())
+    }
+}
+
 /// Per-thread buffers for one block, allocated once per chunk.
 ///
 /// The arithmetic itself works on stack arrays (see [`block`]): LLVM cannot
@@ -378,6 +457,29 @@ fn block_kernel() -> BlockFn {
         }
     }
     block_portable
+}
+
+type RowsFn = unsafe fn(&Conditional, &mut Scratch);
+
+fn rows_kernel() -> RowsFn {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx2") && has!("fma") {
+            return rows_avx2;
+        }
+    }
+    rows_portable
+}
+
+unsafe fn rows_portable(c: &Conditional, s: &mut Scratch) {
+    mean_rows::<false>(c, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rows_avx2(c: &Conditional, s: &mut Scratch) {
+    mean_rows::<true>(c, s)
 }
 
 unsafe fn block_portable(
@@ -532,6 +634,25 @@ fn component_row<const FMA: bool>(
     row
 }
 
+/// Responsibilities and conditional mean of the queries in `s.q`, into `s.h`
+/// and `s.mean` (structure of arrays).
+#[inline(always)]
+fn mean_rows<const FMA: bool>(c: &Conditional, s: &mut Scratch) {
+    log_weights::<FMA>(c, s);
+    normalise::<FMA>(s);
+    for o in 0..c.d_out {
+        let mut acc = [0.0f64; BLOCK];
+        for comp in 0..c.k {
+            let m = component_row::<FMA>(c, comp, o, &s.q);
+            let h = &s.h[comp];
+            for b in 0..BLOCK {
+                acc[b] = madd::<FMA>(h[b], m[b], acc[b]);
+            }
+        }
+        s.mean[o] = acc;
+    }
+}
+
 #[inline(always)]
 fn block<const FMA: bool>(
     c: &Conditional,
@@ -543,22 +664,11 @@ fn block<const FMA: bool>(
 ) {
     let (k, d_out) = (c.k, c.d_out);
     s.load(c, xb, nb);
-    log_weights::<FMA>(c, s);
-    normalise::<FMA>(s);
-
-    for o in 0..d_out {
-        let mut acc = [0.0f64; BLOCK];
-        for comp in 0..k {
-            let m = component_row::<FMA>(c, comp, o, &s.q);
-            let h = &s.h[comp];
-            for b in 0..BLOCK {
-                acc[b] = madd::<FMA>(h[b], m[b], acc[b]);
-            }
-        }
+    mean_rows::<FMA>(c, s);
+    for (o, row) in s.mean.iter().enumerate() {
         for b in 0..nb {
-            mean[b * d_out + o] = acc[b];
+            mean[b * d_out + o] = row[b];
         }
-        s.mean[o] = acc;
     }
 
     let Some((cov, mode)) = cov else { return };
@@ -679,6 +789,23 @@ mod tests {
             c.predict(&[*xi], &mut one, None).unwrap();
             assert_eq!(one[0], big[i]);
         }
+    }
+
+    #[test]
+    fn blocks_give_the_same_means() {
+        let (p, m, s) = one_d_model();
+        let c = Conditional::new(&p, &m, &s, &[0], &[1]).unwrap();
+        let x: Vec<f64> = (0..77).map(|i| i as f64 * 0.1 - 3.0).collect();
+        let mut want = vec![0.0; x.len()];
+        c.predict(&x, &mut want, None).unwrap();
+        let blocks = Blocks::new(&x, 1).unwrap();
+        let mut got = vec![f64::NAN; x.len()];
+        c.for_each_block_mean(&blocks, |first, nb, rows| {
+            got[first..first + nb].copy_from_slice(&rows[0][..nb]);
+        })
+        .unwrap();
+        assert_eq!(got, want);
+        assert!(Blocks::new(&[], 1).is_err());
     }
 
     #[test]

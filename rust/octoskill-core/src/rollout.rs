@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use crate::attractor::{integrate_unchecked, Gains};
 use crate::constant_curvature::tip;
 use crate::error::{check_finite, check_len, invalid, Result};
-use crate::gmr::Conditional;
+use crate::gmr::{Blocks, Conditional};
 
 /// Hardware limits of a constant-curvature module.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -202,8 +202,8 @@ impl Problem {
         (means.to_vec(), cov)
     }
 
-    /// The GMR queries `(s, t)` of the grid, (n_t * n_links, 2).
-    fn grid(&self) -> Vec<f64> {
+    /// The GMR queries `(s, t)` of the grid (t outer, links inner), in blocks.
+    fn grid(&self) -> Result<Blocks> {
         let n_t = self.n_t;
         let mut q = Vec::with_capacity(n_t * self.s.len() * 2);
         for j in 0..n_t {
@@ -213,45 +213,49 @@ impl Problem {
                 q.push(t);
             }
         }
-        q
+        Blocks::new(&q, 2)
     }
 
     /// Module parameters `[alpha, beta, L]` over the grid, (n_t, n_modules, 3),
     /// after projection onto the limits; also whether anything was projected.
     pub fn motion(&self, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
         self.validate()?;
-        self.motion_on(&self.grid(), policy)
+        self.motion_on(&self.grid()?, policy)
     }
 
-    fn motion_on(&self, q: &[f64], policy: &[f64]) -> Result<(Vec<f64>, bool)> {
+    fn motion_on(&self, q: &Blocks, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
         check_len("policy", policy.len(), self.policy_len())?;
         check_finite("policy", policy)?;
         let (means, cov) = self.gmm(policy);
         let cond = Conditional::new(&self.priors, &means, &cov, &[0, 1], &[2, 3, 4])?;
         let (n_t, n_l, n_m) = (self.n_t, self.s.len(), self.n_modules);
-        let mut y = vec![0.0; n_t * n_l * 3];
-        cond.predict(q, &mut y, None)?;
-        // Module averages of the attractor: (n_t, n_modules * 3). Modules are
-        // contiguous runs of links (validated), so each is a plain sum.
+        // Module averages of the attractor, (n_t, n_modules * 3), summed
+        // straight from the GMR blocks: the grid runs over t, then links.
         let mut ym = vec![0.0; n_t * n_m * 3];
-        for (row, out) in y.chunks_exact(n_l * 3).zip(ym.chunks_exact_mut(n_m * 3)) {
-            let mut start = 0;
-            for (m, o) in out.chunks_exact_mut(3).enumerate() {
-                let end = start
-                    + self.module_of_link[start..]
-                        .iter()
-                        .take_while(|&&k| k == m)
-                        .count();
-                let mut acc = [0.0; 3];
-                for link in row[start * 3..end * 3].chunks_exact(3) {
-                    acc[0] += link[0];
-                    acc[1] += link[1];
-                    acc[2] += link[2];
+        let mol = &self.module_of_link;
+        cond.for_each_block_mean(q, |first, nb, rows| {
+            let (mut j, mut i) = (first / n_l, first % n_l);
+            let lanes = rows[0].iter().zip(&rows[1]).zip(&rows[2]).take(nb);
+            for ((u, v), e) in lanes {
+                let out = &mut ym[(j * n_m + mol[i]) * 3..(j * n_m + mol[i]) * 3 + 3];
+                out[0] += u;
+                out[1] += v;
+                out[2] += e;
+                i += 1;
+                if i == n_l {
+                    (i, j) = (0, j + 1);
                 }
-                let inv = 1.0 / (end - start) as f64;
-                o.copy_from_slice(&[acc[0] * inv, acc[1] * inv, acc[2] * inv]);
-                start = end;
             }
+        })?;
+        let mut inv = vec![0.0; n_m];
+        for &m in mol {
+            inv[m] += 1.0;
+        }
+        for v in inv.iter_mut() {
+            *v = 1.0 / *v;
+        }
+        for (k, v) in ym.iter_mut().enumerate() {
+            *v *= inv[(k / 3) % n_m];
         }
         let dt = 1.0 / (n_t - 1) as f64;
         let nc = n_m * 3;
@@ -273,10 +277,10 @@ impl Problem {
     /// One rollout.
     pub fn rollout(&self, policy: &[f64]) -> Result<Outcome> {
         self.validate()?;
-        self.rollout_on(&self.grid(), policy)
+        self.rollout_on(&self.grid()?, policy)
     }
 
-    fn rollout_on(&self, q: &[f64], policy: &[f64]) -> Result<Outcome> {
+    fn rollout_on(&self, q: &Blocks, policy: &[f64]) -> Result<Outcome> {
         let (params, projected) = self.motion_on(q, policy)?;
         let n_m = self.n_modules;
         let violations = params
@@ -331,7 +335,7 @@ impl Problem {
                 format!("expected n x {p} values, got {}", policies.len()),
             ));
         }
-        let q = self.grid();
+        let q = self.grid()?;
         policies
             .par_chunks(p)
             .map(|pol| self.rollout_on(&q, pol))
