@@ -448,13 +448,22 @@ type BlockFn = unsafe fn(
     Option<(&mut [f64], CovarianceMode)>,
 );
 
-fn block_kernel() -> BlockFn {
+/// Whether the AVX2/FMA variants may run on this CPU.
+fn has_avx2_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        use std::arch::is_x86_feature_detected as has;
-        if has!("avx2") && has!("fma") {
-            return block_avx2;
-        }
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn block_kernel() -> BlockFn {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2_fma() {
+        return block_avx2;
     }
     block_portable
 }
@@ -463,11 +472,8 @@ type RowsFn = unsafe fn(&Conditional, &mut Scratch);
 
 fn rows_kernel() -> RowsFn {
     #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::is_x86_feature_detected as has;
-        if has!("avx2") && has!("fma") {
-            return rows_avx2;
-        }
+    if has_avx2_fma() {
+        return rows_avx2;
     }
     rows_portable
 }
