@@ -88,13 +88,12 @@ def _chain(args):
     """The smoothed, decomposed recording of ``fit`` / ``transfer`` (demo's settings)."""
     from .data import load_demonstration, synthetic_reach
     from .link_chain import decompose
-    from .pipeline import DEFAULTS
-    from .smoothing import smooth
+    from .pipeline import default_smooth
 
     if args.synthetic == (args.data is not None):
         raise ValueError("give a recording DATA or --synthetic (one of them)")
     demo = synthetic_reach(seed=args.seed) if args.synthetic else load_demonstration(args.data)
-    return decompose(smooth(demo, DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"]))
+    return decompose(default_smooth(demo))
 
 
 def _out_file(path, force) -> Path:
@@ -128,17 +127,15 @@ def _fit(args):
 
 
 def _transfer(args):
-    from .pipeline import DEFAULTS
+    from .pipeline import default_robot_transfer
     from .refinement import refine
-    from .robot import StiffFlop
-    from .transfer import RobotPolicy, transfer
+    from .transfer import RobotPolicy
 
     out = _out_file(args.out, args.force)
     if args.iterations < 0:
         raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
     chain = _chain(args)
-    tr = transfer(chain, StiffFlop(), method=args.method, n_components=DEFAULTS["robot_components"],
-                  kp=DEFAULTS["robot_kp"], gamma=DEFAULTS["gamma"], random_state=args.seed)
+    tr = default_robot_transfer(chain, method=args.method, random_state=args.seed)
     result = None
     if args.refine != "none":
         result = refine(tr.problem, args.refine, n_iter=args.iterations, random_state=args.seed)

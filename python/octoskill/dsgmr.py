@@ -113,8 +113,7 @@ class DSGMR:
         """The joint data ``[s, t, y]`` of surfaces ``x`` (n_t, n_s, d), shape (n_t * n_s, 2 + d)."""
         x = _surfaces(x)
         n_t, n_s, d = x.shape
-        kv = critical_damping(self.kp) if self.kv is None else self.kv
-        y = attractor_of(x, 1.0 / (n_t - 1), self.kp, kv)
+        y = attractor_of(x, 1.0 / (n_t - 1), self.kp, self._damping())
         tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
         return np.column_stack([ss.ravel(), tt.ravel(), y.reshape(-1, d)])
 
@@ -169,7 +168,11 @@ class DSGMR:
         self.means_ = gm.means_ * scale + centre
         cov = gm.covariances_ * np.outer(scale, scale)
         self.covariances_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        self.kv_ = critical_damping(self.kp) if self.kv is None else float(self.kv)
+        self.kv_ = self._damping()
+
+    def _damping(self) -> float:
+        """kV: the given one, or critical damping."""
+        return critical_damping(self.kp) if self.kv is None else float(self.kv)
 
     def _em(self, z, k, centre, scale, x, chain):
         """EM restarts on standardised data ``z``; the kept one per ``selection``."""

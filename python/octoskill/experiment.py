@@ -15,7 +15,7 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from ._validation import check_int
-from .refinement import METHODS, refine, run_seeds
+from .refinement import METHODS, N_INIT, refine, run_seeds
 
 __all__ = ["run_experiment", "ExperimentResult"]
 
@@ -69,7 +69,7 @@ def _scaled(progress, n):
     return lambda k: progress(k * n)
 
 
-def run_experiment(problem=None, n_runs: int = 30, n_init: int = 20, n_iter: int = 40, *,
+def run_experiment(problem=None, n_runs: int = 30, n_init: int = N_INIT, n_iter: int = 40, *,
                    methods=METHODS, random_state=0, n_jobs=None, batch_size=None,
                    progress=None, **refine_kwargs) -> ExperimentResult:
     """Run ``n_runs`` independent refinements per method.

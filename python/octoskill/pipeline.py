@@ -22,7 +22,7 @@ from .data import Demonstration, load_demonstration, synthetic_reach
 from .dsgmr import DSGMR
 from .experiment import run_experiment
 from .link_chain import decompose
-from .refinement import METHODS
+from .refinement import METHODS, N_INIT
 from .robot import StiffFlop
 from .smoothing import smooth
 from .transfer import RobotPolicy, transfer
@@ -45,13 +45,22 @@ def imitation_errors(chain, reproduction) -> dict:
                 max_pct=float(100 * e.max() / length))
 
 
+def default_smooth(demo: Demonstration):
+    """:func:`smooth` with the pipeline's grid and degree."""
+    return smooth(demo, DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"])
+
+
+def default_robot_transfer(chain, *, method: str | None = None, random_state=0):
+    """:func:`transfer` onto a default :class:`StiffFlop` with the pipeline's settings."""
+    return transfer(chain, StiffFlop(), method=method or DEFAULTS["transfer_method"],
+                    n_components=DEFAULTS["robot_components"], kp=DEFAULTS["robot_kp"],
+                    gamma=DEFAULTS["gamma"], random_state=random_state)
+
+
 def default_transfer(demo: Demonstration | None = None, random_state=0):
     """Smoothing, link chain and transfer with the defaults (for experiments)."""
     demo = synthetic_reach() if demo is None else demo
-    chain = decompose(smooth(demo, DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"]))
-    return transfer(chain, StiffFlop(), method=DEFAULTS["transfer_method"],
-                    n_components=DEFAULTS["robot_components"], kp=DEFAULTS["robot_kp"],
-                    gamma=DEFAULTS["gamma"], random_state=random_state)
+    return default_robot_transfer(decompose(default_smooth(demo)), random_state=random_state)
 
 
 def check_out_dir(out, force: bool) -> Path:
@@ -112,7 +121,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
     else:
         demo = load_demonstration(data)
     lap("data")
-    arm = smooth(demo, DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"])
+    arm = default_smooth(demo)
     lap("smoothing")
     chain = decompose(arm)
     roundtrip = float(np.abs(chain.positions() - arm.positions).max())
@@ -122,14 +131,12 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
     imitation = imitation_errors(chain, reproduction)
     imitation["integrate_s"] = imitation_errors(chain, model.reproduce(initial="integrate-s"))
     lap("dsgmr")
-    tr = transfer(chain, StiffFlop(), method=DEFAULTS["transfer_method"],
-                  n_components=DEFAULTS["robot_components"], kp=DEFAULTS["robot_kp"],
-                  gamma=DEFAULTS["gamma"], random_state=seed)
+    tr = default_robot_transfer(chain, random_state=seed)
     lap("transfer")
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=runs * (20 + iterations) * len(METHODS), desc="refinement rollouts",
+        bar = tqdm(total=runs * (N_INIT + iterations) * len(METHODS), desc="refinement rollouts",
                    unit="rollout", leave=False)
     exp = run_experiment(tr.problem, n_runs=runs, n_iter=iterations, random_state=seed,
                          progress=bar.update if bar else None)

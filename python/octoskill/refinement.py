@@ -33,9 +33,12 @@ from threadpoolctl import threadpool_limits
 
 from ._validation import check_choice, check_float, check_int
 
-__all__ = ["refine", "RefinementResult", "METHODS", "DEFAULTS", "run_seeds"]
+__all__ = ["refine", "RefinementResult", "METHODS", "DEFAULTS", "N_INIT", "run_seeds"]
 
 METHODS = ("rwr", "power", "cmaes")
+
+#: Initial random policies of a run (the paper's 20).
+N_INIT = 20
 
 #: Defaults chosen by measurement on ``synthetic_reach()`` (see the README).
 DEFAULTS = dict(n_best=20, sigma_init=0.05, sigma0=0.01, anneal=True)
@@ -136,7 +139,7 @@ def _sqrt_factor(c):
         return out
 
 
-def refine(problem, method: str = "rwr", n_init: int = 20, n_iter: int = 40, random_state=None, *,
+def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40, random_state=None, *,
            n_best: int | None = None, sigma_init: float | None = None, sigma0: float | None = None,
            anneal: bool | None = None, seeds=None, progress=None):
     """Refine a transferred policy by policy search.
