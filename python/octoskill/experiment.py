@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from joblib import Parallel, delayed
+from joblib import Parallel, delayed, effective_n_jobs
 
 from ._validation import check_int
 from .refinement import METHODS, N_INIT, refine, run_seeds
@@ -56,7 +56,7 @@ class ExperimentResult:
 
 def _batches(n_runs, n_jobs, batch_size):
     if batch_size is None:
-        workers = 1 if n_jobs in (None, 1) else max(1, abs(int(n_jobs)))
+        workers = effective_n_jobs(n_jobs)  # -1: every CPU, as in joblib
         batch_size = -(-n_runs // workers)
     idx = np.arange(n_runs)
     return [idx[i:i + batch_size] for i in range(0, n_runs, batch_size)]
