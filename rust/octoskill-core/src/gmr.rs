@@ -235,6 +235,18 @@ impl Conditional {
         mean: &mut [f64],
         cov: Option<(&mut [f64], CovarianceMode)>,
     ) -> Result<()> {
+        self.predict_with(simd(), x, mean, cov)
+    }
+
+    /// [`Conditional::predict`] with the kernel of `level`, which the CPU
+    /// must support.
+    fn predict_with(
+        &self,
+        level: Simd,
+        x: &[f64],
+        mean: &mut [f64],
+        cov: Option<(&mut [f64], CovarianceMode)>,
+    ) -> Result<()> {
         if !x.len().is_multiple_of(self.d_in) {
             return Err(invalid(
                 "x",
@@ -245,7 +257,7 @@ impl Conditional {
         check_len("mean", mean.len(), n * self.d_out)?;
         check_finite("x", x)?;
         let (d_in, d_out) = (self.d_in, self.d_out);
-        let kernel = block_kernel();
+        let kernel = block_kernel(level);
         match cov {
             None => {
                 if n <= CHUNK {
@@ -318,7 +330,7 @@ impl Conditional {
                 let w = d_out * d_out;
                 (&mut c[i * BLOCK * w..i * BLOCK * w + nb * w], *mode)
             });
-            // SAFETY: `block_kernel` only returns the AVX2/FMA variant after
+            // SAFETY: `block_kernel` only returns an AVX2 or AVX-512 variant after
             // checking at run time that the CPU supports those features.
             unsafe { kernel(self, &mut s, xb, nb, mb, cb) };
         }
@@ -390,11 +402,11 @@ impl Conditional {
                 ),
             ));
         }
-        let kernel = rows_kernel();
+        let kernel = rows_kernel(simd());
         let mut s = Scratch::new(self, false);
         for (i, rows) in q.rows.chunks_exact(self.d_in).enumerate() {
             s.q.copy_from_slice(rows);
-            // SAFETY: `rows_kernel` only returns the AVX2/FMA variant after
+            // SAFETY: `rows_kernel` only returns an AVX2 or AVX-512 variant after
             // checking at run time that the CPU supports those features.
             unsafe { kernel(self, &mut s) };
             let first = i * BLOCK;
@@ -416,6 +428,8 @@ struct Scratch {
     /// Deviations `m_k - mean` of every component, K x d_out rows; only when
     /// a covariance is asked for.
     dev: Vec<[f64; BLOCK]>,
+    /// Upper-triangle covariance entries before they are scattered out.
+    pair: Vec<[f64; BLOCK]>,
 }
 
 impl Scratch {
@@ -425,6 +439,7 @@ impl Scratch {
             h: vec![[0.0; BLOCK]; c.k],
             mean: vec![[0.0; BLOCK]; c.d_out],
             dev: vec![[0.0; BLOCK]; if with_cov { c.k * c.d_out } else { 0 }],
+            pair: vec![[0.0; BLOCK]; if with_cov { c.pairs.len() } else { 0 }],
         }
     }
 
@@ -448,32 +463,55 @@ type BlockFn = unsafe fn(
     Option<(&mut [f64], CovarianceMode)>,
 );
 
-/// Whether the AVX2/FMA variants may run on this CPU.
-fn has_avx2_fma() -> bool {
+/// The widest SIMD the CPU offers, checked once.
+/// Ordered: a CPU that has one level has every level below it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Simd {
+    Portable,
+    Avx2Fma,
+    Avx512,
+}
+
+fn simd() -> Simd {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        static LEVEL: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
+        *LEVEL.get_or_init(|| {
+            let avx2 = std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma");
+            if avx2 && std::arch::is_x86_feature_detected!("avx512f") {
+                Simd::Avx512
+            } else if avx2 {
+                Simd::Avx2Fma
+            } else {
+                Simd::Portable
+            }
+        })
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        false
+        Simd::Portable
     }
 }
 
-fn block_kernel() -> BlockFn {
+fn block_kernel(level: Simd) -> BlockFn {
     #[cfg(target_arch = "x86_64")]
-    if has_avx2_fma() {
-        return block_avx2;
+    match level {
+        Simd::Avx512 => return block_avx512,
+        Simd::Avx2Fma => return block_avx2,
+        Simd::Portable => {}
     }
     block_portable
 }
 
 type RowsFn = unsafe fn(&Conditional, &mut Scratch);
 
-fn rows_kernel() -> RowsFn {
+fn rows_kernel(level: Simd) -> RowsFn {
     #[cfg(target_arch = "x86_64")]
-    if has_avx2_fma() {
-        return rows_avx2;
+    match level {
+        Simd::Avx512 => return rows_avx512,
+        Simd::Avx2Fma => return rows_avx2,
+        Simd::Portable => {}
     }
     rows_portable
 }
@@ -485,6 +523,12 @@ unsafe fn rows_portable(c: &Conditional, s: &mut Scratch) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn rows_avx2(c: &Conditional, s: &mut Scratch) {
+    mean_rows::<true>(c, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn rows_avx512(c: &Conditional, s: &mut Scratch) {
     mean_rows::<true>(c, s)
 }
 
@@ -502,6 +546,19 @@ unsafe fn block_portable(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn block_avx2(
+    c: &Conditional,
+    s: &mut Scratch,
+    xb: &[f64],
+    nb: usize,
+    mean: &mut [f64],
+    cov: Option<(&mut [f64], CovarianceMode)>,
+) {
+    block::<true>(c, s, xb, nb, mean, cov)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn block_avx512(
     c: &Conditional,
     s: &mut Scratch,
     xb: &[f64],
@@ -693,34 +750,64 @@ fn block<const FMA: bool>(
             }
         }
     }
-    // Entry by entry, the sum over components in a local accumulator, then
-    // simple strided stores (bounds checked once per entry).
-    for &(o1, o2) in &c.pairs {
-        let mut acc = [0.0f64; BLOCK];
-        for comp in 0..k {
-            let (c12, h) = (c.cond_cov[comp * w + o1 * d_out + o2], &s.h[comp]);
-            match mode {
-                CovarianceMode::SquaredWeights => {
-                    for b in 0..BLOCK {
-                        acc[b] = madd::<FMA>(h[b] * h[b], c12, acc[b]);
-                    }
-                }
-                CovarianceMode::MomentMatching => {
-                    // sum_k h_k (C_k + d_k d_k^T), d_k = m_k - mean.
-                    let (d1, d2) = (&s.dev[comp * d_out + o1], &s.dev[comp * d_out + o2]);
-                    for b in 0..BLOCK {
-                        acc[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), acc[b]);
-                    }
-                }
-            }
-        }
+    // Entry by entry, the sum over components in a local accumulator kept
+    // apart from the strided stores: mixed into one loop, LLVM shuffled the
+    // accumulator through the stack lane by lane.
+    for (p, &(o1, o2)) in c.pairs.iter().enumerate() {
+        s.pair[p] = match mode {
+            CovarianceMode::SquaredWeights => weighted_entry::<FMA>(c, s, o1, o2),
+            CovarianceMode::MomentMatching => moment_entry::<FMA>(c, s, o1, o2),
+        };
+    }
+    for (row, &(o1, o2)) in s.pair.iter().zip(&c.pairs) {
         let (upper, lower) = (o1 * d_out + o2, o2 * d_out + o1);
         assert!(upper < w && lower < w);
-        for (v, out) in acc.iter().zip(cov.chunks_exact_mut(w)).take(nb) {
+        for (v, out) in row.iter().zip(cov.chunks_exact_mut(w)).take(nb) {
             out[upper] = *v;
             out[lower] = *v;
         }
     }
+}
+
+/// Entry `(o1, o2)` of `sum_k h_k (C_k + d_k d_k^T)`, `d_k = m_k - mean`.
+#[inline(always)]
+fn moment_entry<const FMA: bool>(
+    c: &Conditional,
+    s: &Scratch,
+    o1: usize,
+    o2: usize,
+) -> [f64; BLOCK] {
+    let (d_out, w) = (c.d_out, c.d_out * c.d_out);
+    let mut acc = [0.0f64; BLOCK];
+    for comp in 0..c.k {
+        // Rows copied into locals: read through references, LLVM left this
+        // loop scalar.
+        let (c12, h) = (c.cond_cov[comp * w + o1 * d_out + o2], s.h[comp]);
+        let (d1, d2) = (s.dev[comp * d_out + o1], s.dev[comp * d_out + o2]);
+        for b in 0..BLOCK {
+            acc[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), acc[b]);
+        }
+    }
+    acc
+}
+
+/// Entry `(o1, o2)` of `sum_k h_k^2 C_k`.
+#[inline(always)]
+fn weighted_entry<const FMA: bool>(
+    c: &Conditional,
+    s: &Scratch,
+    o1: usize,
+    o2: usize,
+) -> [f64; BLOCK] {
+    let (d_out, w) = (c.d_out, c.d_out * c.d_out);
+    let mut acc = [0.0f64; BLOCK];
+    for comp in 0..c.k {
+        let (c12, h) = (c.cond_cov[comp * w + o1 * d_out + o2], s.h[comp]);
+        for b in 0..BLOCK {
+            acc[b] = madd::<FMA>(h[b] * h[b], c12, acc[b]);
+        }
+    }
+    acc
 }
 
 #[cfg(test)]
@@ -794,6 +881,64 @@ mod tests {
             let mut one = [0.0];
             c.predict(&[*xi], &mut one, None).unwrap();
             assert_eq!(one[0], big[i]);
+        }
+    }
+
+    #[test]
+    fn every_simd_level_agrees() {
+        // Three components over [x1, x2, y1, y2, y3]: a full 2-in, 3-out case.
+        let (k, d) = (3, 5);
+        // S = A A^T + I with a fixed, dense A per component.
+        let mut covs = vec![0.0; k * d * d];
+        for comp in 0..k {
+            let a = |i: usize, j: usize| ((comp * 7 + i * 3 + j * 5) % 11) as f64 / 11.0 - 0.4;
+            for i in 0..d {
+                for j in 0..d {
+                    let aat: f64 = (0..d).map(|m| a(i, m) * a(j, m)).sum();
+                    covs[comp * d * d + i * d + j] = aat + if i == j { 1.0 } else { 0.0 };
+                }
+            }
+        }
+        let means: Vec<f64> = (0..k * d).map(|i| (i as f64 * 0.37).sin()).collect();
+        let c = Conditional::new(&[0.2, 0.5, 0.3], &means, &covs, &[0, 1], &[2, 3, 4]).unwrap();
+        let n = CHUNK + 45;
+        let x: Vec<f64> = (0..2 * n).map(|i| (i as f64 * 0.11).cos() * 3.0).collect();
+        let run = |level| {
+            let mut mean = vec![0.0; n * 3];
+            let mut cov = vec![0.0; n * 9];
+            let mut wcov = vec![0.0; n * 9];
+            c.predict_with(
+                level,
+                &x,
+                &mut mean,
+                Some((&mut cov, CovarianceMode::MomentMatching)),
+            )
+            .unwrap();
+            c.predict_with(
+                level,
+                &x,
+                &mut mean,
+                Some((&mut wcov, CovarianceMode::SquaredWeights)),
+            )
+            .unwrap();
+            (mean, cov, wcov)
+        };
+        let want = run(Simd::Portable);
+        for level in [Simd::Avx2Fma, Simd::Avx512] {
+            if level > simd() {
+                continue;
+            }
+            let got = run(level);
+            for (a, b) in [(&got.0, &want.0), (&got.1, &want.1), (&got.2, &want.2)] {
+                // Fused and unfused multiply-adds round differently: a few
+                // ulps of the values' scale (5e-16 seen), nothing more.
+                let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let worst = a
+                    .iter()
+                    .zip(b)
+                    .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+                assert!(worst <= 1e-14 * scale, "{level:?}: {worst:e} of {scale:e}");
+            }
         }
     }
 
