@@ -131,12 +131,24 @@ def test_gmr_single_component_is_the_conditional_gaussian(seed, d_out, far):
 @settings(max_examples=examples(100), **SETTINGS)
 @given(gmr_problem(), st.floats(-300, 300))
 def test_gmr_priors_are_scale_free(problem, log_scale):
-    """priors are normalised: scaling them all by 10**log_scale changes nothing."""
+    """priors are normalised: scaling them all by 10**log_scale changes nothing.
+
+    Checked at the queries within 1000 sigma of their nearest component. Farther
+    out the log weights are about -d^2/2 and carry rounding errors of
+    eps d^2 / 2 (about 1 at d = 1e8 sigma), so the responsibilities there move
+    with any change of rounding, this one included; that they stay finite and
+    normalised is checked above.
+    """
     priors, means, cov, x, in_dims, out_dims = problem
     scaled = priors * 10.0**log_scale
     assume(np.isfinite(scaled).all() and (scaled > 1e-290).all())
-    np.testing.assert_allclose(gmr(scaled, means, cov, x, in_dims, out_dims),
-                               gmr(priors, means, cov, x, in_dims, out_dims), rtol=1e-9,
+    s_ii = cov[:, in_dims][:, :, in_dims]
+    diff = x[:, None, :] - means[None, :, in_dims]
+    d2 = np.einsum("nki,kij,nkj->nk", diff, np.linalg.inv(s_ii), diff)
+    near = d2.min(axis=1) <= 1e6
+    assume(near.any())
+    np.testing.assert_allclose(gmr(scaled, means, cov, x, in_dims, out_dims)[near],
+                               gmr(priors, means, cov, x, in_dims, out_dims)[near], rtol=1e-9,
                                atol=1e-9 * np.abs(means).max())
 
 

@@ -24,15 +24,21 @@
 //! log domain and shifted by their maximum: a query far from every component
 //! still gets finite weights that sum to one.
 
+use std::mem::MaybeUninit;
+
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 use crate::error::{check_finite, check_len, invalid, Error, Result};
 
 /// Queries processed together; the inner loops run over this many points.
-pub const BLOCK: usize = 32;
+pub const BLOCK: usize = 64;
 /// Queries per parallel task; smaller inputs run on the calling thread.
 const CHUNK: usize = 1024;
+/// Outputs at least this large (bytes) are written past the caches: they
+/// cannot stay cached anyway, and each scattered store that misses would
+/// first read its line from memory.
+const STREAM_BYTES: usize = 8 << 20;
 
 /// How the output covariance is combined from the components.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -235,17 +241,35 @@ impl Conditional {
         mean: &mut [f64],
         cov: Option<(&mut [f64], CovarianceMode)>,
     ) -> Result<()> {
+        self.predict_with(
+            simd(),
+            x,
+            as_uninit(mean),
+            cov.map(|(c, m)| (as_uninit(c), m)),
+        )
+    }
+
+    /// [`Conditional::predict`] into buffers that need not be initialised
+    /// (say `Vec::spare_capacity_mut`): on success every value of `mean`
+    /// and `cov` has been written. Saves a large output the pass that would
+    /// zero it first.
+    pub fn predict_into(
+        &self,
+        x: &[f64],
+        mean: &mut [MaybeUninit<f64>],
+        cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
+    ) -> Result<()> {
         self.predict_with(simd(), x, mean, cov)
     }
 
-    /// [`Conditional::predict`] with the kernel of `level`, which the CPU
-    /// must support.
+    /// [`Conditional::predict_into`] with the kernel of `level`, which the
+    /// CPU must support.
     fn predict_with(
         &self,
         level: Simd,
         x: &[f64],
-        mean: &mut [f64],
-        cov: Option<(&mut [f64], CovarianceMode)>,
+        mean: &mut [MaybeUninit<f64>],
+        cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
     ) -> Result<()> {
         if !x.len().is_multiple_of(self.d_in) {
             return Err(invalid(
@@ -258,26 +282,28 @@ impl Conditional {
         check_finite("x", x)?;
         let (d_in, d_out) = (self.d_in, self.d_out);
         let kernel = block_kernel(level);
+        let w = if cov.is_some() { d_out * d_out } else { 0 };
+        let stream = n.saturating_mul(d_out + w).saturating_mul(8) >= STREAM_BYTES;
         match cov {
             None => {
                 if n <= CHUNK {
-                    self.run_chunk(kernel, x, mean, None);
+                    self.run_chunk(kernel, stream, x, mean, None);
                 } else {
                     x.par_chunks(CHUNK * d_in)
                         .zip(mean.par_chunks_mut(CHUNK * d_out))
-                        .for_each(|(xc, mc)| self.run_chunk(kernel, xc, mc, None));
+                        .for_each(|(xc, mc)| self.run_chunk(kernel, stream, xc, mc, None));
                 }
             }
             Some((cov, mode)) => {
-                check_len("cov", cov.len(), n * d_out * d_out)?;
+                check_len("cov", cov.len(), n * w)?;
                 if n <= CHUNK {
-                    self.run_chunk(kernel, x, mean, Some((cov, mode)));
+                    self.run_chunk(kernel, stream, x, mean, Some((cov, mode)));
                 } else {
                     x.par_chunks(CHUNK * d_in)
                         .zip(mean.par_chunks_mut(CHUNK * d_out))
-                        .zip(cov.par_chunks_mut(CHUNK * d_out * d_out))
+                        .zip(cov.par_chunks_mut(CHUNK * w))
                         .for_each(|((xc, mc), cc)| {
-                            self.run_chunk(kernel, xc, mc, Some((cc, mode)))
+                            self.run_chunk(kernel, stream, xc, mc, Some((cc, mode)))
                         });
                 }
             }
@@ -317,11 +343,13 @@ impl Conditional {
     fn run_chunk(
         &self,
         kernel: BlockFn,
+        stream: bool,
         x: &[f64],
-        mean: &mut [f64],
-        mut cov: Option<(&mut [f64], CovarianceMode)>,
+        mean: &mut [MaybeUninit<f64>],
+        mut cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
     ) {
         let mut s = Scratch::new(self, cov.is_some());
+        s.stream = stream;
         let (d_in, d_out) = (self.d_in, self.d_out);
         for (i, xb) in x.chunks(BLOCK * d_in).enumerate() {
             let nb = xb.len() / d_in;
@@ -333,6 +361,9 @@ impl Conditional {
             // SAFETY: `block_kernel` only returns an AVX2 or AVX-512 variant after
             // checking at run time that the CPU supports those features.
             unsafe { kernel(self, &mut s, xb, nb, mb, cb) };
+        }
+        if stream {
+            store_fence();
         }
     }
 }
@@ -430,6 +461,11 @@ struct Scratch {
     dev: Vec<[f64; BLOCK]>,
     /// Upper-triangle covariance entries before they are scattered out.
     pair: Vec<[f64; BLOCK]>,
+    /// One block of output in its final (row-major) layout, gathered here
+    /// and then written out in one sequential pass.
+    stage: Vec<f64>,
+    /// Whether that pass bypasses the caches (see [`STREAM_BYTES`]).
+    stream: bool,
 }
 
 impl Scratch {
@@ -440,6 +476,8 @@ impl Scratch {
             mean: vec![[0.0; BLOCK]; c.d_out],
             dev: vec![[0.0; BLOCK]; if with_cov { c.k * c.d_out } else { 0 }],
             pair: vec![[0.0; BLOCK]; if with_cov { c.pairs.len() } else { 0 }],
+            stage: vec![0.0; BLOCK * if with_cov { c.d_out * c.d_out } else { c.d_out }],
+            stream: false,
         }
     }
 
@@ -459,8 +497,8 @@ type BlockFn = unsafe fn(
     &mut Scratch,
     &[f64],
     usize,
-    &mut [f64],
-    Option<(&mut [f64], CovarianceMode)>,
+    &mut [MaybeUninit<f64>],
+    Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
 );
 
 /// The widest SIMD the CPU offers, checked once.
@@ -537,8 +575,8 @@ unsafe fn block_portable(
     s: &mut Scratch,
     xb: &[f64],
     nb: usize,
-    mean: &mut [f64],
-    cov: Option<(&mut [f64], CovarianceMode)>,
+    mean: &mut [MaybeUninit<f64>],
+    cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
 ) {
     block::<false>(c, s, xb, nb, mean, cov)
 }
@@ -550,8 +588,8 @@ unsafe fn block_avx2(
     s: &mut Scratch,
     xb: &[f64],
     nb: usize,
-    mean: &mut [f64],
-    cov: Option<(&mut [f64], CovarianceMode)>,
+    mean: &mut [MaybeUninit<f64>],
+    cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
 ) {
     block::<true>(c, s, xb, nb, mean, cov)
 }
@@ -563,8 +601,8 @@ unsafe fn block_avx512(
     s: &mut Scratch,
     xb: &[f64],
     nb: usize,
-    mean: &mut [f64],
-    cov: Option<(&mut [f64], CovarianceMode)>,
+    mean: &mut [MaybeUninit<f64>],
+    cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
 ) {
     block::<true>(c, s, xb, nb, mean, cov)
 }
@@ -722,27 +760,51 @@ fn block<const FMA: bool>(
     s: &mut Scratch,
     xb: &[f64],
     nb: usize,
-    mean: &mut [f64],
-    cov: Option<(&mut [f64], CovarianceMode)>,
+    mean: &mut [MaybeUninit<f64>],
+    cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
 ) {
     let (k, d_out) = (c.k, c.d_out);
     s.load(c, xb, nb);
-    mean_rows::<FMA>(c, s);
+    let moment = matches!(cov, Some((_, CovarianceMode::MomentMatching)));
+    if moment {
+        // Component means kept for the spread term, each computed once, in a
+        // loop of its own: a store inside the accumulation below would stop
+        // it from vectorising.
+        log_weights::<FMA>(c, s);
+        normalise::<FMA>(s);
+        for comp in 0..k {
+            for o in 0..d_out {
+                s.dev[comp * d_out + o] = component_row::<FMA>(c, comp, o, &s.q);
+            }
+        }
+        for o in 0..d_out {
+            let mut acc = [0.0f64; BLOCK];
+            for comp in 0..k {
+                let (h, m) = (s.h[comp], s.dev[comp * d_out + o]);
+                for b in 0..BLOCK {
+                    acc[b] = madd::<FMA>(h[b], m[b], acc[b]);
+                }
+            }
+            s.mean[o] = acc;
+        }
+    } else {
+        mean_rows::<FMA>(c, s);
+    }
     for (o, row) in s.mean.iter().enumerate() {
-        for b in 0..nb {
-            mean[b * d_out + o] = row[b];
+        for (v, out) in row.iter().zip(s.stage.chunks_exact_mut(d_out)) {
+            out[o] = *v;
         }
     }
+    store(mean, &s.stage[..nb * d_out], s.stream);
 
     let Some((cov, mode)) = cov else { return };
     let w = d_out * d_out;
-    if mode == CovarianceMode::MomentMatching {
-        // Deviations from the mixture mean (recomputed: storing them in the
-        // mean pass would stop that loop from vectorising). Centred: no
-        // cancellation in the spread term.
+    if moment {
+        // Deviations from the mixture mean. Centred: no cancellation in the
+        // spread term.
         for comp in 0..k {
             for o in 0..d_out {
-                let (mut e, centre) = (component_row::<FMA>(c, comp, o, &s.q), s.mean[o]);
+                let (mut e, centre) = (s.dev[comp * d_out + o], s.mean[o]);
                 for b in 0..BLOCK {
                     e[b] -= centre[b];
                 }
@@ -762,11 +824,62 @@ fn block<const FMA: bool>(
     for (row, &(o1, o2)) in s.pair.iter().zip(&c.pairs) {
         let (upper, lower) = (o1 * d_out + o2, o2 * d_out + o1);
         assert!(upper < w && lower < w);
-        for (v, out) in row.iter().zip(cov.chunks_exact_mut(w)).take(nb) {
+        for (v, out) in row.iter().zip(s.stage.chunks_exact_mut(w)) {
             out[upper] = *v;
             out[lower] = *v;
         }
     }
+    store(cov, &s.stage[..nb * w], s.stream);
+}
+
+/// `v` as a buffer to be written; the kernels only ever write initialised
+/// values into it.
+fn as_uninit(v: &mut [f64]) -> &mut [MaybeUninit<f64>] {
+    // SAFETY: `MaybeUninit<f64>` has the layout of `f64`, and nothing
+    // writes an uninitialised value through the result.
+    unsafe { &mut *(v as *mut [f64] as *mut [MaybeUninit<f64>]) }
+}
+
+/// Copy `src` into `dst`; with `stream`, by non-temporal stores, which the
+/// caller must follow with [`store_fence`] before the data is read.
+#[inline(always)]
+fn store(dst: &mut [MaybeUninit<f64>], src: &[f64], stream: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if stream {
+        use std::arch::x86_64::{_mm_loadu_pd, _mm_stream_pd};
+        // One value first if `dst` is not 16-byte aligned (it is 8-byte).
+        let head = ((dst.as_ptr() as usize / 8) % 2).min(dst.len());
+        copy(&mut dst[..head], &src[..head]);
+        let (dst, src) = (&mut dst[head..], &src[head..]);
+        let mut pairs = dst.chunks_exact_mut(2);
+        for (d, v) in (&mut pairs).zip(src.chunks_exact(2)) {
+            // SAFETY: SSE2 is part of x86_64; `d` holds two values and is
+            // 16-byte aligned, `v` holds two values.
+            unsafe { _mm_stream_pd(d.as_mut_ptr() as *mut f64, _mm_loadu_pd(v.as_ptr())) };
+        }
+        let tail = pairs.into_remainder();
+        let n = tail.len();
+        copy(tail, &src[src.len() - n..]);
+        return;
+    }
+    let _ = stream;
+    copy(dst, src);
+}
+
+#[inline(always)]
+fn copy(dst: &mut [MaybeUninit<f64>], src: &[f64]) {
+    for (d, v) in dst.iter_mut().zip(src) {
+        d.write(*v);
+    }
+}
+
+/// Order this thread's non-temporal stores before anything it does next.
+fn store_fence() {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE2 is part of x86_64.
+    unsafe {
+        std::arch::x86_64::_mm_sfence()
+    };
 }
 
 /// Entry `(o1, o2)` of `sum_k h_k (C_k + d_k d_k^T)`, `d_k = m_k - mean`.
@@ -907,20 +1020,12 @@ mod tests {
             let mut mean = vec![0.0; n * 3];
             let mut cov = vec![0.0; n * 9];
             let mut wcov = vec![0.0; n * 9];
-            c.predict_with(
-                level,
-                &x,
-                &mut mean,
-                Some((&mut cov, CovarianceMode::MomentMatching)),
-            )
-            .unwrap();
-            c.predict_with(
-                level,
-                &x,
-                &mut mean,
-                Some((&mut wcov, CovarianceMode::SquaredWeights)),
-            )
-            .unwrap();
+            let moment = Some((as_uninit(&mut cov), CovarianceMode::MomentMatching));
+            c.predict_with(level, &x, as_uninit(&mut mean), moment)
+                .unwrap();
+            let weighted = Some((as_uninit(&mut wcov), CovarianceMode::SquaredWeights));
+            c.predict_with(level, &x, as_uninit(&mut mean), weighted)
+                .unwrap();
             (mean, cov, wcov)
         };
         let want = run(Simd::Portable);
@@ -939,6 +1044,33 @@ mod tests {
                     .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
                 assert!(worst <= 1e-14 * scale, "{level:?}: {worst:e} of {scale:e}");
             }
+        }
+    }
+
+    #[test]
+    fn streamed_output_is_complete_and_identical() {
+        // Large enough for non-temporal stores; compared with small calls,
+        // which store through the cache. NaN-filled: every value is written.
+        let (p, m, s) = one_d_model();
+        let c = Conditional::new(&p, &m, &s, &[0], &[1]).unwrap();
+        let n = STREAM_BYTES / 16 + 77;
+        let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.013).sin() * 6.0).collect();
+        let (mut mean, mut var) = (vec![f64::NAN; n], vec![f64::NAN; n]);
+        let cov = Some((&mut var[..], CovarianceMode::MomentMatching));
+        c.predict(&x, &mut mean, cov).unwrap();
+        let mut uninit = Vec::with_capacity(n);
+        c.predict_into(&x, &mut uninit.spare_capacity_mut()[..n], None)
+            .unwrap();
+        // SAFETY: `predict_into` wrote all n values.
+        unsafe { uninit.set_len(n) };
+        for start in (0..n).step_by(CHUNK - 3) {
+            let end = (start + CHUNK - 3).min(n);
+            let (mut m1, mut v1) = (vec![0.0; end - start], vec![0.0; end - start]);
+            let cov = Some((&mut v1[..], CovarianceMode::MomentMatching));
+            c.predict(&x[start..end], &mut m1, cov).unwrap();
+            assert_eq!(m1, mean[start..end]);
+            assert_eq!(m1, uninit[start..end]);
+            assert_eq!(v1, var[start..end]);
         }
     }
 

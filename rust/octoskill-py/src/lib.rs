@@ -59,6 +59,16 @@ fn zeros(n: usize) -> PyResult<Vec<f64>> {
     Ok(v)
 }
 
+/// An empty buffer with room for exactly `n` values, to be filled by a
+/// kernel through `spare_capacity_mut` (no zeroing pass over a large output);
+/// an impossible size is `MemoryError`.
+fn with_room(n: usize) -> PyResult<Vec<f64>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n)
+        .map_err(|_| PyMemoryError::new_err(format!("cannot allocate an output of {n} values")))?;
+    Ok(v)
+}
+
 /// `a * b * ...` for an output size, or `ValueError` naming `name`.
 fn out_size(name: &str, factors: &[usize]) -> PyResult<usize> {
     factors
@@ -116,14 +126,29 @@ fn gmr<'py>(
         slice(&covariances, "covariances")?,
         slice(&x, "x")?,
     );
-    let mut mean = zeros(out_size("x", &[n, d_out])?)?;
+    let n_mean = out_size("x", &[n, d_out])?;
+    let n_cov = match return_cov {
+        true => out_size("x", &[n, d_out, d_out])?,
+        false => 0,
+    };
+    let mut mean = with_room(n_mean)?;
     let mut cov = match return_cov {
-        true => Some(zeros(out_size("x", &[n, d_out, d_out])?)?),
+        true => Some(with_room(n_cov)?),
         false => None,
     };
     let (mean, cov) = run(py, move || {
         let cond = Conditional::new(p, m, c, &in_dims, &out_dims)?;
-        cond.predict(q, &mut mean, cov.as_deref_mut().map(|c| (c, mode)))?;
+        let cov_out = cov
+            .as_mut()
+            .map(|c| (&mut c.spare_capacity_mut()[..n_cov], mode));
+        cond.predict_into(q, &mut mean.spare_capacity_mut()[..n_mean], cov_out)?;
+        // SAFETY: `predict_into` succeeded, so it wrote every value.
+        unsafe {
+            mean.set_len(n_mean);
+            if let Some(c) = cov.as_mut() {
+                c.set_len(n_cov);
+            }
+        }
         Ok((mean, cov))
     })?;
     let mean = Array2::from_shape_vec((n, d_out), mean)
