@@ -44,17 +44,19 @@ def best_time(fn, repeat=5, min_time=0.2):
 
 # --------------------------------------------------------------------------- numpy GMR
 class NumpyGMR:
-    """GMR in numpy, written to be fast: every step is one GEMM over a chunk.
+    """GMR in numpy, written to be fast: chunked, queries as columns, each step a GEMM.
 
     The log weight of component k is a quadratic polynomial in the query,
     ``log w_k = c_k + g_k . q + q^T Q_k q``, so with the features
-    ``phi(q) = [1, q_i, q_i q_j (i <= j)]`` all K of them are ``phi @ W``;
-    the mean is ``[h, h q_1, ..., h q_d] @ [b; A_1; ...; A_d]``.
+    ``psi(q) = [1, q_i, q_i q_j (i <= j)]`` all K of them are ``W @ psi``; the
+    mean is ``B h + sum_i (A_i h) q_i``; and ``sum_k h_k (C_k + m_k m_k^T)``,
+    being linear in the products ``h_k psi_f(q)``, is one more GEMM, from
+    which ``mean mean^T`` is subtracted.
     """
 
     def __init__(self, priors, means, covs, in_dims, out_dims):
         i, oo = np.asarray(in_dims), np.asarray(out_dims)
-        d_in = len(i)
+        k, d_in, d_out = len(priors), len(i), len(oo)
         mu = means[:, i]
         s_ii = covs[:, i][:, :, i]
         s_oi = covs[:, oo][:, :, i]
@@ -65,34 +67,52 @@ class NumpyGMR:
         g = np.einsum("kij,kj->ki", prec, mu)
         self.pairs = [(a, b) for a in range(d_in) for b in range(a, d_in)]
         quad = np.stack([-0.5 * prec[:, a, b] * (1 if a == b else 2) for a, b in self.pairs], axis=1)
-        self.w = np.concatenate([c[:, None], g, quad], axis=1).T             # (F, K)
-        a_mat = np.linalg.solve(s_ii, np.swapaxes(s_oi, 1, 2)).transpose(0, 2, 1)  # (K, do, di)
+        self.w = np.ascontiguousarray(np.concatenate([c[:, None], g, quad], axis=1))      # (K, F)
+        a_mat = np.linalg.solve(s_ii, np.swapaxes(s_oi, 1, 2)).transpose(0, 2, 1)      # (K, do, di)
         b_vec = means[:, oo] - np.einsum("koi,ki->ko", a_mat, mu)
-        self.ab = np.concatenate([b_vec[None], a_mat.transpose(2, 0, 1)], axis=0)   # (di+1, K, do)
-        self.c = covs[:, oo][:, :, oo] - np.einsum("koi,kpi->kop", a_mat, s_oi)
-        self.k, self.d_in, self.d_out = len(priors), d_in, len(oo)
+        # [B; A_1; ...; A_d], each (do, K).
+        self.ab = np.ascontiguousarray(
+            np.concatenate([b_vec[None], a_mat.transpose(2, 0, 1)], axis=0).transpose(0, 2, 1))
+        cond = covs[:, oo][:, :, oo] - np.einsum("koi,kpi->kop", a_mat, s_oi)
+        # m_k m_k^T = sum_f psi_f(q) M_kf; the f = 0 term also carries C_k.
+        feats = [(None, None)] + [(a, None) for a in range(d_in)] + self.pairs
+        m2 = np.zeros((len(feats), k, d_out, d_out))
+        for f, (a, b) in enumerate(feats):
+            if a is None:
+                m2[f] = cond + np.einsum("ko,kp->kop", b_vec, b_vec)
+            else:
+                t = np.einsum("ko,kp->kop", b_vec if b is None else a_mat[:, :, a],
+                              a_mat[:, :, a] if b is None else a_mat[:, :, b])
+                m2[f] = t if a == b else t + t.transpose(0, 2, 1)
+        self.m2 = np.ascontiguousarray(m2.reshape(len(feats) * k, d_out * d_out).T)  # (do do, F K)
+        self.k, self.d_in, self.d_out = k, d_in, d_out
 
-    def __call__(self, x, return_cov=False, chunk=4096):
-        n, k, do = len(x), self.k, self.d_out
+    def __call__(self, x, return_cov=False, chunk=8192):
+        n, do, di = len(x), self.d_out, self.d_in
         mean = np.empty((n, do))
         cov = np.empty((n, do, do)) if return_cov else None
-        ab_flat = self.ab.reshape(-1, do)                                    # ((di+1) K, do)
+        xt = np.ascontiguousarray(x.T)
         for s in range(0, n, chunk):
-            q = x[s:s + chunk]
-            q1 = np.hstack([np.ones((len(q), 1)), q])
-            phi = np.hstack([q1] + [q[:, [a]] * q[:, [b]] for a, b in self.pairs])
-            logw = phi @ self.w
-            logw -= logw.max(axis=1, keepdims=True)
-            h = np.exp(logw)
-            h /= h.sum(axis=1, keepdims=True)
-            hq = (q1[:, :, None] * h[:, None, :]).reshape(len(q), -1)      # (n, (di+1) K)
-            m = hq @ ab_flat
-            mean[s:s + chunk] = m
+            q = xt[:, s:s + chunk]                                   # (di, m)
+            m = q.shape[1]
+            psi = np.empty((1 + di + len(self.pairs), m))
+            psi[0] = 1.0
+            psi[1:1 + di] = q
+            for j, (a, b) in enumerate(self.pairs):
+                np.multiply(q[a], q[b], out=psi[1 + di + j])
+            h = self.w @ psi                                         # (K, m) log weights
+            h -= h.max(axis=0)
+            np.exp(h, out=h)
+            h *= 1.0 / h.sum(axis=0)
+            mt = self.ab[0] @ h                                      # (do, m)
+            for i in range(di):
+                mt += (self.ab[1 + i] @ h) * q[i]
+            mean[s:s + m] = mt.T
             if return_cov:
-                mk = (q1 @ self.ab.reshape(self.d_in + 1, -1)).reshape(len(q), k, do)
-                spread = np.matmul((h[:, :, None] * mk).transpose(0, 2, 1), mk)
-                cov[s:s + chunk] = (h @ self.c.reshape(k, -1)).reshape(-1, do, do) + spread \
-                    - m[:, :, None] * m[:, None, :]
+                hpsi = (psi[:, None, :] * h[None, :, :]).reshape(-1, m)   # (F K, m)
+                ct = self.m2 @ hpsi
+                ct -= (mt[:, None, :] * mt[None, :, :]).reshape(do * do, m)
+                cov[s:s + m] = ct.T.reshape(m, do, do)
         return (mean, cov) if return_cov else mean
 
 
