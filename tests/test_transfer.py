@@ -58,6 +58,33 @@ def test_rollouts_never_leave_the_limits(transferred):
         assert prob.robot.within_limits(prob.motion(pol)).all()
 
 
+def test_rwr_step_is_the_conditional_gaussian():
+    """The RWR step's mean and factor against the textbook conditioning of the
+    reward-weighted Gaussian over [outcome; policy] (a 39-D covariance, sliced)."""
+    from octoskill.refinement import _conditioned
+
+    rng = np.random.default_rng(4)
+    r, m, p = 3, 20, 30
+    y = rng.normal(size=(r, m, 9)) * rng.uniform(0.01, 1, 9)
+    z = rng.normal(size=(r, m, p)) + y @ rng.normal(size=(9, p))  # policies depend on outcomes
+    w = rng.uniform(0.1, 1, (r, m))
+    w /= w.sum(axis=1, keepdims=True)
+    target = rng.normal(size=9) * 0.1
+    mean, e = _conditioned(y, z, w, target)
+    for k in range(r):
+        x = np.concatenate([y[k], z[k]], axis=1)
+        mu = w[k] @ x
+        cov = (x - mu).T @ ((x - mu) * w[k][:, None])
+        s_yy = cov[:9, :9] + 1e-8 * np.eye(9)  # the step's ridge
+        s_yz, s_zz = cov[:9, 9:], cov[9:, 9:]
+        want_m = mu[9:] + s_yz.T @ np.linalg.solve(s_yy, target - mu[:9])
+        want_c = s_zz - s_yz.T @ np.linalg.solve(s_yy, s_yz)
+        # Same quantities by different algebra: round-off of a solve with
+        # condition number ~1e4 (smallest eigenvalue of s_yy ~1e-4).
+        np.testing.assert_allclose(mean[k], want_m, rtol=0, atol=1e-10 * np.abs(want_m).max())
+        np.testing.assert_allclose(e[k].T @ e[k], want_c, rtol=0, atol=1e-10 * np.abs(want_c).max())
+
+
 def test_rwr_beats_cmaes_and_reaches_two_percent(transferred):
     exp = o.run_experiment(transferred.problem, n_runs=8, n_iter=40, random_state=0)
     final = {m: exp.errors(m)[:, -1].mean() for m in exp.runs}

@@ -117,26 +117,48 @@ class _Runs:
         self.count += n_steps
 
 
-def _weighted_gaussian(x, w):
-    """Weighted mean (R, D) and covariance (R, D, D) of x (R, M, D), weights w (R, M) summing to 1."""
-    mu = (w[:, None, :] @ x)[:, 0]
-    d = x - mu[:, None]
-    return mu, np.swapaxes(d * w[:, :, None], 1, 2) @ d
+def _weighted_deviations(x, w):
+    """Weighted mean (R, D) of x (R, M, D) and deviations ``E = sqrt(w) (x - mean)`` (R, M, D).
+
+    ``E^T E`` is the weighted covariance; ``E^T xi`` with ``xi ~ N(0, I_M)`` samples
+    from it, with no factorisation.
+    """
+    mu = np.einsum("rm,rmd->rd", w, x)
+    return mu, (x - mu[:, None]) * np.sqrt(w)[:, :, None]
 
 
-def _sqrt_factor(c):
-    """``L`` with ``L L^T = c`` per run: Cholesky, or eigenvectors where c is only semi-definite."""
-    try:
-        return np.linalg.cholesky(c)
-    except np.linalg.LinAlgError:
-        out = np.empty_like(c)
-        for r, cr in enumerate(c):
-            try:
-                out[r] = np.linalg.cholesky(cr)
-            except np.linalg.LinAlgError:
-                lam, vec = np.linalg.eigh(cr)
-                out[r] = vec * np.sqrt(np.clip(lam, 0.0, None))
-        return out
+def _conditioned(y, z, w, target):
+    """Reward-weighted Gaussian of ``[y; z]`` conditioned on ``y = target``.
+
+    Parameters
+    ----------
+    y : ndarray, shape (R, M, 9)
+        Outcomes of the M kept rollouts of R runs.
+    z : ndarray, shape (R, M, P)
+        Their policies.
+    w : ndarray, shape (R, M)
+        Weights summing to one per run.
+    target : ndarray, shape (9,)
+
+    Returns
+    -------
+    m : ndarray, shape (R, P)
+        ``mu_z + S_zy S_yy^-1 (target - mu_y)``.
+    e : ndarray, shape (R, M + 9, P)
+        Rows with ``e^T e = S_zz - S_zy S_yy^-1 S_yz`` exactly: the weighted
+        residuals of the linear regression of z on y, where ``S_yy`` carries
+        a ridge of 1e-8 (it keeps the solve regular), as 9 pseudo-observations
+        ``sqrt(1e-8) I``: hence the 9 extra rows.
+    """
+    ridge = 1e-8
+    mu_y, ey = _weighted_deviations(y, w)
+    mu_z, ez = _weighted_deviations(z, w)
+    ey_t = np.swapaxes(ey, 1, 2)
+    # 9 x 9, positive definite: the batched inverse takes half the time of a
+    # batched solve.
+    coef = np.linalg.inv(ey_t @ ey + ridge * np.eye(y.shape[2])) @ (ey_t @ ez)   # (R, 9, P)
+    e = np.concatenate([ez - ey @ coef, -np.sqrt(ridge) * coef], axis=1)
+    return mu_z + ((target - mu_y)[:, None, :] @ coef)[:, 0], e
 
 
 def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40, random_state=None, *,
@@ -216,7 +238,6 @@ def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40,
                 progress(n_init)
             theta = np.zeros((n_runs, n_par))  # PoWER's current policy
             rows = np.arange(n_runs)[:, None]
-            eye = np.eye(n_par)
             for _ in range(n_iter):
                 n = runs.count
                 # All runs at once (batched linear algebra); each run's numbers
@@ -229,22 +250,18 @@ def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40,
                     s0 *= runs.error[:, :n].min(axis=1) / runs.error[:, 0]
                 zb = runs.z[rows, best]                                         # (R, M, P)
                 if method == "rwr":
-                    xi = np.concatenate([runs.tips[rows, best] / problem.arm_length, zb], axis=2)
-                    mu, cov = _weighted_gaussian(xi, w)
-                    cov[:, np.arange(9), np.arange(9)] += 1e-8  # outcome block: regularise only
-                    cov[:, 9:, 9:] += s0[:, None, None] ** 2 * eye
-                    sio = cov[:, :9, 9:]
-                    gain = np.swapaxes(np.linalg.solve(cov[:, :9, :9], sio), 1, 2)  # (R, P, 9)
-                    m = mu[:, 9:] + (gain @ (target - mu[:, :9])[:, :, None])[:, :, 0]
-                    c = cov[:, 9:, 9:] - gain @ sio
+                    m, e = _conditioned(runs.tips[rows, best] / problem.arm_length, zb, w, target)
                 else:
                     theta = theta + (w[:, None, :] @ (zb - theta[:, None]))[:, 0]
                     m = theta
-                    _, c = _weighted_gaussian(zb, w)
-                    c += s0[:, None, None] ** 2 * eye
-                c = 0.5 * (c + np.swapaxes(c, 1, 2))
-                z = np.stack([g.standard_normal(n_par) for g in rngs])
-                runs.evaluate(m + (_sqrt_factor(c) @ z[:, :, None])[:, :, 0])
+                    _, e = _weighted_deviations(zb, w)
+                # Next policy ~ N(m, C + s0^2 I), drawn as m + e^T xi + s0 xi' from
+                # rows e with e^T e = C: no factorisation of C, which need not
+                # be positive definite.
+                n_rows = e.shape[1]
+                xi = np.stack([g.standard_normal(n_rows + n_par) for g in rngs])
+                step = (xi[:, None, :n_rows] @ e)[:, 0] + s0[:, None] * xi[:, n_rows:]
+                runs.evaluate(m + step)
                 if progress:
                     progress(1)
 

@@ -16,12 +16,13 @@
 //! so the attractor is averaged first and only n_modules x 3 channels are
 //! integrated.
 
-use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::OnceLock;
 
 use crate::attractor::{integrate_unchecked, Gains};
 use crate::constant_curvature::tip;
 use crate::error::{check_finite, check_len, invalid, Result};
-use crate::gmr::{Blocks, Conditional};
+use crate::gmr::{Blocks, Conditional, BLOCK};
 
 /// Hardware limits of a constant-curvature module.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -95,6 +96,29 @@ pub struct Problem {
     pub targets: Vec<f64>,
     /// Reward bandwidth gamma (1/m).
     pub gamma: f64,
+}
+
+/// The rollout grid: GMR queries in blocks, and the runs of consecutive
+/// lanes `(row of the module sums, first lane, end lane)` of every block.
+struct Grid {
+    blocks: Blocks,
+    runs: Vec<(usize, usize, usize)>,
+    /// Block `b`'s runs are `runs[first_run[b]..first_run[b + 1]]`.
+    first_run: Vec<usize>,
+}
+
+/// Sum of `v` in eight interleaved partial sums, which vectorise.
+#[inline]
+fn sum(v: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let mut chunks = v.chunks_exact(8);
+    for c in &mut chunks {
+        for (a, x) in acc.iter_mut().zip(c) {
+            *a += x;
+        }
+    }
+    let rest: f64 = chunks.remainder().iter().sum();
+    acc.iter().sum::<f64>() + rest
 }
 
 /// Dimension of the policy GMM: `[s, t, u, v, e]`.
@@ -202,10 +226,11 @@ impl Problem {
         (means.to_vec(), cov)
     }
 
-    /// The GMR queries `(s, t)` of the grid (t outer, links inner), in blocks.
-    fn grid(&self) -> Result<Blocks> {
-        let n_t = self.n_t;
-        let mut q = Vec::with_capacity(n_t * self.s.len() * 2);
+    /// The GMR queries `(s, t)` of the grid (t outer, links inner), in
+    /// blocks, with the runs of lanes that share a module and a time.
+    fn grid(&self) -> Result<Grid> {
+        let (n_t, n_l, n_m) = (self.n_t, self.s.len(), self.n_modules);
+        let mut q = Vec::with_capacity(n_t * n_l * 2);
         for j in 0..n_t {
             let t = j as f64 / (n_t - 1) as f64;
             for &s in &self.s {
@@ -213,7 +238,26 @@ impl Problem {
                 q.push(t);
             }
         }
-        Blocks::new(&q, 2)
+        let blocks = Blocks::new(&q, 2)?;
+        let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+        let mut first_run = vec![0];
+        for (b, first) in (0..n_t * n_l).step_by(BLOCK).enumerate() {
+            for lane in 0..BLOCK.min(n_t * n_l - first) {
+                let (j, i) = ((first + lane) / n_l, (first + lane) % n_l);
+                let row = j * n_m + self.module_of_link[i];
+                let in_block = runs.len() > first_run[b];
+                match runs.last_mut() {
+                    Some(r) if in_block && r.0 == row && r.2 == lane => r.2 += 1,
+                    _ => runs.push((row, lane, lane + 1)),
+                }
+            }
+            first_run.push(runs.len());
+        }
+        Ok(Grid {
+            blocks,
+            runs,
+            first_run,
+        })
     }
 
     /// Module parameters `[alpha, beta, L]` over the grid, (n_t, n_modules, 3),
@@ -223,32 +267,26 @@ impl Problem {
         self.motion_on(&self.grid()?, policy)
     }
 
-    fn motion_on(&self, q: &Blocks, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
+    fn motion_on(&self, grid: &Grid, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
         check_len("policy", policy.len(), self.policy_len())?;
         check_finite("policy", policy)?;
         let (means, cov) = self.gmm(policy);
         let cond = Conditional::new(&self.priors, &means, &cov, &[0, 1], &[2, 3, 4])?;
-        let (n_t, n_l, n_m) = (self.n_t, self.s.len(), self.n_modules);
-        // Module averages of the attractor, (n_t, n_modules * 3), summed
-        // straight from the GMR blocks: the grid runs over t, then links.
+        let (n_t, n_m) = (self.n_t, self.n_modules);
+        // Module sums of the attractor, (n_t, n_modules * 3), straight from
+        // the GMR blocks, one run of lanes at a time: adding lane by lane
+        // into memory chains every add on the one before.
         let mut ym = vec![0.0; n_t * n_m * 3];
-        let mol = &self.module_of_link;
-        cond.for_each_block_mean(q, |first, nb, rows| {
-            let (mut j, mut i) = (first / n_l, first % n_l);
-            let lanes = rows[0].iter().zip(&rows[1]).zip(&rows[2]).take(nb);
-            for ((u, v), e) in lanes {
-                let out = &mut ym[(j * n_m + mol[i]) * 3..(j * n_m + mol[i]) * 3 + 3];
-                out[0] += u;
-                out[1] += v;
-                out[2] += e;
-                i += 1;
-                if i == n_l {
-                    (i, j) = (0, j + 1);
+        cond.for_each_block_mean(&grid.blocks, |first, _, rows| {
+            let b = first / BLOCK;
+            for &(row, a, z) in &grid.runs[grid.first_run[b]..grid.first_run[b + 1]] {
+                for (o, lanes) in rows.iter().enumerate() {
+                    ym[row * 3 + o] += sum(&lanes[a..z]);
                 }
             }
         })?;
         let mut inv = vec![0.0; n_m];
-        for &m in mol {
+        for &m in &self.module_of_link {
             inv[m] += 1.0;
         }
         for v in inv.iter_mut() {
@@ -280,8 +318,8 @@ impl Problem {
         self.rollout_on(&self.grid()?, policy)
     }
 
-    fn rollout_on(&self, q: &Blocks, policy: &[f64]) -> Result<Outcome> {
-        let (params, projected) = self.motion_on(q, policy)?;
+    fn rollout_on(&self, grid: &Grid, policy: &[f64]) -> Result<Outcome> {
+        let (params, projected) = self.motion_on(grid, policy)?;
         let n_m = self.n_modules;
         let violations = params
             .chunks_exact(3)
@@ -335,10 +373,30 @@ impl Problem {
                 format!("expected n x {p} values, got {}", policies.len()),
             ));
         }
-        let q = self.grid()?;
-        policies
-            .par_chunks(p)
-            .map(|pol| self.rollout_on(&q, pol))
+        let grid = self.grid()?;
+        // The calling thread works too, from the first microsecond, and the
+        // pool's threads join as they wake (on a virtual machine that takes
+        // hundreds of microseconds, as long as a whole small batch); rollouts
+        // are handed out one at a time, to whoever is free.
+        let n = policies.len() / p;
+        let next = AtomicUsize::new(0);
+        let slots: Vec<OnceLock<Result<Outcome>>> = (0..n).map(|_| OnceLock::new()).collect();
+        let work = || loop {
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            if i >= n {
+                break;
+            }
+            let _ = slots[i].set(self.rollout_on(&grid, &policies[i * p..(i + 1) * p]));
+        };
+        rayon::in_place_scope(|scope| {
+            for _ in 1..rayon::current_num_threads().min(n) {
+                scope.spawn(|_| work());
+            }
+            work();
+        });
+        slots
+            .into_iter()
+            .map(|slot| slot.into_inner().expect("the scope ran every rollout"))
             .collect()
     }
 }
