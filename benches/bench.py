@@ -212,7 +212,9 @@ def main():
                     f"  numpy {n / t_n / 1e6:6.1f} (cov {n / t_nc / 1e6:5.1f})"
                     f"  ratio {t_n / t_o:5.1f}x (cov {t_nc / t_oc:4.1f}x)")
             if n == 2_500:
-                line += f"  one call {1e6 * t_o:6.1f} us"
+                # What a call costs besides its arithmetic: the same call for one query.
+                t_1 = best_time(lambda: o.gmr(pri, mu, cov, x[:1], [0, 1], [2, 3, 4, 5]))
+                line += f"  one call {1e6 * t_o:6.1f} us (of which {1e6 * t_1:4.1f} us for N = 1)"
             if k == 10 and n == n_big:
                 import gmr as gmr_pkg
                 g = gmr_pkg.GMM(k, priors=pri, means=mu, covariances=cov)
