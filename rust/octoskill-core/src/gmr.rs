@@ -27,7 +27,9 @@
 use std::mem::MaybeUninit;
 
 use nalgebra::{DMatrix, DVector};
-use rayon::prelude::*;
+use std::sync::Mutex;
+
+use crate::parallel::for_each_index;
 
 use crate::error::{check_finite, check_len, invalid, Error, Result};
 
@@ -284,30 +286,30 @@ impl Conditional {
         let kernel = block_kernel(level);
         let w = if cov.is_some() { d_out * d_out } else { 0 };
         let stream = n.saturating_mul(d_out + w).saturating_mul(8) >= STREAM_BYTES;
-        match cov {
-            None => {
-                if n <= CHUNK {
-                    self.run_chunk(kernel, stream, x, mean, None);
-                } else {
-                    x.par_chunks(CHUNK * d_in)
-                        .zip(mean.par_chunks_mut(CHUNK * d_out))
-                        .for_each(|(xc, mc)| self.run_chunk(kernel, stream, xc, mc, None));
-                }
-            }
-            Some((cov, mode)) => {
-                check_len("cov", cov.len(), n * w)?;
-                if n <= CHUNK {
-                    self.run_chunk(kernel, stream, x, mean, Some((cov, mode)));
-                } else {
-                    x.par_chunks(CHUNK * d_in)
-                        .zip(mean.par_chunks_mut(CHUNK * d_out))
-                        .zip(cov.par_chunks_mut(CHUNK * w))
-                        .for_each(|((xc, mc), cc)| {
-                            self.run_chunk(kernel, stream, xc, mc, Some((cc, mode)))
-                        });
-                }
-            }
+        if let Some((c, _)) = &cov {
+            check_len("cov", c.len(), n * w)?;
         }
+        // Chunks of CHUNK queries, each handed whole to one thread.
+        let mut covs = cov.map(|(c, mode)| (c.chunks_mut(CHUNK * w.max(1)), mode));
+        let chunks: Vec<_> = x
+            .chunks(CHUNK * d_in)
+            .zip(mean.chunks_mut(CHUNK * d_out))
+            .map(|(xc, mc)| {
+                let cc = covs
+                    .as_mut()
+                    .map(|(it, mode)| (it.next().unwrap_or_default(), *mode));
+                Mutex::new(Some((xc, mc, cc)))
+            })
+            .collect();
+        // About 2 ns per query and component on one thread: from 1e5 of
+        // them (0.2 ms) the pool is worth waking.
+        let share = n.saturating_mul(self.k) >= 100_000;
+        for_each_index(chunks.len(), share, |i| {
+            let taken = chunks[i].lock().map(|mut c| c.take());
+            if let Ok(Some((xc, mc, cc))) = taken {
+                self.run_chunk(kernel, stream, xc, mc, cc);
+            }
+        });
         Ok(())
     }
 

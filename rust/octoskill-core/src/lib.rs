@@ -15,6 +15,7 @@ pub mod constant_curvature;
 pub mod error;
 pub mod gmr;
 pub mod link_chain;
+pub mod parallel;
 pub mod rollout;
 
 pub use error::{Error, Result};

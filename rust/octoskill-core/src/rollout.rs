@@ -16,13 +16,13 @@
 //! so the attractor is averaged first and only n_modules x 3 channels are
 //! integrated.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::OnceLock;
 
 use crate::attractor::{integrate_unchecked, Gains};
 use crate::constant_curvature::tip;
 use crate::error::{check_finite, check_len, invalid, Result};
 use crate::gmr::{Blocks, Conditional, BLOCK};
+use crate::parallel::for_each_index;
 
 /// Hardware limits of a constant-curvature module.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -374,29 +374,16 @@ impl Problem {
             ));
         }
         let grid = self.grid()?;
-        // The calling thread works too, from the first microsecond, and the
-        // pool's threads join as they wake (on a virtual machine that takes
-        // hundreds of microseconds, as long as a whole small batch); rollouts
-        // are handed out one at a time, to whoever is free.
         let n = policies.len() / p;
-        let next = AtomicUsize::new(0);
         let slots: Vec<OnceLock<Result<Outcome>>> = (0..n).map(|_| OnceLock::new()).collect();
-        let work = || loop {
-            let i = next.fetch_add(1, Ordering::Relaxed);
-            if i >= n {
-                break;
-            }
+        // A rollout is about 20 us on one thread: 16 of them pay for waking
+        // the pool.
+        for_each_index(n, n >= 16, |i| {
             let _ = slots[i].set(self.rollout_on(&grid, &policies[i * p..(i + 1) * p]));
-        };
-        rayon::in_place_scope(|scope| {
-            for _ in 1..rayon::current_num_threads().min(n) {
-                scope.spawn(|_| work());
-            }
-            work();
         });
         slots
             .into_iter()
-            .map(|slot| slot.into_inner().expect("the scope ran every rollout"))
+            .map(|slot| slot.into_inner().expect("every rollout ran"))
             .collect()
     }
 }
