@@ -150,11 +150,13 @@ def test_weighted_and_moment_differ():
     assert rel_err(cw, cm) > 1e-3
 
 
-def test_many_queries_parallel_path():
-    """Enough queries to split into parallel chunks, N not a multiple of any block size."""
+@pytest.mark.parametrize("n", [9001, 60001])
+def test_many_queries_parallel_path(n):
+    """Enough queries to split into parallel chunks, N not a multiple of any block size;
+    at N = 60,001 the output (9.6 MB) is large enough to be written past the caches."""
     rng = np.random.default_rng(5)
     priors, means, covs, in_dims, out_dims = random_model(rng, 10, 2, 4)
-    x = queries_near(rng, means, covs, in_dims, 9001)
+    x = queries_near(rng, means, covs, in_dims, n)
     want_m, want_c = gmr_reference(priors, means, covs, x, in_dims, out_dims, "moment")
     got_m, got_c = gmr(priors, means, covs, x, in_dims, out_dims, return_cov=True)
     assert rel_err(got_m, want_m) < RTOL
