@@ -556,58 +556,37 @@ fn rows_kernel(level: Simd) -> RowsFn {
     rows_portable
 }
 
-unsafe fn rows_portable(c: &Conditional, s: &mut Scratch) {
-    mean_rows::<false>(c, s)
+/// The portable, AVX2/FMA and AVX-512 entry points of a kernel generic over
+/// FMA: the same code, compiled three times.
+macro_rules! simd_variants {
+    ($kernel:ident => $portable:ident, $avx2:ident, $avx512:ident; ($($arg:ident: $ty:ty),*)) => {
+        unsafe fn $portable($($arg: $ty),*) {
+            $kernel::<false>($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn $avx2($($arg: $ty),*) {
+            $kernel::<true>($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn $avx512($($arg: $ty),*) {
+            $kernel::<true>($($arg),*)
+        }
+    };
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn rows_avx2(c: &Conditional, s: &mut Scratch) {
-    mean_rows::<true>(c, s)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn rows_avx512(c: &Conditional, s: &mut Scratch) {
-    mean_rows::<true>(c, s)
-}
-
-unsafe fn block_portable(
+simd_variants!(mean_rows => rows_portable, rows_avx2, rows_avx512; (c: &Conditional, s: &mut Scratch));
+simd_variants!(block => block_portable, block_avx2, block_avx512; (
     c: &Conditional,
     s: &mut Scratch,
     xb: &[f64],
     nb: usize,
     mean: &mut [MaybeUninit<f64>],
-    cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
-) {
-    block::<false>(c, s, xb, nb, mean, cov)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn block_avx2(
-    c: &Conditional,
-    s: &mut Scratch,
-    xb: &[f64],
-    nb: usize,
-    mean: &mut [MaybeUninit<f64>],
-    cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
-) {
-    block::<true>(c, s, xb, nb, mean, cov)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn block_avx512(
-    c: &Conditional,
-    s: &mut Scratch,
-    xb: &[f64],
-    nb: usize,
-    mean: &mut [MaybeUninit<f64>],
-    cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
-) {
-    block::<true>(c, s, xb, nb, mean, cov)
-}
+    cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>
+));
 
 /// `a * b + c`, fused where the caller was compiled with FMA.
 #[inline(always)]
@@ -819,8 +798,8 @@ fn block<const FMA: bool>(
     // accumulator through the stack lane by lane.
     for (p, &(o1, o2)) in c.pairs.iter().enumerate() {
         s.pair[p] = match mode {
-            CovarianceMode::SquaredWeights => weighted_entry::<FMA>(c, s, o1, o2),
-            CovarianceMode::MomentMatching => moment_entry::<FMA>(c, s, o1, o2),
+            CovarianceMode::SquaredWeights => cov_entry::<FMA, false>(c, s, o1, o2),
+            CovarianceMode::MomentMatching => cov_entry::<FMA, true>(c, s, o1, o2),
         };
     }
     for (row, &(o1, o2)) in s.pair.iter().zip(&c.pairs) {
@@ -884,9 +863,11 @@ fn store_fence() {
     };
 }
 
-/// Entry `(o1, o2)` of `sum_k h_k (C_k + d_k d_k^T)`, `d_k = m_k - mean`.
+/// Entry `(o1, o2)` of the output covariance: with `MOMENT`,
+/// `sum_k h_k (C_k + d_k d_k^T)`, `d_k = m_k - mean`; otherwise
+/// `sum_k h_k^2 C_k`.
 #[inline(always)]
-fn moment_entry<const FMA: bool>(
+fn cov_entry<const FMA: bool, const MOMENT: bool>(
     c: &Conditional,
     s: &Scratch,
     o1: usize,
@@ -898,28 +879,15 @@ fn moment_entry<const FMA: bool>(
         // Rows copied into locals: read through references, LLVM left this
         // loop scalar.
         let (c12, h) = (c.cond_cov[comp * w + o1 * d_out + o2], s.h[comp]);
-        let (d1, d2) = (s.dev[comp * d_out + o1], s.dev[comp * d_out + o2]);
-        for b in 0..BLOCK {
-            acc[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), acc[b]);
-        }
-    }
-    acc
-}
-
-/// Entry `(o1, o2)` of `sum_k h_k^2 C_k`.
-#[inline(always)]
-fn weighted_entry<const FMA: bool>(
-    c: &Conditional,
-    s: &Scratch,
-    o1: usize,
-    o2: usize,
-) -> [f64; BLOCK] {
-    let (d_out, w) = (c.d_out, c.d_out * c.d_out);
-    let mut acc = [0.0f64; BLOCK];
-    for comp in 0..c.k {
-        let (c12, h) = (c.cond_cov[comp * w + o1 * d_out + o2], s.h[comp]);
-        for b in 0..BLOCK {
-            acc[b] = madd::<FMA>(h[b] * h[b], c12, acc[b]);
+        if MOMENT {
+            let (d1, d2) = (s.dev[comp * d_out + o1], s.dev[comp * d_out + o2]);
+            for b in 0..BLOCK {
+                acc[b] = madd::<FMA>(h[b], madd::<FMA>(d1[b], d2[b], c12), acc[b]);
+            }
+        } else {
+            for b in 0..BLOCK {
+                acc[b] = madd::<FMA>(h[b] * h[b], c12, acc[b]);
+            }
         }
     }
     acc
