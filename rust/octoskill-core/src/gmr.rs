@@ -1045,6 +1045,27 @@ mod tests {
     }
 
     #[test]
+    fn stores_at_any_alignment_and_length() {
+        // Streamed stores go two values at a time from a 16-byte boundary:
+        // odd starts and odd lengths take the scalar head and tail.
+        let src: Vec<f64> = (0..67).map(|i| i as f64 * 0.5 - 3.0).collect();
+        for start in 0..3 {
+            for len in [0, 1, 2, 3, 64, 65, 67 - start] {
+                for stream in [false, true] {
+                    let mut buf = vec![f64::NAN; 70];
+                    store(as_uninit(&mut buf[start..start + len]), &src[..len], stream);
+                    store_fence();
+                    assert_eq!(&buf[start..start + len], &src[..len]);
+                    assert!(buf[..start]
+                        .iter()
+                        .chain(&buf[start + len..])
+                        .all(|v| v.is_nan()));
+                }
+            }
+        }
+    }
+
+    #[test]
     fn blocks_give_the_same_means() {
         let (p, m, s) = one_d_model();
         let c = Conditional::new(&p, &m, &s, &[0], &[1]).unwrap();
