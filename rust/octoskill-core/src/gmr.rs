@@ -20,9 +20,12 @@
 //!
 //! Evaluation works on blocks of [`BLOCK`] queries stored as structure of
 //! arrays, with the point loop innermost so that it vectorises (including the
-//! exponential, see [`exp_nonpositive`]). Responsibilities are computed in the
+//! exponential, see [`exp_nonpositive`]), compiled for AVX-512, AVX2/FMA and
+//! portable code and chosen at run time. Responsibilities are computed in the
 //! log domain and shifted by their maximum: a query far from every component
-//! still gets finite weights that sum to one.
+//! still gets finite weights that sum to one. A block's outputs are gathered
+//! in their final layout and written in one pass, past the caches when the
+//! output is large.
 
 use std::mem::MaybeUninit;
 
