@@ -29,10 +29,8 @@
 
 use std::mem::MaybeUninit;
 
+use crate::parallel::for_each_item;
 use nalgebra::{DMatrix, DVector};
-use std::sync::Mutex;
-
-use crate::parallel::for_each_index;
 
 use crate::error::{check_finite, check_len, invalid, Error, Result};
 
@@ -301,17 +299,14 @@ impl Conditional {
                 let cc = covs
                     .as_mut()
                     .map(|(it, mode)| (it.next().unwrap_or_default(), *mode));
-                Mutex::new(Some((xc, mc, cc)))
+                (xc, mc, cc)
             })
             .collect();
         // About 2 ns per query and component on one thread: from 1e5 of
         // them (0.2 ms) the pool is worth waking.
         let share = n.saturating_mul(self.k) >= 100_000;
-        for_each_index(chunks.len(), share, |i| {
-            let taken = chunks[i].lock().map(|mut c| c.take());
-            if let Ok(Some((xc, mc, cc))) = taken {
-                self.run_chunk(kernel, stream, xc, mc, cc);
-            }
+        for_each_item(chunks, share, |(xc, mc, cc)| {
+            self.run_chunk(kernel, stream, xc, mc, cc)
         });
         Ok(())
     }

@@ -8,7 +8,8 @@
 //! [`link_chain`] (arm as a chain of links) -> [`attractor`] (DS attractor
 //! and its double integration) -> [`gmr`] (Gaussian mixture regression) ->
 //! [`constant_curvature`] (robot kinematics) -> [`rollout`] (policy
-//! evaluation for self-refinement).
+//! evaluation for self-refinement); [`parallel`] shares their work between
+//! the calling thread and rayon's pool.
 
 pub mod attractor;
 pub mod constant_curvature;

@@ -9,8 +9,8 @@
 //! R_0 = R_b Q_0,  R_i = R_{i-1} Q_i,  p_0 = 0,  p_{i+1} = p_i + dL_i R_i e_z.
 //! ```
 
+use crate::parallel::for_each_item;
 use nalgebra::{Matrix3, Vector3};
-use rayon::prelude::*;
 
 use crate::error::{check_finite, check_len, invalid, size, Result};
 
@@ -91,26 +91,29 @@ pub fn forward_kinematics(
     if orth > 1e-9 || base.determinant() < 0.0 {
         return Err(invalid("base", "must be a rotation matrix"));
     }
-    let xs = x.par_chunks(n_links * 4);
-    let ps = points.par_chunks_mut((n_links + 1) * 3);
-    let min_len = if n_frames >= 2 * PAR_MIN_FRAMES {
-        PAR_MIN_FRAMES
-    } else {
-        n_frames
-    };
-    match frames {
-        Some(f) => {
-            check_len("frames", f.len(), n_frames * n_links * 9)?;
-            xs.zip(ps)
-                .zip(f.par_chunks_mut(n_links * 9))
-                .with_min_len(min_len)
-                .for_each(|((xf, pf), ff)| pose(xf, &base, pf, Some(ff)));
-        }
-        None => xs
-            .zip(ps)
-            .with_min_len(min_len)
-            .for_each(|(xf, pf)| pose(xf, &base, pf, None)),
+    if let Some(f) = &frames {
+        check_len("frames", f.len(), n_frames * n_links * 9)?;
     }
+    // Tasks of PAR_MIN_FRAMES frames; the pool only for two or more.
+    let mut fs = frames.map(|f| f.chunks_mut(PAR_MIN_FRAMES * n_links * 9));
+    let tasks: Vec<_> = x
+        .chunks(PAR_MIN_FRAMES * n_links * 4)
+        .zip(points.chunks_mut(PAR_MIN_FRAMES * (n_links + 1) * 3))
+        .map(|(xt, pt)| (xt, pt, fs.as_mut().and_then(|it| it.next())))
+        .collect();
+    let share = n_frames >= 2 * PAR_MIN_FRAMES;
+    for_each_item(tasks, share, |(xt, pt, mut ft)| {
+        for (i, (xf, pf)) in xt
+            .chunks(n_links * 4)
+            .zip(pt.chunks_mut((n_links + 1) * 3))
+            .enumerate()
+        {
+            let ff = ft
+                .as_mut()
+                .map(|f| &mut f[i * n_links * 9..(i + 1) * n_links * 9]);
+            pose(xf, &base, pf, ff);
+        }
+    });
     Ok(())
 }
 

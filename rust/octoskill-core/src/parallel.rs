@@ -10,6 +10,7 @@
 //! for every thread it asked, even one that wakes after all is done.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 /// Run `f(i)` for every `i` in `0..n`, on the calling thread and, with
 /// `share`, the pool's (for work of a few hundred microseconds or more).
@@ -35,10 +36,22 @@ pub fn for_each_index(n: usize, share: bool, f: impl Fn(usize) + Sync) {
     });
 }
 
+/// Run `f(item)` for every item, on the calling thread and, with `share`,
+/// the pool's (see [`for_each_index`]); items move to whichever thread
+/// takes them, so they may hold disjoint `&mut` parts of one output.
+pub fn for_each_item<T: Send>(items: Vec<T>, share: bool, f: impl Fn(T) + Sync) {
+    let slots: Vec<Mutex<Option<T>>> = items.into_iter().map(|t| Mutex::new(Some(t))).collect();
+    for_each_index(slots.len(), share, |i| {
+        // Each index is handed out once, so the slot is always full here.
+        if let Some(item) = slots[i].lock().ok().and_then(|mut slot| slot.take()) {
+            f(item);
+        }
+    });
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::Mutex;
 
     #[test]
     fn every_index_once() {
@@ -50,6 +63,14 @@ mod tests {
                 assert!(seen.iter().all(|&c| c == 1), "n = {n}, share = {share}");
             }
         }
+    }
+
+    #[test]
+    fn items_write_their_own_parts() {
+        let mut out = vec![0usize; 1000];
+        let items: Vec<_> = out.chunks_mut(7).enumerate().collect();
+        for_each_item(items, true, |(i, part)| part.fill(i));
+        assert!(out.iter().enumerate().all(|(j, &v)| v == j / 7));
     }
 
     #[test]

@@ -22,7 +22,7 @@ use crate::attractor::{integrate_unchecked, Gains};
 use crate::constant_curvature::tip;
 use crate::error::{check_finite, check_len, invalid, Result};
 use crate::gmr::{Blocks, Conditional, BLOCK};
-use crate::parallel::for_each_index;
+use crate::parallel::for_each_item;
 
 /// Hardware limits of a constant-curvature module.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -378,8 +378,9 @@ impl Problem {
         let slots: Vec<OnceLock<Result<Outcome>>> = (0..n).map(|_| OnceLock::new()).collect();
         // A rollout is about 20 us on one thread: 16 of them pay for waking
         // the pool.
-        for_each_index(n, n >= 16, |i| {
-            let _ = slots[i].set(self.rollout_on(&grid, &policies[i * p..(i + 1) * p]));
+        let items: Vec<_> = policies.chunks(p).zip(&slots).collect();
+        for_each_item(items, n >= 16, |(policy, slot)| {
+            let _ = slot.set(self.rollout_on(&grid, policy));
         });
         slots
             .into_iter()
