@@ -29,7 +29,6 @@
 use std::mem::MaybeUninit;
 
 use crate::parallel::for_each_item;
-use nalgebra::{DMatrix, DVector};
 
 use crate::error::{check_finite, check_len, invalid, Error, Result};
 
@@ -148,66 +147,101 @@ impl Conditional {
                 .collect(),
         };
         let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+        // Small dense algebra by hand, in buffers shared by the components:
+        // a rollout builds one of these per policy, and nalgebra's dynamic
+        // matrices cost dozens of allocations each time.
+        let not_pd = |comp| Error::NotPositiveDefinite {
+            name: "covariances",
+            component: comp,
+            reason: "input block".into(),
+        };
+        let mut l = vec![0.0; d_in * d_in]; // Cholesky factor of S_II, lower
+        let mut a_t = vec![0.0; d_in * d_out]; // S_II^-1 S_IO
+        let mut cc = vec![0.0; d_out * d_out];
         for comp in 0..k {
             let mu = &means[comp * d..(comp + 1) * d];
             let cov = &covariances[comp * d * d..(comp + 1) * d * d];
-            let block = |rows: &[usize], cols: &[usize]| {
-                DMatrix::from_fn(rows.len(), cols.len(), |r, q| cov[rows[r] * d + cols[q]])
-            };
-            let s_ii = block(in_dims, in_dims);
-            let s_io = block(in_dims, out_dims);
-            let s_oo = block(out_dims, out_dims);
-            let full = DMatrix::from_row_slice(d, d, cov);
-            if (&full - full.transpose()).amax() > 1e-10 * full.amax().max(f64::MIN_POSITIVE) {
+            let at = |r: usize, q: usize| cov[r * d + q];
+            let largest = cov.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let asymmetry = (0..d)
+                .flat_map(|r| (0..r).map(move |q| (r, q)))
+                .fold(0.0f64, |m, (r, q)| m.max((at(r, q) - at(q, r)).abs()));
+            if asymmetry > 1e-10 * largest.max(f64::MIN_POSITIVE) {
                 return Err(invalid(
                     "covariances",
                     format!("component {comp} is not symmetric"),
                 ));
             }
-            let chol = s_ii
-                .clone()
-                .cholesky()
-                .ok_or_else(|| Error::NotPositiveDefinite {
-                    name: "covariances",
-                    component: comp,
-                    reason: "input block".into(),
-                })?;
-            let l = chol.l();
-            let log_det_half: f64 = (0..d_in).map(|i| l[(i, i)].ln()).sum();
-            let l_inv = l
-                .clone()
-                .try_inverse()
-                .ok_or_else(|| Error::NotPositiveDefinite {
-                    name: "covariances",
-                    component: comp,
-                    reason: "input block".into(),
-                })?;
-            // A^T = S_II^-1 S_IO, so A = S_OI S_II^-1.
-            let a_t = chol.solve(&s_io);
-            let a = a_t.transpose();
-            let cc = &s_oo - &a * &s_io;
-            let cc = (&cc + cc.transpose()) * 0.5;
-            let mu_i = DVector::from_iterator(d_in, in_dims.iter().map(|&i| mu[i]));
-            let mu_o = DVector::from_iterator(d_out, out_dims.iter().map(|&i| mu[i]));
-            let b = &mu_o - &a * &mu_i;
+            // Cholesky, S_II = L L^T, from the lower triangle.
+            for r in 0..d_in {
+                for q in 0..=r {
+                    let mut v = at(in_dims[r], in_dims[q]);
+                    for p in 0..q {
+                        v -= l[r * d_in + p] * l[q * d_in + p];
+                    }
+                    if r == q {
+                        if !(v > 0.0 && v.is_finite()) {
+                            return Err(not_pd(comp));
+                        }
+                        l[r * d_in + r] = v.sqrt();
+                    } else {
+                        l[r * d_in + q] = v / l[q * d_in + q];
+                    }
+                }
+            }
+            let log_det_half: f64 = (0..d_in).map(|i| l[i * d_in + i].ln()).sum();
+            // A^T = S_II^-1 S_IO: forward, then backward substitution.
+            for o in 0..d_out {
+                for r in 0..d_in {
+                    let mut v = at(in_dims[r], out_dims[o]);
+                    for p in 0..r {
+                        v -= l[r * d_in + p] * a_t[p * d_out + o];
+                    }
+                    a_t[r * d_out + o] = v / l[r * d_in + r];
+                }
+                for r in (0..d_in).rev() {
+                    let mut v = a_t[r * d_out + o];
+                    for p in r + 1..d_in {
+                        v -= l[p * d_in + r] * a_t[p * d_out + o];
+                    }
+                    a_t[r * d_out + o] = v / l[r * d_in + r];
+                }
+            }
+            // C = S_OO - A S_IO, symmetrised.
+            for o1 in 0..d_out {
+                for o2 in 0..d_out {
+                    let explained: f64 = (0..d_in)
+                        .map(|r| a_t[r * d_out + o1] * at(in_dims[r], out_dims[o2]))
+                        .sum();
+                    cc[o1 * d_out + o2] = at(out_dims[o1], out_dims[o2]) - explained;
+                }
+            }
 
             c.log_norm
                 .push((priors[comp] / total).ln() - log_det_half - d_in as f64 * half_log_2pi);
-            c.mu_in.extend(mu_i.iter());
-            for r in 0..d_in {
-                for q in 0..d_in {
-                    c.chol_inv.push(if q <= r { l_inv[(r, q)] } else { 0.0 });
+            c.mu_in.extend(in_dims.iter().map(|&i| mu[i]));
+            // L^-1 (lower triangular), row by row.
+            let start = c.chol_inv.len();
+            c.chol_inv.resize(start + d_in * d_in, 0.0);
+            let li = &mut c.chol_inv[start..];
+            for q in 0..d_in {
+                li[q * d_in + q] = 1.0 / l[q * d_in + q];
+                for r in q + 1..d_in {
+                    let v: f64 = (q..r).map(|p| l[r * d_in + p] * li[p * d_in + q]).sum();
+                    li[r * d_in + q] = -v / l[r * d_in + r];
                 }
             }
-            for r in 0..d_out {
-                for q in 0..d_in {
-                    c.regression.push(a[(r, q)]);
-                }
+            for o in 0..d_out {
+                c.regression.extend((0..d_in).map(|r| a_t[r * d_out + o]));
             }
-            c.intercept.extend(b.iter());
-            for r in 0..d_out {
-                for q in 0..d_out {
-                    c.cond_cov.push(cc[(r, q)]);
+            for o in 0..d_out {
+                let explained: f64 = (0..d_in).map(|r| a_t[r * d_out + o] * mu[in_dims[r]]).sum();
+                c.intercept.push(mu[out_dims[o]] - explained);
+            }
+            for o1 in 0..d_out {
+                for o2 in 0..d_out {
+                    let v = 0.5 * (cc[o1 * d_out + o2] + cc[o2 * d_out + o1]);
+                    c.cond_cov.push(v);
                 }
             }
         }
