@@ -153,7 +153,8 @@ def test_weighted_and_moment_differ():
 @pytest.mark.parametrize("n", [9001, 60001])
 def test_many_queries_parallel_path(n):
     """Enough queries to split into parallel chunks, N not a multiple of any block size;
-    N = 60,001 (600,000 query-components) also shares the chunks with the thread pool."""
+    N = 60,001 also shares the chunks with the thread pool, and its output (9.6 MB) is
+    written past the caches."""
     rng = np.random.default_rng(5)
     priors, means, covs, in_dims, out_dims = random_model(rng, 10, 2, 4)
     x = queries_near(rng, means, covs, in_dims, n)

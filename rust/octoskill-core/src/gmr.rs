@@ -24,7 +24,8 @@
 //! portable code and chosen at run time. Responsibilities are computed in the
 //! log domain and shifted by their maximum: a query far from every component
 //! still gets finite weights that sum to one. A block's outputs are gathered
-//! in their final layout and written in one sequential pass.
+//! in their final layout and written in one pass, past the caches when the
+//! output is large.
 
 use std::mem::MaybeUninit;
 
@@ -36,6 +37,10 @@ use crate::error::{check_finite, check_len, invalid, Error, Result};
 pub const BLOCK: usize = 64;
 /// Queries per parallel task; smaller inputs run on the calling thread.
 const CHUNK: usize = 1024;
+/// Outputs at least this large (bytes) are written past the caches: they
+/// cannot stay cached anyway, and each scattered store that misses would
+/// first read its line from memory.
+const STREAM_BYTES: usize = 8 << 20;
 
 /// How the output covariance is combined from the components.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -315,6 +320,7 @@ impl Conditional {
         let (d_in, d_out) = (self.d_in, self.d_out);
         let kernel = block_kernel(level);
         let w = if cov.is_some() { d_out * d_out } else { 0 };
+        let stream = n.saturating_mul(d_out + w).saturating_mul(8) >= STREAM_BYTES;
         if let Some((c, _)) = &cov {
             check_len("cov", c.len(), n * w)?;
         }
@@ -334,7 +340,7 @@ impl Conditional {
         // them (0.2 ms) the pool is worth waking.
         let share = n.saturating_mul(self.k) >= 100_000;
         for_each_item(chunks, share, |(xc, mc, cc)| {
-            self.run_chunk(kernel, xc, mc, cc)
+            self.run_chunk(kernel, stream, xc, mc, cc)
         });
         Ok(())
     }
@@ -371,11 +377,13 @@ impl Conditional {
     fn run_chunk(
         &self,
         kernel: BlockFn,
+        stream: bool,
         x: &[f64],
         mean: &mut [MaybeUninit<f64>],
         mut cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
     ) {
         let mut s = Scratch::new(self, cov.is_some());
+        s.stream = stream;
         let (d_in, d_out) = (self.d_in, self.d_out);
         for (i, xb) in x.chunks(BLOCK * d_in).enumerate() {
             let nb = xb.len() / d_in;
@@ -387,6 +395,9 @@ impl Conditional {
             // SAFETY: `block_kernel` only returns an AVX2 or AVX-512 variant after
             // checking at run time that the CPU supports those features.
             unsafe { kernel(self, &mut s, xb, nb, mb, cb) };
+        }
+        if stream {
+            store_fence();
         }
     }
 }
@@ -487,6 +498,8 @@ struct Scratch {
     /// One block of output in its final (row-major) layout, gathered here
     /// and then written out in one sequential pass.
     stage: Vec<f64>,
+    /// Whether that pass bypasses the caches (see [`STREAM_BYTES`]).
+    stream: bool,
 }
 
 impl Scratch {
@@ -498,6 +511,7 @@ impl Scratch {
             dev: vec![[0.0; BLOCK]; if with_cov { c.k * c.d_out } else { 0 }],
             pair: vec![[0.0; BLOCK]; if with_cov { c.pairs.len() } else { 0 }],
             stage: vec![0.0; BLOCK * if with_cov { c.d_out * c.d_out } else { c.d_out }],
+            stream: false,
         }
     }
 
@@ -794,7 +808,7 @@ fn block<const FMA: bool>(
             out[o] = *v;
         }
     }
-    store(mean, &s.stage[..nb * d_out]);
+    store(mean, &s.stage[..nb * d_out], s.stream);
 
     let Some((cov, mode)) = cov else { return };
     let w = d_out * d_out;
@@ -828,7 +842,7 @@ fn block<const FMA: bool>(
             out[lower] = *v;
         }
     }
-    store(cov, &s.stage[..nb * w]);
+    store(cov, &s.stage[..nb * w], s.stream);
 }
 
 /// `v` as a buffer to be written; the kernels only ever write initialised
@@ -839,12 +853,46 @@ fn as_uninit(v: &mut [f64]) -> &mut [MaybeUninit<f64>] {
     unsafe { &mut *(v as *mut [f64] as *mut [MaybeUninit<f64>]) }
 }
 
-/// Copy `src` into `dst`, which may be uninitialised.
+/// Copy `src` into `dst`; with `stream`, by non-temporal stores, which the
+/// caller must follow with [`store_fence`] before the data is read.
 #[inline(always)]
-fn store(dst: &mut [MaybeUninit<f64>], src: &[f64]) {
+fn store(dst: &mut [MaybeUninit<f64>], src: &[f64], stream: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if stream {
+        use std::arch::x86_64::{_mm_loadu_pd, _mm_stream_pd};
+        // One value first if `dst` is not 16-byte aligned (it is 8-byte).
+        let head = ((dst.as_ptr() as usize / 8) % 2).min(dst.len());
+        copy(&mut dst[..head], &src[..head]);
+        let (dst, src) = (&mut dst[head..], &src[head..]);
+        let mut pairs = dst.chunks_exact_mut(2);
+        for (d, v) in (&mut pairs).zip(src.chunks_exact(2)) {
+            // SAFETY: SSE2 is part of x86_64; `d` holds two values and is
+            // 16-byte aligned, `v` holds two values.
+            unsafe { _mm_stream_pd(d.as_mut_ptr() as *mut f64, _mm_loadu_pd(v.as_ptr())) };
+        }
+        let tail = pairs.into_remainder();
+        let n = tail.len();
+        copy(tail, &src[src.len() - n..]);
+        return;
+    }
+    let _ = stream;
+    copy(dst, src);
+}
+
+#[inline(always)]
+fn copy(dst: &mut [MaybeUninit<f64>], src: &[f64]) {
     for (d, v) in dst.iter_mut().zip(src) {
         d.write(*v);
     }
+}
+
+/// Order this thread's non-temporal stores before anything it does next.
+fn store_fence() {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE2 is part of x86_64.
+    unsafe {
+        std::arch::x86_64::_mm_sfence()
+    };
 }
 
 /// Entry `(o1, o2)` of the output covariance: with `MOMENT`,
@@ -1002,12 +1050,12 @@ mod tests {
     }
 
     #[test]
-    fn uninitialised_output_is_filled_and_chunking_changes_nothing() {
-        // NaN-filled and uninitialised buffers: every value is written; one
-        // large call agrees bit for bit with many small ones.
+    fn streamed_output_is_complete_and_identical() {
+        // Large enough for non-temporal stores; compared with small calls,
+        // which store through the cache. NaN-filled: every value is written.
         let (p, m, s) = one_d_model();
         let c = Conditional::new(&p, &m, &s, &[0], &[1]).unwrap();
-        let n = 10 * CHUNK + 77;
+        let n = STREAM_BYTES / 16 + 77;
         let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.013).sin() * 6.0).collect();
         let (mut mean, mut var) = (vec![f64::NAN; n], vec![f64::NAN; n]);
         let cov = Some((&mut var[..], CovarianceMode::MomentMatching));
@@ -1025,6 +1073,27 @@ mod tests {
             assert_eq!(m1, mean[start..end]);
             assert_eq!(m1, uninit[start..end]);
             assert_eq!(v1, var[start..end]);
+        }
+    }
+
+    #[test]
+    fn stores_at_any_alignment_and_length() {
+        // Streamed stores go two values at a time from a 16-byte boundary:
+        // odd starts and odd lengths take the scalar head and tail.
+        let src: Vec<f64> = (0..67).map(|i| i as f64 * 0.5 - 3.0).collect();
+        for start in 0..3 {
+            for len in [0, 1, 2, 3, 64, 65, 67 - start] {
+                for stream in [false, true] {
+                    let mut buf = vec![f64::NAN; 70];
+                    store(as_uninit(&mut buf[start..start + len]), &src[..len], stream);
+                    store_fence();
+                    assert_eq!(&buf[start..start + len], &src[..len]);
+                    assert!(buf[..start]
+                        .iter()
+                        .chain(&buf[start + len..])
+                        .all(|v| v.is_nan()));
+                }
+            }
         }
     }
 
