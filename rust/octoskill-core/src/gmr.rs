@@ -35,11 +35,11 @@ use crate::error::{check_finite, check_len, invalid, Error, Result};
 
 /// Queries processed together; the inner loops run over this many points.
 pub const BLOCK: usize = 64;
-/// Queries per parallel task; smaller inputs run on the calling thread.
+/// Queries per task handed to one thread.
 const CHUNK: usize = 1024;
 /// Outputs at least this large (bytes) are written past the caches: they
-/// cannot stay cached anyway, and each scattered store that misses would
-/// first read its line from memory.
+/// cannot stay cached anyway, and an ordinary store that misses first reads
+/// its line from memory, doubling the traffic.
 const STREAM_BYTES: usize = 8 << 20;
 
 /// How the output covariance is combined from the components.
