@@ -48,7 +48,7 @@ def test_default_on_synthetic_reach(reach, motions):
 def test_close_to_the_true_arm(motions):
     """Against the noise-free arm the error is well below the noise."""
     m = motions["clamped"]
-    true_pos, true_arc, _ = _reach_shapes(m.t, 0.2)
+    true_pos, true_arc = _reach_shapes(m.t, 0.2)
     truth = np.stack([
         np.column_stack([np.interp(m.s * a[-1], a, p[:, c]) for c in range(3)])
         for p, a in zip(true_pos, true_arc)])

@@ -182,7 +182,7 @@ def _plot(args):
         raise ValueError(f"{args.file} holds a {kind}; plot draws DSGMR models and RobotPolicy files")
     out.mkdir(parents=True, exist_ok=True)
     for name, draw in jobs:
-        atomic_savefig(draw(), out / name, 110)
+        atomic_savefig(draw(), out / name, plots.DPI)
     if not args.quiet:
         print(f"wrote {', '.join(name for name, _ in jobs)} to {out}", file=sys.stderr)
 

@@ -443,8 +443,7 @@ def _minimum_jerk(tau):
 def _reach_fields(tau, u):
     """Curvature (about local x and y) and strain on the (tau, u) grid.
 
-    Returns ``kx, ky, strain`` each shape (len(tau), len(u)), and the bend
-    point ``u_b`` shape (len(tau),).
+    Returns ``kx, ky, strain``, each shape (len(tau), len(u)).
     """
     m = _minimum_jerk(np.asarray(tau, dtype=float))[:, None]
     u_b = _BEND_START + (_BEND_END - _BEND_START) * m[:, 0]
@@ -458,7 +457,7 @@ def _reach_fields(tau, u):
     x = np.clip(u / _STRAIN_EXTENT, 0.0, 1.0)
     profile = _STRAIN_PEAK * np.cos(0.5 * np.pi * x) ** 2
     strain = m * profile[None, :] * (1.0 - distal)
-    return kx, ky, strain, u_b
+    return kx, ky, strain
 
 
 def _rodrigues(w):
@@ -486,15 +485,12 @@ def _reach_shapes(tau, arm_length, n_material=_N_MATERIAL):
     positions : ndarray, shape (len(tau), n_material, 3)
     arc : ndarray, shape (len(tau), n_material)
         Arc length from the base, metres.
-    u_b : ndarray, shape (len(tau),)
-        Material coordinate of the bend point.
     """
     tau = np.atleast_1d(np.asarray(tau, dtype=float))
     u = np.linspace(0.0, 1.0, n_material)
     h = u[1] - u[0]
     u_mid = 0.5 * (u[1:] + u[:-1])
-    kx, ky, strain, _ = _reach_fields(tau, u_mid)
-    _, _, _, u_b = _reach_fields(tau, u[:1])
+    kx, ky, strain = _reach_fields(tau, u_mid)
     n_t = tau.size
     rot = np.repeat(_base_rotation()[None], n_t, axis=0)
     pos = np.zeros((n_t, n_material, 3))
@@ -505,7 +501,7 @@ def _reach_shapes(tau, arm_length, n_material=_N_MATERIAL):
         pos[:, k + 1] = pos[:, k] + stretch[:, k, None] * half[:, :, 2]
         rot = rot @ _rodrigues(w)
     arc = np.concatenate([np.zeros((n_t, 1)), np.cumsum(stretch, axis=1)], axis=1)
-    return pos, arc, u_b
+    return pos, arc
 
 
 def synthetic_reach(seed: int = 0, n_frames: int = 100, n_points: int = 100,
@@ -570,7 +566,7 @@ def synthetic_reach(seed: int = 0, n_frames: int = 100, n_points: int = 100,
 
     rng = np.random.default_rng(seed)
     times = np.linspace(0.0, duration, n_frames)
-    pos, arc, _ = _reach_shapes(times / duration, arm_length)
+    pos, arc = _reach_shapes(times / duration, arm_length)
     frames = []
     for k in range(n_frames):
         count, reach = n_points, 1.0

@@ -23,9 +23,6 @@ from .link_chain import LinkChain
 
 __all__ = ["DSGMR"]
 
-#: Output dimensions of the joint model: the four link variables.
-VARIABLES = ("th_z", "th_y", "th_x", "dL")
-
 
 class DSGMR:
     """Dynamical system with a GMR attractor over arm index and time.

@@ -27,12 +27,15 @@ __all__ = [
     "plot_arm_poses",
     "plot_errors",
     "plot_module_parameters",
+    "plot_primitives",
     "plot_robot_surfaces",
     "plot_smoothing",
     "plot_surfaces",
     "plot_tips",
 ]
 
+#: Resolution of the PNG figures (``octoskill demo`` and ``octoskill plot``).
+DPI = 110
 #: Display names of the refinement methods.
 METHOD_LABELS = {"rwr": "RWR", "power": "PoWER", "cmaes": "CMA-ES"}
 #: Colours of the refinement methods.
@@ -367,10 +370,11 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
     p1 = _motion(transfer, refined_policy)
     tips0 = robot.tip(p0)
     tips1 = None if p1 is None else robot.tip(p1)
-    everything = [octo.reshape(-1, 3), robot.backbone(p0, per_module).reshape(-1, 3),
-                  np.zeros((1, 3))]
+    bb0 = robot.backbone(p0, per_module)
+    bb1 = None if p1 is None else robot.backbone(p1, per_module)
+    everything = [octo.reshape(-1, 3), bb0.reshape(-1, 3), np.zeros((1, 3))]
     if p1 is not None:
-        everything.append(robot.backbone(p1, per_module).reshape(-1, 3))
+        everything.append(bb1.reshape(-1, 3))
     everything = np.concatenate(everything) * _MM
     view = _plane_view(octo)
     fig = plt.figure(figsize=(4.4 * len(instants), 6.6))
@@ -381,8 +385,7 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
         ax.plot(a[:, 0], a[:, 1], a[:, 2], color="0.45", lw=4, alpha=0.6)
         ax.scatter(*(octo_tips * _MM).T, s=6, color="tab:blue", alpha=0.5, depthshade=False)
         ax.scatter(*(tips0 * _MM).T, s=6, color="tab:red", alpha=0.5, depthshade=False)
-        bb0 = robot.backbone(p0[i][None], per_module=per_module)[0]
-        _draw_robot(ax, bb0, per_module, robot.n_modules, lw=2.5,
+        _draw_robot(ax, bb0[i], per_module, robot.n_modules, lw=2.5,
                     alpha=0.6 if p1 is not None else 1.0, ls="--" if p1 is not None else "-")
         ax.scatter(*(octo_tips[i] * _MM), s=70, color="tab:blue", edgecolor="k", zorder=20,
                    depthshade=False)
@@ -391,8 +394,7 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
         err = [np.linalg.norm(tips0[i] - octo_tips[i])]
         if p1 is not None:
             ax.scatter(*(tips1 * _MM).T, s=6, color="k", alpha=0.6, depthshade=False)
-            bb1 = robot.backbone(p1[i][None], per_module=per_module)[0]
-            _draw_robot(ax, bb1, per_module, robot.n_modules, lw=3.5)
+            _draw_robot(ax, bb1[i], per_module, robot.n_modules, lw=3.5)
             ax.scatter(*(tips1[i] * _MM), s=70, color="k", edgecolor="w", zorder=21,
                        depthshade=False)
             err.append(np.linalg.norm(tips1[i] - octo_tips[i]))

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._validation import check_float, check_int
+from .attractor import critical_damping
 from .dsgmr import DSGMR
 
 __all__ = ["bend_propagation", "elongation", "combine"]
@@ -36,7 +37,7 @@ def _model(priors, means, covs, kp, n_t, n_links):
     m.priors_ = np.asarray(priors, float) / np.sum(priors)
     m.means_ = np.asarray(means, float)
     m.covariances_ = np.asarray(covs, float)
-    m.kv_ = 2 * np.sqrt(kp)
+    m.kv_ = critical_damping(kp)
     m.n_components_ = len(priors)
     m.base_rotation_ = np.eye(3)
     m.grid_shape_ = (n_t, n_links)
@@ -48,7 +49,7 @@ def _grid_and_gain(n_t, kp):
     return check_int(n_t, "n_t", minimum=3), check_float(kp, "kp", positive=True)
 
 
-def _background(link_length, n_links):
+def _background(link_length):
     mean = [0.5, 0.5, 0.0, 0.0, 0.0, link_length]
     cov = np.diag([0.3, 0.3, 1e-4, 1e-4, 1e-4, (0.02 * link_length) ** 2])
     return mean, cov
@@ -76,7 +77,7 @@ def bend_propagation(bend: float = 0.08, width: float = 0.06, *, arm_length: flo
     width = check_float(width, "width", positive=True)
     n_links = check_int(n_links, "n_links", minimum=2)
     dl = check_float(arm_length, "arm_length", positive=True) / n_links
-    bg_mean, bg_cov = _background(dl, n_links)
+    bg_mean, bg_cov = _background(dl)
     # Tilted ellipse in (s, t): long along s = t, narrow across it.
     along, across = 0.5, width
     rot = np.array([[1.0, -1.0], [1.0, 1.0]]) / np.sqrt(2)
@@ -103,7 +104,7 @@ def elongation(strain: float = 0.5, region: float = 0.4, *, arm_length: float = 
     region = check_float(region, "region", positive=True, maximum=1.0)
     n_links = check_int(n_links, "n_links", minimum=2)
     dl = check_float(arm_length, "arm_length", positive=True) / n_links
-    bg_mean, bg_cov = _background(dl, n_links)
+    bg_mean, bg_cov = _background(dl)
     # The background Gaussian translated along dL, over the proximal part and late in time.
     mean = [region / 2, 0.85, 0.0, 0.0, 0.0, dl * (1 + strain)]
     cov = np.diag([(region / 3) ** 2, 0.1**2, 1e-4, 1e-4, 1e-4, (0.02 * dl) ** 2])

@@ -77,10 +77,6 @@ figcaption { font-size: 0.92em; color: #444; margin-top: 0.3em; }
 
 
 # ---------------------------------------------------------------------------
-# Files
-
-
-# ---------------------------------------------------------------------------
 # Formatting
 
 
@@ -103,14 +99,6 @@ def _num(value, fmt: str = ".3g", unit: str = "") -> str:
 
 def _pct(value) -> str:
     return _num(value, ".3g", "%")
-
-
-def _get(d, *keys, default=None):
-    for k in keys:
-        if not isinstance(d, dict) or k not in d:
-            return default
-        d = d[k]
-    return d
 
 
 def _table(header, rows) -> str:
@@ -293,7 +281,7 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None) -> s
 
 
 def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, transfer,
-                 experiment, primitives=None, dpi: int = 110) -> list[Path]:
+                 experiment, primitives=None, dpi: int = plots.DPI) -> list[Path]:
     """Draw every figure into ``out`` and write a self-contained ``report.html``.
 
     Parameters
@@ -307,7 +295,7 @@ def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, t
         :class:`LinkChain`, :class:`DSGMR`, the reproduced :class:`LinkChain`,
         :class:`Transfer`, :class:`ExperimentResult`.
     primitives : dict of str -> DSGMR, optional
-        Manually designed primitives to draw (if the plotting function exists).
+        Manually designed primitives to draw.
     dpi : int
         Resolution of the PNG figures.
 
@@ -326,9 +314,8 @@ def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, t
             {"demonstration": chain, "reproduction": reproduction})),
         ("arm_poses.png", lambda: plots.plot_arm_poses(chain)),
     ]
-    plot_primitives = getattr(plots, "plot_primitives", None)
-    if primitives and callable(plot_primitives):
-        jobs.append(("primitives.png", lambda: plot_primitives(primitives)))
+    if primitives:
+        jobs.append(("primitives.png", lambda: plots.plot_primitives(primitives)))
     jobs += [
         ("robot_surfaces.png", lambda: plots.plot_robot_surfaces(transfer)),
         ("module_parameters.png", lambda: plots.plot_module_parameters(transfer, policy)),
