@@ -60,7 +60,7 @@ pub(crate) fn check_finite(name: &'static str, values: &[f64]) -> Result<()> {
 }
 
 /// Product of sizes, or an error naming `name` if it overflows `usize`.
-pub(crate) fn size(name: &'static str, factors: &[usize]) -> Result<usize> {
+pub fn size(name: &'static str, factors: &[usize]) -> Result<usize> {
     factors
         .iter()
         .try_fold(1usize, |acc, &f| acc.checked_mul(f))

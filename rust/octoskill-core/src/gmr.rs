@@ -362,7 +362,7 @@ impl Conditional {
             .zip(out.chunks_mut(BLOCK * self.k))
         {
             let nb = xb.len() / self.d_in;
-            s.load(self, xb, nb);
+            transpose(xb, &mut s.q);
             log_weights::<false>(self, &mut s);
             normalise::<false>(&mut s);
             for b in 0..nb {
@@ -423,16 +423,9 @@ impl Blocks {
         }
         check_finite("x", x)?;
         let n = x.len() / d_in;
-        let mut rows = Vec::with_capacity(n.div_ceil(BLOCK) * d_in);
-        for xb in x.chunks(BLOCK * d_in) {
-            let nb = xb.len() / d_in;
-            for i in 0..d_in {
-                let mut row = [0.0; BLOCK];
-                for (b, v) in row.iter_mut().enumerate() {
-                    *v = xb[b.min(nb - 1) * d_in + i];
-                }
-                rows.push(row);
-            }
+        let mut rows = vec![[0.0; BLOCK]; n.div_ceil(BLOCK) * d_in];
+        for (xb, rb) in x.chunks(BLOCK * d_in).zip(rows.chunks_exact_mut(d_in)) {
+            transpose(xb, rb);
         }
         Ok(Blocks { d_in, n, rows })
     }
@@ -514,17 +507,22 @@ impl Scratch {
             stream: false,
         }
     }
+}
 
-    /// Transpose `nb` queries into structure-of-arrays form; padding lanes
-    /// repeat the first query so that they stay finite.
-    fn load(&mut self, c: &Conditional, xb: &[f64], nb: usize) {
-        for (i, qi) in self.q.iter_mut().enumerate() {
-            for b in 0..BLOCK {
-                qi[b] = xb[b.min(nb - 1) * c.d_in + i];
-            }
+/// Up to [`BLOCK`] queries `xb` (row major, `rows.len()` inputs each) into
+/// structure-of-arrays rows; padding lanes repeat the last query so that
+/// they stay finite.
+fn transpose(xb: &[f64], rows: &mut [[f64; BLOCK]]) {
+    let d_in = rows.len();
+    let nb = xb.len() / d_in;
+    for (i, row) in rows.iter_mut().enumerate() {
+        for (b, v) in row.iter_mut().enumerate() {
+            *v = xb[b.min(nb - 1) * d_in + i];
         }
     }
 }
+
+type RowsFn = unsafe fn(&Conditional, &mut Scratch);
 
 type BlockFn = unsafe fn(
     &Conditional,
@@ -535,8 +533,8 @@ type BlockFn = unsafe fn(
     Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
 );
 
-/// The widest SIMD the CPU offers, checked once.
-/// Ordered: a CPU that has one level has every level below it.
+/// Levels of SIMD the kernels are compiled for, in order: a CPU that has
+/// one level has every level below it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Simd {
     Portable,
@@ -544,6 +542,7 @@ enum Simd {
     Avx512,
 }
 
+/// The widest level this CPU offers, checked once.
 fn simd() -> Simd {
     #[cfg(target_arch = "x86_64")]
     {
@@ -566,32 +565,23 @@ fn simd() -> Simd {
     }
 }
 
-fn block_kernel(level: Simd) -> BlockFn {
-    #[cfg(target_arch = "x86_64")]
-    match level {
-        Simd::Avx512 => return block_avx512,
-        Simd::Avx2Fma => return block_avx2,
-        Simd::Portable => {}
-    }
-    block_portable
-}
-
-type RowsFn = unsafe fn(&Conditional, &mut Scratch);
-
-fn rows_kernel(level: Simd) -> RowsFn {
-    #[cfg(target_arch = "x86_64")]
-    match level {
-        Simd::Avx512 => return rows_avx512,
-        Simd::Avx2Fma => return rows_avx2,
-        Simd::Portable => {}
-    }
-    rows_portable
-}
-
 /// The portable, AVX2/FMA and AVX-512 entry points of a kernel generic over
-/// FMA: the same code, compiled three times.
+/// FMA (the same code, compiled three times), and `$dispatch(level)`, the
+/// entry point of a level.
 macro_rules! simd_variants {
-    ($kernel:ident => $portable:ident, $avx2:ident, $avx512:ident; ($($arg:ident: $ty:ty),*)) => {
+    ($kernel:ident => $dispatch:ident -> $fn_ty:ty: $portable:ident, $avx2:ident, $avx512:ident;
+     ($($arg:ident: $ty:ty),*)) => {
+        fn $dispatch(level: Simd) -> $fn_ty {
+            #[cfg(target_arch = "x86_64")]
+            match level {
+                Simd::Avx512 => return $avx512,
+                Simd::Avx2Fma => return $avx2,
+                Simd::Portable => {}
+            }
+            let _ = level;
+            $portable
+        }
+
         unsafe fn $portable($($arg: $ty),*) {
             $kernel::<false>($($arg),*)
         }
@@ -610,8 +600,9 @@ macro_rules! simd_variants {
     };
 }
 
-simd_variants!(mean_rows => rows_portable, rows_avx2, rows_avx512; (c: &Conditional, s: &mut Scratch));
-simd_variants!(block => block_portable, block_avx2, block_avx512; (
+simd_variants!(mean_rows => rows_kernel -> RowsFn: rows_portable, rows_avx2, rows_avx512;
+    (c: &Conditional, s: &mut Scratch));
+simd_variants!(block => block_kernel -> BlockFn: block_portable, block_avx2, block_avx512; (
     c: &Conditional,
     s: &mut Scratch,
     xb: &[f64],
@@ -777,7 +768,7 @@ fn block<const FMA: bool>(
     cov: Option<(&mut [MaybeUninit<f64>], CovarianceMode)>,
 ) {
     let (k, d_out) = (c.k, c.d_out);
-    s.load(c, xb, nb);
+    transpose(xb, &mut s.q);
     let moment = matches!(cov, Some((_, CovarianceMode::MomentMatching)));
     if moment {
         // Component means kept for the spread term, each computed once, in a

@@ -9,12 +9,12 @@
 //! R_0 = R_b Q_0,  R_i = R_{i-1} Q_i,  p_0 = 0,  p_{i+1} = p_i + dL_i R_i e_z.
 //! ```
 
-use crate::parallel::for_each_item;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::error::{check_finite, check_len, invalid, size, Result};
+use crate::parallel::for_each_item;
 
-/// Frames per parallel task; shorter motions run on the calling thread.
+/// Frames per task; motions of fewer than two tasks run on the calling thread.
 const PAR_MIN_FRAMES: usize = 64;
 
 /// `Rz(a) Ry(b) Rx(c)`.

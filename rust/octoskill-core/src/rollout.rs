@@ -16,8 +16,6 @@
 //! so the attractor is averaged first and only n_modules x 3 channels are
 //! integrated.
 
-use std::sync::OnceLock;
-
 use crate::attractor::{integrate_unchecked, Gains};
 use crate::constant_curvature::tip;
 use crate::error::{check_finite, check_len, invalid, Result};
@@ -105,6 +103,8 @@ struct Grid {
     runs: Vec<(usize, usize, usize)>,
     /// Block `b`'s runs are `runs[first_run[b]..first_run[b + 1]]`.
     first_run: Vec<usize>,
+    /// `1 / (links of module m)`: module sums to module averages.
+    inv_links: Vec<f64>,
 }
 
 /// Sum of `v` in eight interleaved partial sums, which vectorise.
@@ -253,10 +253,18 @@ impl Problem {
             }
             first_run.push(runs.len());
         }
+        let mut inv_links = vec![0.0; n_m];
+        for &m in &self.module_of_link {
+            inv_links[m] += 1.0;
+        }
+        for v in inv_links.iter_mut() {
+            *v = 1.0 / *v;
+        }
         Ok(Grid {
             blocks,
             runs,
             first_run,
+            inv_links,
         })
     }
 
@@ -285,15 +293,8 @@ impl Problem {
                 }
             }
         })?;
-        let mut inv = vec![0.0; n_m];
-        for &m in &self.module_of_link {
-            inv[m] += 1.0;
-        }
-        for v in inv.iter_mut() {
-            *v = 1.0 / *v;
-        }
         for (k, v) in ym.iter_mut().enumerate() {
-            *v *= inv[(k / 3) % n_m];
+            *v *= grid.inv_links[(k / 3) % n_m];
         }
         let dt = 1.0 / (n_t - 1) as f64;
         let nc = n_m * 3;
@@ -375,16 +376,16 @@ impl Problem {
         }
         let grid = self.grid()?;
         let n = policies.len() / p;
-        let slots: Vec<OnceLock<Result<Outcome>>> = (0..n).map(|_| OnceLock::new()).collect();
+        let mut outcomes: Vec<Option<Result<Outcome>>> = (0..n).map(|_| None).collect();
         // A rollout is about 20 us on one thread: 16 of them pay for waking
         // the pool.
-        let items: Vec<_> = policies.chunks(p).zip(&slots).collect();
+        let items: Vec<_> = policies.chunks(p).zip(outcomes.iter_mut()).collect();
         for_each_item(items, n >= 16, |(policy, slot)| {
-            let _ = slot.set(self.rollout_on(&grid, policy));
+            *slot = Some(self.rollout_on(&grid, policy));
         });
-        slots
+        outcomes
             .into_iter()
-            .map(|slot| slot.into_inner().expect("every rollout ran"))
+            .map(|o| o.expect("every rollout ran"))
             .collect()
     }
 }

@@ -13,6 +13,7 @@ use numpy::{
     PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use octoskill_core::attractor::{self as dynamics, Gains};
+use octoskill_core::error::size;
 use octoskill_core::gmr::{Conditional, CovarianceMode};
 use octoskill_core::rollout::{Limits, Problem};
 use octoskill_core::{constant_curvature, link_chain, Error};
@@ -50,18 +51,9 @@ fn slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
         .map_err(|_| PyTypeError::new_err(format!("{name} must be a C-contiguous array")))
 }
 
-/// A zeroed buffer of `n` values; an impossible size is `MemoryError`, not an abort.
-fn zeros(n: usize) -> PyResult<Vec<f64>> {
-    let mut v = Vec::new();
-    v.try_reserve_exact(n)
-        .map_err(|_| PyMemoryError::new_err(format!("cannot allocate an output of {n} values")))?;
-    v.resize(n, 0.0);
-    Ok(v)
-}
-
 /// An empty buffer with room for exactly `n` values, to be filled by a
 /// kernel through `spare_capacity_mut` (no zeroing pass over a large output);
-/// an impossible size is `MemoryError`.
+/// an impossible size is `MemoryError`, not an abort.
 fn with_room(n: usize) -> PyResult<Vec<f64>> {
     let mut v = Vec::new();
     v.try_reserve_exact(n)
@@ -69,12 +61,16 @@ fn with_room(n: usize) -> PyResult<Vec<f64>> {
     Ok(v)
 }
 
+/// A zeroed buffer of `n` values (see [`with_room`]).
+fn zeros(n: usize) -> PyResult<Vec<f64>> {
+    let mut v = with_room(n)?;
+    v.resize(n, 0.0);
+    Ok(v)
+}
+
 /// `a * b * ...` for an output size, or `ValueError` naming `name`.
-fn out_size(name: &str, factors: &[usize]) -> PyResult<usize> {
-    factors
-        .iter()
-        .try_fold(1usize, |acc, &f| acc.checked_mul(f))
-        .ok_or_else(|| PyValueError::new_err(format!("{name}: output size too large")))
+fn out_size(name: &'static str, factors: &[usize]) -> PyResult<usize> {
+    size(name, factors).map_err(to_py)
 }
 
 fn shape_err(name: &str, want: &str, got: &[usize]) -> PyErr {
