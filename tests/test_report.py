@@ -10,7 +10,7 @@ from octoskill.pipeline import DEFAULTS, imitation_errors
 
 PIL = pytest.importorskip("PIL.Image")
 
-PNGS = ["smoothing.png", "surfaces.png", "arm_poses.png", "robot_surfaces.png",
+PNGS = ["smoothing.png", "surfaces.png", "arm_poses.png", "primitives.png", "robot_surfaces.png",
         "module_parameters.png", "tips.png", "tip_error.png"]
 
 
@@ -53,7 +53,8 @@ def test_write_report(run, tmp_path):
 
     objects, metrics = run
     out = tmp_path / "report"
-    paths = write_report(out, metrics, **objects)
+    prims = {"bend": o.primitives.bend_propagation(), "stretch": o.primitives.elongation()}
+    paths = write_report(out, metrics, primitives=prims, **objects)
 
     names = [p.name for p in paths]
     assert set(PNGS + ["animation.gif", "report.html"]) <= set(names)

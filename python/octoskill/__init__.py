@@ -13,6 +13,7 @@ Pipeline: :func:`load_demonstration` / :func:`synthetic_reach` ->
 
 __version__ = "0.1.0"
 
+from . import primitives
 from .attractor import attractor, integrate
 from .data import Demonstration, load_demonstration, save_demonstration, synthetic_reach
 from .dsgmr import DSGMR
@@ -27,6 +28,6 @@ from .transfer import RefinementProblem, RobotPolicy, Transfer, transfer
 __all__ = [
     "ArmMotion", "DSGMR", "Demonstration", "ExperimentResult", "LinkChain", "RefinementProblem",
     "RefinementResult", "RobotPolicy", "StiffFlop", "Transfer", "attractor", "cc_transform",
-    "decompose", "gmr", "integrate", "load_demonstration", "refine", "run_experiment",
+    "decompose", "gmr", "integrate", "load_demonstration", "primitives", "refine", "run_experiment",
     "save_demonstration", "smooth", "synthetic_reach", "transfer",
 ]
