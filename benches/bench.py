@@ -20,7 +20,7 @@ import numpy as np
 import octoskill as o
 from octoskill.pipeline import default_transfer
 from octoskill.refinement import refine, run_seeds
-from octoskill.transfer import EVAL_TIMES
+from octoskill.problem import EVAL_TIMES
 
 
 def best_time(fn, repeat=5, min_time=0.2):

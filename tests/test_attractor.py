@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from octoskill.attractor import attractor, critical_damping, integrate
+from octoskill.dynamics import attractor, critical_damping, integrate
 from reference import attractor_reference, integrate_reference
 
 RTOL = 1e-12

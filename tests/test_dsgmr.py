@@ -4,7 +4,7 @@ import numpy as np
 import octoskill as o
 import pytest
 from conftest import pct_errors
-from octoskill.attractor import attractor, integrate
+from octoskill.dynamics import attractor, integrate
 from sklearn.mixture import GaussianMixture
 
 

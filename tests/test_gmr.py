@@ -23,7 +23,7 @@ import pytest
 from gmr import GMM
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from octoskill.gmr import gmr, responsibilities
+from octoskill.regression import gmr, responsibilities
 from reference import gmr_reference, responsibilities_reference
 
 RTOL = 1e-10

@@ -35,7 +35,7 @@ import numpy as np
 import octoskill as o
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from octoskill.gmr import gmr, responsibilities
+from octoskill.regression import gmr, responsibilities
 
 # database=None: nothing is written next to the tests. OCTOSKILL_PROPERTY_SCALE=50 runs
 # every property with 50 times as many examples.

@@ -3,7 +3,8 @@
 import numpy as np
 import octoskill as o
 import pytest
-from octoskill.transfer import EVAL_TIMES, extract_modules, from_uve, to_uve
+from octoskill.extraction import extract_modules, from_uve, to_uve
+from octoskill.problem import EVAL_TIMES
 
 
 def test_chord_extraction_puts_the_tip_on_the_arm(transferred):

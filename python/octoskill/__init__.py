@@ -9,25 +9,50 @@ Pipeline: :func:`load_demonstration` / :func:`synthetic_reach` ->
 :func:`smooth` -> :func:`decompose` (:class:`LinkChain`) -> :class:`DSGMR`
 -> :func:`transfer` (:class:`StiffFlop`) -> :func:`refine` /
 :func:`run_experiment` -> ``octoskill demo``.
+
+Names are imported on first use, so that ``import octoskill`` stays cheap
+(scikit-learn, SciPy and matplotlib load only with what needs them).
 """
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
-from . import primitives
-from .attractor import attractor, integrate
-from .data import Demonstration, load_demonstration, save_demonstration, synthetic_reach
-from .dsgmr import DSGMR
-from .experiment import ExperimentResult, run_experiment
-from .gmr import gmr
-from .link_chain import LinkChain, decompose
-from .refinement import RefinementResult, refine
-from .robot import StiffFlop, cc_transform
-from .smoothing import ArmMotion, smooth
-from .transfer import RefinementProblem, RobotPolicy, Transfer, transfer
+# Public name -> the module that defines it.
+_EXPORTS = {
+    "Demonstration": "data", "load_demonstration": "data", "save_demonstration": "data",
+    "synthetic_reach": "data",
+    "ArmMotion": "smoothing", "smooth": "smoothing",
+    "LinkChain": "link_chain", "decompose": "link_chain",
+    "attractor": "dynamics", "integrate": "dynamics",
+    "gmr": "regression",
+    "DSGMR": "dsgmr",
+    "StiffFlop": "robot", "cc_transform": "robot",
+    "RefinementProblem": "problem",
+    "Transfer": "robot_transfer", "transfer": "robot_transfer",
+    "RobotPolicy": "policy",
+    "RefinementResult": "refinement", "refine": "refinement",
+    "ExperimentResult": "experiment", "run_experiment": "experiment",
+}
 
-__all__ = [
-    "ArmMotion", "DSGMR", "Demonstration", "ExperimentResult", "LinkChain", "RefinementProblem",
-    "RefinementResult", "RobotPolicy", "StiffFlop", "Transfer", "attractor", "cc_transform",
-    "decompose", "gmr", "integrate", "load_demonstration", "primitives", "refine", "run_experiment",
-    "save_demonstration", "smooth", "synthetic_reach", "transfer",
-]
+# Submodules reachable as attributes (``octoskill.primitives.bend_propagation()``).
+_SUBMODULES = ("primitives", "datasets", "simulate")
+
+__all__ = sorted([*_EXPORTS, "primitives"])
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module 'octoskill' has no attribute {name!r}")
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__():
+    return sorted({*globals(), *_EXPORTS, *_SUBMODULES})

@@ -129,7 +129,7 @@ def _fit(args):
 def _transfer(args):
     from .pipeline import default_robot_transfer
     from .refinement import refine
-    from .transfer import RobotPolicy
+    from .policy import RobotPolicy
 
     out = _out_file(args.out, args.force)
     if args.iterations < 0:
@@ -157,7 +157,7 @@ def _plot(args):
     from .link_chain import LinkChain
     from .persistence import file_kind
     from .pipeline import check_out_dir
-    from .transfer import RobotPolicy
+    from .policy import RobotPolicy
 
     out = check_out_dir(args.out, args.force)
     kind = file_kind(args.file)

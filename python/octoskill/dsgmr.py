@@ -16,9 +16,9 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
 from ._validation import as_float_array, check_choice, check_float, check_int
-from .attractor import attractor as attractor_of
-from .attractor import critical_damping, integrate
-from .gmr import gmr
+from .dynamics import attractor as attractor_of
+from .dynamics import critical_damping, integrate
+from .regression import gmr
 from .link_chain import LinkChain
 
 __all__ = ["DSGMR"]

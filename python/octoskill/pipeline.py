@@ -25,7 +25,8 @@ from .link_chain import decompose
 from .refinement import METHODS, N_INIT
 from .robot import StiffFlop
 from .smoothing import smooth
-from .transfer import RobotPolicy, transfer
+from .policy import RobotPolicy
+from .robot_transfer import transfer
 
 __all__ = ["run_demo", "imitation_errors", "default_transfer", "DEFAULTS", "MODEL_FILE", "POLICY_FILE"]
 

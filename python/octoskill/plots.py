@@ -235,7 +235,7 @@ def plot_robot_surfaces(transfer, *, title: str = "Octopus link surfaces (grey) 
     transfer : Transfer
         Uses ``transfer.octopus.x`` and ``transfer.link_surfaces`` (n_t, n_links, 4).
     """
-    from .transfer import module_of_link
+    from .extraction import module_of_link
 
     octo = _surface_values(transfer.octopus.x)
     robot = _surface_values(transfer.link_surfaces)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._validation import check_float, check_int
-from .attractor import critical_damping
+from .dynamics import critical_damping
 from .dsgmr import DSGMR
 
 __all__ = ["bend_propagation", "elongation", "combine"]

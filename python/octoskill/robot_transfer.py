@@ -1,0 +1,163 @@
+"""From the octopus arm to the STIFF-FLOP robot in one call (DESIGN step 10).
+
+:func:`transfer` scales the arm to the robot, extracts every module's
+``(alpha, beta, L)`` over time (:mod:`octoskill.extraction`), learns the
+robot's motion as a small DS-GMR model over ``[s, t, u, v, e]`` and sets up
+the refinement problem (:mod:`octoskill.problem`) whose policy is that
+model's GMM. The result is a :class:`Transfer` record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validation import check_choice, check_float, check_int
+from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
+from .link_chain import LinkChain
+from .problem import EVAL_TIMES, RefinementProblem, split_covariances
+from .robot import StiffFlop
+
+__all__ = ["Transfer", "transfer"]
+
+
+@dataclass(frozen=True, eq=False)
+class Transfer:
+    """Result of :func:`transfer`: the octopus motion on the robot, before refinement.
+
+    Attributes
+    ----------
+    robot : StiffFlop
+        The robot the arm was transferred to.
+    problem : RefinementProblem
+        The refinement problem; its ``policy0`` is the transferred policy.
+    method : str or None
+        Module extraction method (see :func:`octoskill.extraction.extract_modules`).
+    scale : float or None
+        Factor applied to the arm's lengths to bring it to the robot's size.
+    octopus : LinkChain or None
+        The arm at the robot's scale.
+    octopus_tips : ndarray, shape (n_t, 3), or None
+        Its tip over time in the robot base frame, metres.
+    targets : ndarray, shape (3, 3)
+        Octopus tips at the evaluation times t = 0.2, 0.5, 1 (robot base frame).
+    raw_params : ndarray, shape (n_t, n_modules, 3), or None
+        Extracted ``[alpha, beta, L]`` per time step, before the limits.
+    params : ndarray, shape (n_t, n_modules, 3), or None
+        The same, projected onto the robot's limits.
+    n_projected : int or None
+        Time steps whose extracted parameters had to be projected onto the limits.
+    link_surfaces : ndarray, shape (n_t, n_links, 4), or None
+        ``params`` as piecewise-constant link surfaces (the paper's Fig. 5).
+    model : DSGMR or None
+        The robot DS-GMR model over ``[s, t, u, v, e]`` (``None`` for a
+        transfer rebuilt from a saved policy).
+    extraction_error_pct : float or None
+        Tip error E of ``params`` itself (before any model), % of arm length.
+    initial_tip_error_pct : float
+        Tip error E of the transferred policy rolled out, % of arm length.
+    """
+
+    robot: StiffFlop
+    problem: RefinementProblem
+    method: str | None
+    scale: float | None
+    octopus: LinkChain | None
+    octopus_tips: np.ndarray | None
+    targets: np.ndarray
+    raw_params: np.ndarray | None
+    params: np.ndarray | None
+    n_projected: int | None
+    link_surfaces: np.ndarray | None
+    model: object | None
+    extraction_error_pct: float | None
+    initial_tip_error_pct: float
+
+
+def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = "chord",
+             scale="auto", n_components: int = 3, kp: float = 400.0, gamma: float = 30.0,
+             n_links: int | None = None, random_state=0) -> Transfer:
+    """Move a learnt arm motion onto a robot of constant-curvature modules.
+
+    Parameters
+    ----------
+    chain : LinkChain
+        The octopus motion (the smoothed demonstration or a reproduction).
+    robot : StiffFlop, optional
+        Defaults to ``StiffFlop()`` (two 5 cm modules).
+    method : {"chord", "base", "journal"}
+        Module extraction, see :func:`octoskill.extraction.extract_modules`.
+    scale : "auto" or float
+        Global rescale of the arm; ``"auto"`` centres the module lengths of
+        the whole motion (geometrically) within ``[L0, max_stretch L0]``.
+    n_components : int
+        K of the robot's DS-GMR model (3 in the paper).
+    kp : float
+        Stiffness of the robot's dynamical system (normalised time); 400
+        gave the transferred K = 3 policy 1.84 % tip error against 3.64 % at
+        100 (README, "Choosing the defaults").
+    gamma : float
+        Reward bandwidth, 1/m.
+    n_links : int, optional
+        Arm-index resolution of the robot surfaces; defaults to the chain's.
+    random_state : int, optional
+        Seed of the robot model's EM.
+
+    Returns
+    -------
+    Transfer
+    """
+    from .dsgmr import DSGMR
+
+    if not isinstance(chain, LinkChain):
+        raise TypeError(f"chain must be a LinkChain, got {type(chain).__name__}")
+    gamma = check_float(gamma, "gamma", positive=True)
+    robot = StiffFlop() if robot is None else robot
+    if not isinstance(robot, StiffFlop):
+        raise TypeError(f"robot must be a StiffFlop, got {type(robot).__name__}")
+    n_m = robot.n_modules
+    n_links = chain.n_links if n_links is None else check_int(n_links, "n_links", minimum=n_m)
+    if chain.n_links < n_m:
+        raise ValueError(f"chain has {chain.n_links} links, fewer than the robot's {n_m} modules")
+    mol_arm = module_of_link(chain.n_links, n_m)
+    lengths = np.stack([chain.x[:, mol_arm == m, 3].sum(axis=1) for m in range(n_m)], axis=1)
+    if isinstance(scale, str):
+        check_choice(scale, "scale", ("auto",))
+        l0 = robot.module_length
+        scale = np.sqrt(l0 * robot.max_stretch * l0) / np.sqrt(lengths.min() * lengths.max())
+    else:
+        scale = check_float(scale, "scale", positive=True)
+    x = chain.x.copy()
+    x[..., 3] *= scale
+    octopus = LinkChain(x, chain.base_rotation, duration=chain.duration, frames=chain.frames)
+
+    raw = extract_modules(octopus, n_m, method, robot)
+    params, moved = robot.project(raw)
+    l0 = robot.module_length
+    tips_oct = octopus.positions()[:, -1] @ chain.base_rotation
+    t = np.linspace(0, 1, chain.n_t)
+    targets = np.stack([np.interp(EVAL_TIMES, t, tips_oct[:, k]) for k in range(3)], axis=1)
+    arm_length = octopus.arm_length
+
+    # Robot model: piecewise-constant (u, v, e) surfaces over (t, s).
+    mol = module_of_link(n_links, n_m)
+    surfaces = to_uve(params, l0)[:, mol, :]
+    model = DSGMR(n_components, kp=kp, random_state=random_state).fit(surfaces)
+    w, residual = split_covariances(model.covariances_)
+    data = model.training_data(surfaces)
+    spread = data.std(axis=0)
+    spread[spread < 1e-9] = 1.0
+    policy0 = np.concatenate([model.means_.ravel(), w.ravel()])
+    scale_vec = np.concatenate([np.tile(spread, n_components), np.tile(spread, n_components)])
+    problem = RefinementProblem(priors=model.priors_, residual_cov=residual, s=np.linspace(0, 1, n_links),
+                                module_of_link=mol, n_t=chain.n_t, kp=model.kp, kv=model.kv_,
+                                robot=robot, targets=targets, gamma=gamma, policy0=policy0,
+                                scale=scale_vec, arm_length=arm_length)
+    tip_t = robot.tip(params)
+    e = np.linalg.norm(np.stack([np.interp(EVAL_TIMES, t, tip_t[:, k]) for k in range(3)], 1) - targets, axis=1)
+    return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
+                    octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,
+                    n_projected=int(moved.sum()), link_surfaces=link_surfaces(params, n_links),
+                    model=model, extraction_error_pct=float(100 * e.mean() / arm_length),
+                    initial_tip_error_pct=float(problem.rollouts(policy0)["error_pct"][0]))
