@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 __all__ = ["main"]
@@ -187,7 +188,18 @@ def _plot(args):
         print(f"wrote {', '.join(name for name, _ in jobs)} to {out}", file=sys.stderr)
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line on stderr, like the errors (no source line)."""
+    print(f"octoskill: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_line
+        return _main(argv)
+
+
+def _main(argv) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "demo":

@@ -26,22 +26,34 @@ import csv
 import errno
 import io
 import os
+import warnings
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from ._files import atomic_write
-from ._validation import as_float_array, check_float, check_int
+from ._validation import as_float_array, check_choice, check_float, check_int
 
 __all__ = [
     "Demonstration",
+    "RecordingWarning",
     "load_demonstration",
     "save_demonstration",
     "synthetic_reach",
 ]
 
 _SUFFIXES = (".npz", ".csv", ".mat")
+_ORDERS = ("auto", "base-to-tip", "tip-to-base")
+
+
+class RecordingWarning(UserWarning):
+    """A recording looks mistaken (units, point order, repeated points) but can be used.
+
+    Raised as a warning by :class:`Demonstration` and
+    :func:`load_demonstration`; the message says what was found and how to
+    fix the file. Filter it with ``warnings.simplefilter("ignore", RecordingWarning)``.
+    """
 
 
 class Demonstration:
@@ -57,6 +69,21 @@ class Demonstration:
         must keep at least 3 points. The point count may vary per frame.
     name : str, optional
         Free-form label used in reports.
+    order : {"auto", "base-to-tip", "tip-to-base"}
+        Order of the points in a frame. "auto" (default) takes them as base
+        to tip unless the recording says otherwise: if the first point of
+        the frames moves over the recording while the last one stays put
+        (a fixed base stored last), every frame is reversed, with a
+        :class:`RecordingWarning`. "tip-to-base" reverses every frame.
+    check : bool
+        Look for the mistakes recordings are made with and say so: a
+        :class:`RecordingWarning` for lengths that look like millimetres or
+        centimetres, times that look like milliseconds and points repeated
+        within a frame (dropped); a ``ValueError`` for a frame that holds
+        points of more than one arm (a jump far longer than the spacing of
+        its points, or points alternating between two curves). Frames with
+        fewer than 8 points and recordings of fewer than 5 frames are too
+        small for these checks and are not judged.
 
     Attributes
     ----------
@@ -68,7 +95,11 @@ class Demonstration:
         The label given.
     """
 
-    def __init__(self, times, frames, name: str | None = None):
+    def __init__(self, times, frames, name: str | None = None, *, order: str = "auto",
+                 check: bool = True):
+        order = check_choice(order, "order", _ORDERS)
+        if not isinstance(check, bool):
+            raise TypeError(f"check must be True or False, got {type(check).__name__}")
         times = as_float_array(times, "times", ndim=1).copy()
         if times.size < 3:
             raise ValueError(f"times must hold at least 3 frames, got {times.size}")
@@ -76,8 +107,8 @@ class Demonstration:
         if np.any(steps <= 0):
             k = int(np.argmax(steps <= 0))
             raise ValueError(
-                f"times must be strictly increasing, but times[{k + 1}] = {times[k + 1]!r} "
-                f"follows times[{k}] = {times[k]!r}")
+                f"times must be strictly increasing, but times[{k + 1}] = {times[k + 1]:.10g} "
+                f"follows times[{k}] = {times[k]:.10g}")
         if isinstance(frames, (str, bytes)):
             raise TypeError("frames must be a sequence of (n_points, 3) arrays")
         try:
@@ -101,6 +132,15 @@ class Demonstration:
             clean.append(arr)
         if name is not None and not isinstance(name, str):
             raise TypeError(f"name must be a string or None, got {type(name).__name__}")
+        if order == "tip-to-base":
+            clean = [f[::-1].copy() for f in clean]
+        if check:
+            clean = _drop_repeated_points(clean)
+            _check_one_arm(clean)
+        if order == "auto" and _looks_tip_to_base(clean):
+            clean = [f[::-1].copy() for f in clean]
+        if check:
+            _check_units(times, clean)
         self.times = times
         self.frames = clean
         self.name = name
@@ -138,7 +178,7 @@ class Demonstration:
         return self.times.copy(), points
 
     @classmethod
-    def from_padded(cls, t, points, name: str | None = None) -> Demonstration:
+    def from_padded(cls, t, points, name: str | None = None, **kwargs) -> Demonstration:
         """Build a demonstration from a NaN-padded array.
 
         Parameters
@@ -150,10 +190,12 @@ class Demonstration:
             dropped, wherever it is (trailing padding or an interior gap).
         name : str, optional
             Label.
+        **kwargs
+            ``order`` and ``check``, as for :class:`Demonstration`.
         """
         t = as_float_array(t, "t", ndim=1)
         points = as_float_array(points, "points", shape=(t.size, None, 3), allow_nan=True)
-        return cls(t, list(points), name=name)
+        return cls(t, list(points), name=name, **kwargs)
 
     def __repr__(self) -> str:
         counts = self.n_points
@@ -161,6 +203,148 @@ class Demonstration:
         label = "" if self.name is None else f"{self.name!r}, "
         return (f"Demonstration({label}{self.n_frames} frames, {span} points per frame, "
                 f"{self.duration:.4g} s)")
+
+
+# ---------------------------------------------------------------------------
+# The mistakes recordings are made with
+
+# Checks that judge the shape of a frame need enough points for a median
+# spacing to mean something, and the point-order check enough frames.
+_CHECK_MIN_POINTS = 8
+_CHECK_MIN_FRAMES = 5
+# A jump between consecutive points is "another arm" when it is longer than
+# this many median spacings of its frame and than this fraction of the rest
+# of the frame. A tracker that loses a stretch of points leaves a gap of
+# (lost points + 1) spacings, so only losses of a fifth of the arm come close.
+_JUMP_SPACINGS = 20.0
+_JUMP_FRACTION = 0.2
+# Points alternating between two curves: each step is long, while every
+# second point is close. On one noisy curve the median step is at most twice
+# half the median two-step (2 when noise dominates the spacing, 1 without).
+_ZIGZAG = 4.0
+# The first point moves at least this fraction of the arm while the last
+# moves less than _FIXED_END times as much: a fixed base stored last.
+_MOVING_END = 0.05
+_FIXED_END = 0.2
+# An octopus arm or a continuum robot is 0.05-2 m long and reaches in about
+# a second; in millimetres (centimetres) it is 1000 (100) times longer.
+_LONGEST_ARM_M = 5.0
+_LONGEST_RECORDING_S = 60.0
+
+
+def _warn(message: str) -> None:
+    # stacklevel 4: the caller of Demonstration(...) (or of load_demonstration).
+    warnings.warn(message, RecordingWarning, stacklevel=4)
+
+
+def _frame_list(indices, n_frames) -> str:
+    shown = ", ".join(str(int(k)) for k in indices[:5])
+    more = f" and {len(indices) - 5} more" if len(indices) > 5 else ""
+    return f"frames[{shown}{more}] ({len(indices)} of {n_frames})"
+
+
+def _drop_repeated_points(frames):
+    """Drop exact repeats of a point within a frame (keeping the first), with a warning.
+
+    Trackers and exports repeat points (a point twice in a row, a frame
+    written twice); a repeat adds nothing but breaks the ordering from base
+    to tip. Frames with fewer than 3 distinct points are left to the checks
+    that reject them.
+    """
+    out, hit, dropped = [], [], 0
+    for k, f in enumerate(frames):
+        # Cheap screen: exact repeats of a point repeat its x.
+        if len(f) < 4 or np.unique(f[:, 0]).size == len(f):
+            out.append(f)
+            continue
+        _, first = np.unique(f, axis=0, return_index=True)
+        if first.size == len(f) or first.size < 3:
+            out.append(f)
+            continue
+        out.append(f[np.sort(first)])
+        hit.append(k)
+        dropped += len(f) - first.size
+    if hit:
+        _warn(f"{_frame_list(hit, len(frames))} repeat points ({dropped} repeats in all: the same "
+              "point more than once in a frame, e.g. a frame written twice); the repeats were dropped")
+    return out
+
+
+def _check_one_arm(frames) -> None:
+    """Refuse frames that hold the points of more than one arm (see :class:`Demonstration`)."""
+    jumps, zigzags = [], []
+    for k, f in enumerate(frames):
+        if len(f) < _CHECK_MIN_POINTS:
+            continue
+        steps = np.linalg.norm(np.diff(f, axis=0), axis=1)
+        spacing = float(np.median(steps))
+        j = int(np.argmax(steps))
+        rest = float(steps.sum() - steps[j])
+        if steps[j] > _JUMP_SPACINGS * spacing and steps[j] > _JUMP_FRACTION * rest:
+            jumps.append((k, j, float(steps[j]), spacing))
+            continue
+        half_two = 0.5 * float(np.median(np.linalg.norm(f[2:] - f[:-2], axis=1)))
+        if spacing > _ZIGZAG * half_two:
+            zigzags.append((k, spacing, half_two))
+    how = "store one arm per recording, base to tip (in Python, check=False loads it as it is)"
+    if jumps:
+        k, j, jump, spacing = jumps[0]
+        raise ValueError(
+            f"{_frame_list([x[0] for x in jumps], len(frames))} jump far along the arm: frames[{k}] "
+            f"jumps {jump:.3g} m between points {j} and {j + 1}, while its points are {spacing:.3g} m "
+            f"apart; are points of a second arm (or object) mixed in? {how}")
+    if zigzags:
+        k, spacing, half_two = zigzags[0]
+        raise ValueError(
+            f"{_frame_list([x[0] for x in zigzags], len(frames))} zigzag: in frames[{k}] consecutive "
+            f"points are {spacing:.3g} m apart but every second point only {2 * half_two:.3g} m; are the "
+            f"points of two arms interleaved? {how}")
+
+
+def _rough_length(frame) -> float:
+    """Length of a frame's polyline through at most 20 of its points, metres.
+
+    Chords between neighbouring noisy points add the noise to the length
+    (a 0.2 m arm of 100 points with 1 mm noise measures 0.31 m); chords
+    between points 5 % of the arm apart add a few percent.
+    """
+    pick = np.linspace(0, len(frame) - 1, min(len(frame), 20)).round().astype(np.intp)
+    return float(np.linalg.norm(np.diff(frame[pick], axis=0), axis=1).sum())
+
+
+def _end_spread(points) -> float:
+    """Median distance of one end's points (n_frames, 3) from their median position."""
+    return float(np.median(np.linalg.norm(points - np.median(points, axis=0), axis=1)))
+
+
+def _looks_tip_to_base(frames) -> bool:
+    """Whether the base (fixed) was stored last; warns and returns True if so."""
+    if len(frames) < _CHECK_MIN_FRAMES:
+        return False
+    first = _end_spread(np.array([f[0] for f in frames]))
+    last = _end_spread(np.array([f[-1] for f in frames]))
+    length = float(np.median([_rough_length(f) for f in frames]))
+    if not (first > _MOVING_END * length and last < _FIXED_END * first):
+        return False
+    _warn(f"the points look stored tip to base: over the recording the first point of the frames "
+          f"moves {first:.3g} m (median distance from its median position) and the last only "
+          f"{last:.3g} m, for an arm {length:.3g} m long; every frame was reversed to run base to tip. "
+          "Store the points base to tip (in Python, order='base-to-tip' keeps them as stored)")
+    return True
+
+
+def _check_units(times, frames) -> None:
+    """Warn when lengths look like millimetres or centimetres, or times like milliseconds."""
+    length = float(np.median([_rough_length(f) for f in frames]))
+    if length > _LONGEST_ARM_M:
+        unit, factor = ("millimetres", 1000) if length > 10 * _LONGEST_ARM_M else ("centimetres", 100)
+        _warn(f"the arm is {length:.4g} m long: the coordinates look like {unit}, and octoskill "
+              f"reads metres; divide them by {factor}")
+    duration = float(times[-1] - times[0])
+    if duration > _LONGEST_RECORDING_S:
+        step = float(np.median(np.diff(times)))
+        _warn(f"the recording lasts {duration:.4g} s (a frame every {step:.4g} s), and a reach about a "
+              "second: if t is in milliseconds, divide it by 1000")
 
 
 # ---------------------------------------------------------------------------
@@ -184,7 +368,7 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def _from_arrays(path: Path, t, points, name) -> Demonstration:
+def _from_arrays(path: Path, t, points, name, **kwargs) -> Demonstration:
     """Check the ``t`` / ``points`` pair read from ``path`` and build the demo."""
     t = np.asarray(t)
     points = np.asarray(points)
@@ -204,17 +388,26 @@ def _from_arrays(path: Path, t, points, name) -> Demonstration:
     points = points.astype(np.float64)
     if t.size and (points.size == 0 or np.isnan(points).all()):
         raise ValueError(f"{path}: no valid points ('points' is empty or all NaN)")
-    return _build(path, t, list(points), name)
+    return _build(path, t, list(points), name, **kwargs)
 
 
-def _build(path: Path, t, frames, name) -> Demonstration:
-    try:
-        return Demonstration(t, frames, name=name)
-    except (ValueError, TypeError) as exc:
-        raise ValueError(f"{path}: {_one_line(exc)}") from None
+def _build(path: Path, t, frames, name, **kwargs) -> Demonstration:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            demo = Demonstration(t, frames, name=name, **kwargs)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{path}: {_one_line(exc)}") from None
+    for w in caught:
+        if issubclass(w.category, RecordingWarning):
+            # stacklevel 4: the caller of load_demonstration.
+            warnings.warn(f"{path}: {w.message}", RecordingWarning, stacklevel=4)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return demo
 
 
-def _load_npz(path: Path, name) -> Demonstration:
+def _load_npz(path: Path, name, **kwargs) -> Demonstration:
     try:
         data = np.load(path, allow_pickle=False)
     except (ValueError, EOFError, zipfile.BadZipFile) as exc:
@@ -232,10 +425,10 @@ def _load_npz(path: Path, name) -> Demonstration:
             t, points = data["t"], data["points"]
         except (ValueError, zipfile.BadZipFile, EOFError) as exc:
             raise ValueError(f"{path}: cannot read arrays ({_one_line(exc)})") from None
-    return _from_arrays(path, t, points, name)
+    return _from_arrays(path, t, points, name, **kwargs)
 
 
-def _load_mat(path: Path, name) -> Demonstration:
+def _load_mat(path: Path, name, **kwargs) -> Demonstration:
     from scipy.io import loadmat
     from scipy.io.matlab import MatReadError
 
@@ -250,18 +443,69 @@ def _load_mat(path: Path, name) -> Demonstration:
         raise ValueError(
             f"{path}: missing {', '.join(map(repr, missing))}; a .mat demonstration holds the "
             f"variables 't' and 'points', found {', '.join(map(repr, found)) or 'nothing'}")
-    return _from_arrays(path, data["t"], data["points"], name)
+    return _from_arrays(path, data["t"], data["points"], name, **kwargs)
 
 
-def _load_csv(path: Path, name) -> Demonstration:
+_COLUMNS = ("t", "x", "y", "z")
+
+
+def _csv_columns(path: Path, header) -> list[int]:
+    """Positions of t, x, y, z in the file's columns, from its header line."""
+    if header is None:
+        raise ValueError(f"{path}: empty file; expected the header 't,x,y,z'")
+    names = [h.strip().lower() for h in header]
+    if sorted(names) == sorted(_COLUMNS):
+        # Columns named in another order (x,y,z,t) are read by their names.
+        return [names.index(c) for c in _COLUMNS]
+    if header and all(_is_float(h) for h in header):
+        raise ValueError(f"{path}: the first line must be the header 't,x,y,z', but the file starts "
+                         f"with numbers ({','.join(header)!r}); add the header line")
+    raise ValueError(f"{path}: header must be 't,x,y,z' (in any order), got {','.join(header)!r}")
+
+
+def _load_csv(path: Path, name, **kwargs) -> Demonstration:
+    # numpy's C parser reads a well-formed file (1,000,000 rows in about
+    # 0.7 s, against 3 s for the csv module). Anything it refuses or that
+    # fails a check below is read again row by row, which finds the line at
+    # fault and says what is wrong with it; for a valid file both give the
+    # same numbers (each value is parsed to the nearest double).
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            header = next(csv.reader(fh), None)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a UTF-8 text file ({_one_line(exc)})") from None
+    columns = _csv_columns(path, header)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data" on a header-only file
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, comments=None,
+                              encoding="utf-8", dtype=np.float64)
+    except (ValueError, UnicodeDecodeError):
+        data = None
+    if data is not None and data.shape[1] == 4 and len(data):
+        data = data[:, columns]
+        t = data[:, 0]
+        if np.isfinite(t).all() and (np.diff(t) >= 0).all():
+            return _csv_frames(path, data, name, **kwargs)
+    return _load_csv_rows(path, columns, name, **kwargs)
+
+
+def _csv_frames(path: Path, data, name, **kwargs) -> Demonstration:
+    """Split rows [t, x, y, z] (t finite and non-decreasing) into frames of equal t."""
+    t, xyz = data[:, 0], data[:, 1:]
+    if np.isnan(xyz).all():
+        raise ValueError(f"{path}: no valid points (x, y, z are all NaN)")
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(t) != 0) + 1])
+    frames = np.split(xyz, starts[1:])
+    return _build(path, t[starts], frames, name, **kwargs)
+
+
+def _load_csv_rows(path: Path, columns, name, **kwargs) -> Demonstration:
+    """Read a CSV file row by row; every malformed row is named by its line number."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
-            header = next(reader, None)
-            if header is None:
-                raise ValueError(f"{path}: empty file; expected the header 't,x,y,z'")
-            if [h.strip() for h in header] != ["t", "x", "y", "z"]:
-                raise ValueError(f"{path}: header must be 't,x,y,z', got {','.join(header)!r}")
+            next(reader, None)
             rows, lines = [], []
             for row in reader:
                 if not any(c.strip() for c in row):
@@ -281,22 +525,26 @@ def _load_csv(path: Path, name) -> Demonstration:
         raise ValueError(f"{path}: not a UTF-8 text file ({_one_line(exc)})") from None
     if not rows:
         raise ValueError(f"{path}: no data rows after the header")
-    data = np.array(rows)
-    t, xyz = data[:, 0], data[:, 1:]
+    data = np.array(rows)[:, columns]
+    t = data[:, 0]
     if not np.isfinite(t).all():
         k = int(np.argmin(np.isfinite(t)))
-        raise ValueError(f"{path}: line {lines[k]}: t must be a finite number, got {t[k]!r}")
-    if np.isnan(xyz).all():
-        raise ValueError(f"{path}: no valid points (x, y, z are all NaN)")
+        raise ValueError(f"{path}: line {lines[k]}: t must be a finite number, got {t[k]:.10g}")
     back = np.flatnonzero(np.diff(t) < 0)
     if back.size:
         k = int(back[0]) + 1
+        hint = ""
+        # A time column under another name: in time order, in runs of equal values.
+        for c, label in ((1, "x"), (2, "y"), (3, "z")):
+            col = data[:, c]
+            if (np.diff(col) >= 0).all() and np.unique(col).size < len(col):
+                hint = (f"; column {label!r} is in time order: is it the time? Name the columns "
+                        "in the header as they are stored")
+                break
         raise ValueError(
-            f"{path}: line {lines[k]}: t decreases ({t[k]!r} after {t[k - 1]!r}); "
-            "frames must be in time order")
-    starts = np.concatenate([[0], np.flatnonzero(np.diff(t) != 0) + 1])
-    frames = np.split(xyz, starts[1:])
-    return _build(path, t[starts], frames, name)
+            f"{path}: line {lines[k]}: t decreases ({t[k]:.10g} after {t[k - 1]:.10g}); "
+            f"frames must be in time order{hint}")
+    return _csv_frames(path, data, name, **kwargs)
 
 
 def _is_float(text: str) -> bool:
@@ -310,7 +558,8 @@ def _is_float(text: str) -> bool:
 _LOADERS = {".npz": _load_npz, ".csv": _load_csv, ".mat": _load_mat}
 
 
-def load_demonstration(path, *, name: str | None = None) -> Demonstration:
+def load_demonstration(path, *, name: str | None = None, order: str = "auto",
+                       check: bool = True) -> Demonstration:
     """Read a demonstration from an ``.npz``, ``.csv`` or ``.mat`` file.
 
     Parameters
@@ -319,6 +568,12 @@ def load_demonstration(path, *, name: str | None = None) -> Demonstration:
         File to read; the suffix selects the format (see the module notes).
     name : str, optional
         Label for the demonstration; defaults to the file name.
+    order : {"auto", "base-to-tip", "tip-to-base"}
+        Order of the points in a frame; "auto" detects a recording stored
+        tip to base and reverses it, with a warning (see :class:`Demonstration`).
+    check : bool
+        Look for the usual mistakes (units, repeated points, a second arm
+        mixed in), see :class:`Demonstration`. Warnings name the file.
 
     Returns
     -------
@@ -337,7 +592,10 @@ def load_demonstration(path, *, name: str | None = None) -> Demonstration:
     path, suffix = _path_and_suffix(path)
     if not path.exists():
         raise FileNotFoundError(errno.ENOENT, "demonstration file not found", str(path))
-    return _LOADERS[suffix](path, path.name if name is None else name)
+    order = check_choice(order, "order", _ORDERS)
+    if not isinstance(check, bool):
+        raise TypeError(f"check must be True or False, got {type(check).__name__}")
+    return _LOADERS[suffix](path, path.name if name is None else name, order=order, check=check)
 
 
 def _write_npz(demo: Demonstration, fh) -> None:
