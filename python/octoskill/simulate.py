@@ -33,7 +33,10 @@ modelled:
   the base z axis, with an out-of-plane part (``out_of_plane``) that
   changes sign along the arm. Optionally the proximal part behind the bend
   elongates (Hanassy et al. 2015: strain mean 0.57 +- 0.41): rest strain up
-  to ``elongation`` at the base, fading to 0 at ``elongation_extent``.
+  to ``elongation`` at the base, fading to 0 at ``elongation_extent``. The
+  activated arm behind the bend is stiff; ahead of it the passive tissue
+  bends more easily (``passive_stiffness``), so drag and inertia shape the
+  distal arm.
 * **Recording.** The simulation starts at rest in the rest shape of the
   activation at its onset. The recording starts at ``start_phase`` of
   the wave (0: at rest; later: the arm is already moving when the window
@@ -49,11 +52,14 @@ prescribed wave.
 Numerical resolution
 --------------------
 ``n_elements = 100`` and a time step of 0.3 times the axial wave's transit
-time through one element (``dt = 0.3 l / sqrt(E / rho)``, position Verlet),
+time through one element or the thinnest radius (``dt = 0.3 h / sqrt(E /
+rho)``, ``h = min(l, r_tip / sqrt(2))``, position Verlet; 0.04-0.14 ms for the shipped reaches),
 with a weak Laplace filter (order 7) on the velocities against grid-scale
 noise. Chosen by a convergence check (``python -m octoskill.simulate
 --convergence``): halving the time step and doubling the elements moved the
-arm by at most 0.31 % of its length (RMS 0.15 %) over the reach ``seed=0``.
+arm by at most 0.30 % of its length (RMS 0.13 %) over the reach ``seed=0``,
+and by at most 0.10 % (RMS 0.03 %) over the sharpest bend shipped
+(``sim-13``, bend width 0.03).
 
 Regenerate the shipped data of :mod:`octoskill.datasets` with
 ``python -m octoskill.simulate [--out DIR] [--quick]``. PyElastica (the
@@ -89,8 +95,8 @@ import numpy as np
 from ._validation import as_float_array, check_float, check_int
 from .data import Demonstration, _base_rotation
 
-__all__ = ["BASE_ROTATION", "PARAMETERS", "Simulation", "reach", "reach_parameters", "simulate",
-           "main"]
+__all__ = ["BASE_ROTATION", "PARAMETERS", "Simulation", "convergence", "default_time_step", "main", "reach",
+           "reach_parameters", "simulate"]
 
 #: Orientation of the clamped base in world coordinates: columns are the base
 #: frame's x, y, z axes, z along the first element of the arm. Every reach is
@@ -157,6 +163,8 @@ PARAMETERS = {
     "start_phase": _Param(0.0, 0.6, "1", ("moving", 0.4, 0.1, 0.3),
                           "fraction of the wave elapsed when the recording starts"),
     "tail": _Param(0.0, 2.0, "s", ("uniform", 0.1, 0.25), "recording after the wave has ended"),
+    "passive_stiffness": _Param(0.02, 1.0, "1", ("uniform", 0.15, 0.5),
+                                "bending stiffness of the arm distal to the bend (passive) / proximal (active)"),
 }
 
 
@@ -253,6 +261,7 @@ class _Activation:
         self.out_profile = p["out_of_plane"] * np.cos(np.pi * self.u_vor)
         self.kappa = np.zeros((3, n_elements - 1))
         self.strain = np.zeros(n_elements)
+        self.stiff_vor = np.ones(n_elements - 1)
 
     def bend_point(self, time: float) -> float:
         """Material position of the prescribed bend point at ``time`` (s)."""
@@ -273,7 +282,15 @@ class _Activation:
         self.kappa += np.multiply.outer(self.out_axis, k * self.out_profile)
         distal_e = 0.5 * (1.0 + np.tanh((self.u_elem - u_b) / w))
         np.multiply(self.strain_profile * (1.0 - distal_e), m, out=self.strain)
+        # Muscles behind the bend are active and stiff in bending; the arm
+        # ahead of it is passive tissue, softer by passive_stiffness. (Softening
+        # stretch too let a fast reach stretch the passive arm by 10 %.)
+        np.subtract(1.0, (1.0 - p["passive_stiffness"]) * distal, out=self.stiff_vor)
         return self.kappa, self.strain
+
+    def stiffness(self):
+        """Bending and twist stiffness factor per voronoi node at the last call, shape (n_elements - 1,)."""
+        return self.stiff_vor
 
 
 def _skew(w):
@@ -470,16 +487,20 @@ def _build(p: dict, n_elements: int, dt: float, filter_order: int, base_rotation
                         system.external_forces, *self.args)
 
     class Muscles(ea.NoForces):
-        """Sets the rest curvature and strain of the activation wave at each step."""
+        """Sets the rest curvature, rest strain and stiffness of the activation wave at each step."""
 
-        def __init__(self, activation):
+        def __init__(self, activation, bend_diag):
             super().__init__()
             self.activation = activation
+            self.bend_diag = bend_diag
 
         def apply_forces(self, system, time=0.0):
             kappa, strain = self.activation(float(time))
             system.rest_kappa[:] = kappa
             system.rest_sigma[2, :] = strain
+            f_vor = self.activation.stiffness()
+            for i in range(3):
+                np.multiply(self.bend_diag[i], f_vor, out=system.bend_matrix[i, i])
 
     length = p["arm_length"]
     u_elem = (np.arange(n_elements) + 0.5) / n_elements
@@ -493,10 +514,12 @@ def _build(p: dict, n_elements: int, dt: float, filter_order: int, base_rotation
         n_elements, np.zeros(3), base_rotation[:, 2].copy(), base_rotation[:, 0].copy(), length, radius,
         density, youngs_modulus=p["youngs_modulus"], position=nodes, directors=directors)
     rod.rest_kappa[:] = kappa0
+    # Bending stiffness of the fully active tissue; Muscles scales it along the arm.
+    bend_diag = np.array([rod.bend_matrix[i, i].copy() for i in range(3)])
     sim = Simulator()
     sim.append(rod)
     sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
-    sim.add_forcing_to(rod).using(Muscles, activation)
+    sim.add_forcing_to(rod).using(Muscles, activation, bend_diag)
     sim.add_forcing_to(rod).using(WaterDrag, WATER_DENSITY, p["drag_normal"], p["drag_tangential"])
     if filter_order > 0:
         sim.dampen(rod).using(ea.LaplaceDissipationFilter, filter_order=filter_order)
@@ -507,11 +530,17 @@ def _build(p: dict, n_elements: int, dt: float, filter_order: int, base_rotation
 def default_time_step(params: dict, n_elements: int = _N_ELEMENTS) -> float:
     """Largest time step (s) the default Courant number allows for these parameters.
 
-    ``0.3 * element length / sqrt(E / rho)``: the axial wave, the fastest in
-    the rod, crosses 0.3 of an element per step.
+    ``0.3 * h / sqrt(E / rho)`` with ``h`` the smaller of the element length
+    and the thinnest radius: the axial wave, the fastest in the rod, crosses
+    0.3 of an element per step, and the fastest element mode (an element
+    rocking on its shear stiffness, frequency about ``2 sqrt(G / rho) / r``)
+    is resolved at the thin tip too. The tip radius is taken thinned by an
+    elongation to twice the length (radius / sqrt(2)); coarse rods with a thin
+    tip diverged without that bound.
     """
     c = math.sqrt(params["youngs_modulus"] / (ARM_DENSITY + params["added_mass"] * WATER_DENSITY))
-    return _COURANT * params["arm_length"] / n_elements / c
+    h = min(params["arm_length"] / n_elements, params["taper"] * params["base_radius"] / math.sqrt(2.0))
+    return _COURANT * h / c
 
 
 def simulate(seed: int = 0, *, n_frames: int = 100, n_points: int = 100, n_elements: int | None = None,
@@ -680,6 +709,10 @@ def reach(seed: int = 0, *, noise: float = 0.0, n_frames: int = 100, n_points: i
     tail : float
         Recorded time after the wave has ended, s, in [0, 2]; uniform
         0.1-0.25.
+    passive_stiffness : float
+        Bending and twist stiffness of the (passive) arm distal to the bend
+        relative to the (active) arm proximal to it, in [0.02, 1]; uniform
+        0.15-0.5.
     noise : float
         Standard deviation of isotropic Gaussian noise added to every
         coordinate, m (>= 0); 0 by default (noise-free).
@@ -689,8 +722,10 @@ def reach(seed: int = 0, *, noise: float = 0.0, n_frames: int = 100, n_points: i
     n_elements : int, optional
         Elements of the rod (>= 4); 100 by default (module notes).
     dt : float, optional
-        Largest time step, s; by default 0.3 of the axial wave's transit time
-        through one element. Rounded down so that frames fall on steps.
+        Largest time step, s, at most 3 times the default
+        (:func:`default_time_step`: 0.3 of the axial wave's transit time
+        through one element or the tip radius). Rounded down so that frames
+        fall on steps.
     base_rotation : array_like, shape (3, 3), optional
         Base frame in world coordinates (columns x, y, z; z along the first
         element); :data:`BASE_ROTATION` by default.
@@ -722,8 +757,17 @@ def reach(seed: int = 0, *, noise: float = 0.0, n_frames: int = 100, n_points: i
 # Command line
 
 
-def convergence(seed: int = 0, progress: bool = True) -> dict:
+def convergence(seed: int = 0, progress: bool = True, **params) -> dict:
     """Run one reach at the default resolution and at half dt with twice the elements.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the reach.
+    progress : bool
+        Show a progress bar on stderr.
+    **params : float
+        Parameters of the reach (:func:`reach`).
 
     Returns
     -------
@@ -736,13 +780,13 @@ def convergence(seed: int = 0, progress: bool = True) -> dict:
 
     runs = []
     for factor in (1, 2):
-        p = reach_parameters(seed)
+        p = reach_parameters(seed, **params)
         dt = default_time_step(p) / factor
         with tqdm(total=1.0, desc=f"convergence x{factor}", disable=not progress,
                   bar_format="{l_bar}{bar}| {elapsed}<{remaining}") as bar:
             def tick(frac, bar=bar):
                 bar.update(frac - bar.n)
-            runs.append(simulate(seed, n_elements=_N_ELEMENTS * factor, dt=dt, progress=tick))
+            runs.append(simulate(seed, n_elements=_N_ELEMENTS * factor, dt=dt, progress=tick, **params))
     e = np.linalg.norm(runs[0].positions - runs[1].positions, axis=2)
     length = runs[0].arm_length
     return dict(rms_pct=float(100 * np.sqrt((e**2).mean()) / length),
@@ -769,7 +813,10 @@ def main(argv=None) -> int:
                         help="print the convergence check (default vs half dt and twice the elements) and exit")
     args = parser.parse_args(argv)
     if args.convergence:
-        print(json.dumps(convergence(), indent=1))
+        # A reach drawn from seed 0, and the sharpest bend of the shipped reaches.
+        sharp = next(m for m in _families.REACHES.members if m.name == "sim-13")
+        for label, seed, params in (("seed 0", 0, {}), (sharp.name, sharp.seed, sharp.params)):
+            print(label, json.dumps(convergence(seed, **params)))
         return 0
     out = Path(args.out) if args.out else Path(_families.__file__).parent
     out.mkdir(parents=True, exist_ok=True)

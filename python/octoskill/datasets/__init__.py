@@ -43,15 +43,16 @@ Families
 
 :func:`target_family` (``"target-00"`` ... ``"target-15"``)
     One arm (0.2 m, every physical parameter fixed: ``TARGET_ARM``)
-    reaching to 16 targets: the bending plane in {-40, -13.3, 13.3, 40}
+    reaching to 16 targets: the bending plane in {-45, -15, 15, 45}
     degrees about the base z axis times the reach extent (where the bend
-    stops, in u) in {0.5, 0.64, 0.78, 0.92}, member ``i`` at plane
-    ``i % 4`` and extent ``i // 4``. Neighbouring targets (tip at the end,
-    in the base frame) are 28-40 mm apart; the four interior members
-    (5, 6, 9, 10) serve for leave-one-out.
+    stops, in u) in {0.45, 0.61, 0.77, 0.93}, member ``i`` at plane
+    ``i % 4`` and extent ``i // 4``. The targets (tip at the end, in the
+    base frame) cover x 40-93 mm, y -66-69 mm, z 112-205 mm; grid
+    neighbours are 30-50 mm apart. The four interior members (5, 6, 9, 10)
+    serve for leave-one-out.
 
 Regenerate the files with ``python -m octoskill.simulate`` (PyElastica,
-``pip install "octoskill[sim]"``; about a minute on two cores). Loading
+``pip install "octoskill[sim]"``; about two minutes on two cores). Loading
 needs numpy and scipy only.
 """
 

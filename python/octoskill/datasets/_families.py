@@ -62,14 +62,14 @@ REACHES = Family("reaches", "reaches.npz", (
 
 # One arm (every physical parameter fixed) reaching to 16 targets: the bending
 # plane and the reach extent on a 4 x 4 grid. Neighbouring targets are
-# 28-40 mm apart (diagonal neighbours about 45-50 mm).
+# 30-50 mm apart along the grid (46-57 mm along its diagonals).
 TARGET_ARM = dict(
     arm_length=0.2, base_radius=0.01, taper=0.2, youngs_modulus=8e4, drag_normal=1.2,
     drag_tangential=0.02, added_mass=1.0, duration=1.0, bend_onset=0.15, curl=4.0,
     bend_sharpness=5.0, bend_width=0.06, proximal_bend=0.8, elongation=0.4, elongation_extent=0.6,
-    out_of_plane=0.08, start_phase=0.0, tail=0.2)
-TARGET_PLANES = tuple(math.radians(a) for a in (-40.0, -40.0 / 3.0, 40.0 / 3.0, 40.0))
-TARGET_EXTENTS = (0.5, 0.64, 0.78, 0.92)
+    out_of_plane=0.08, start_phase=0.0, tail=0.2, passive_stiffness=0.3)
+TARGET_PLANES = tuple(math.radians(a) for a in (-45.0, -15.0, 15.0, 45.0))
+TARGET_EXTENTS = (0.45, 0.61, 0.77, 0.93)
 _grid = tuple((plane, extent) for extent in TARGET_EXTENTS for plane in TARGET_PLANES)
 TARGETS = Family("targets", "target_family.npz", tuple(
     Member(f"target-{i:02d}", 200, dict(TARGET_ARM, plane=plane, reach_extent=extent))
