@@ -6,7 +6,7 @@ import re
 import numpy as np
 import octoskill as o
 import pytest
-from octoskill.pipeline import DEFAULTS, imitation_errors
+from octoskill.pipeline import imitation_errors
 
 PIL = pytest.importorskip("PIL.Image")
 
@@ -19,7 +19,7 @@ def run():
     demo = o.synthetic_reach(seed=0)
     arm = o.smooth(demo)
     chain = o.decompose(arm)
-    model = o.DSGMR(DEFAULTS["n_components"], kp=DEFAULTS["kp"], random_state=0).fit(chain)
+    model = o.DSGMR(random_state=0).fit(chain)
     rep = model.reproduce()
     tr = o.transfer(chain, o.StiffFlop(), n_components=3, kp=400.0)
     exp = o.run_experiment(tr.problem, n_runs=2, n_iter=5, random_state=0)
@@ -63,13 +63,16 @@ def test_write_report(run, tmp_path):
     # nothing else left behind: no temporary files
     assert sorted(p.name for p in out.iterdir()) == sorted(names)
 
+    from octoskill.plots import SHOWN_WIDTH
+
     for name in PNGS:
         with PIL.open(out / name) as im:
             im.verify()
         with PIL.open(out / name) as im:
             assert im.format == "PNG"
             w, h = im.size
-            assert 400 <= w <= 3000 and 250 <= h <= 2500, (name, im.size)
+            # drawn no wider than the report shows it (it was 1,760 pixels for 1,160 shown)
+            assert 600 <= w <= SHOWN_WIDTH and 250 <= h <= 2500, (name, im.size)
     with PIL.open(out / "animation.gif") as im:
         assert im.format == "GIF"
         assert im.n_frames > 1
@@ -80,9 +83,17 @@ def test_write_report(run, tmp_path):
     for name in PNGS + ["animation.gif"]:
         data = base64.b64encode((out / name).read_bytes()).decode("ascii")
         assert data in html, name
-    assert html.count('src="data:image/png;base64,') == len(PNGS)
-    assert html.count('src="data:image/gif;base64,') == 1
-    assert not re.search(r'(src|href)="(?!data:)', html)
+    # the page without its scripts' text (plotly.js holds such strings itself)
+    page = re.sub(r"<script\b[^>]*>.*?</script>", "<script></script>", html, flags=re.S)
+    assert page.count('src="data:image/png;base64,') == len(PNGS)
+    assert page.count('src="data:image/gif;base64,') == 1
+    # the interactive view, with plotly's JavaScript inlined: no script, image
+    # or style sheet from anywhere else
+    assert 'id="view3d"' in html and "Plotly.newPlot" in html
+    assert len(html) > 3_000_000  # plotly.js itself is about 4.6 MB
+    assert page.count("<script></script>") >= 2  # plotly.js, the figure
+    assert not re.search(r'(src|href)="(?!data:)', page)
+    assert not re.search(r"<script\b[^>]*\bsrc=", html)
     # the key numbers
     assert f"{metrics['imitation']['rms_pct']:.3g} %" in html
     assert f"{metrics['transfer']['initial_tip_error_pct']:.3g} %" in html
@@ -93,3 +104,43 @@ def test_write_report(run, tmp_path):
     assert "iteration 5" in html
     # text is escaped; no "seconds" in the metrics is fine
     assert "<b>escaped</b>" not in html and "&lt;b&gt;escaped&lt;/b&gt;" in html
+
+
+def test_write_report_error_leaves_no_files(run, tmp_path):
+    """A figure that fails in a worker: the error reaches the caller; no temporary file stays."""
+    from octoskill.report import write_report
+
+    objects, metrics = run
+    out = tmp_path / "report"
+    with pytest.raises(AttributeError, match="runs"):  # plot_errors(None)
+        write_report(out, metrics, **{**objects, "experiment": None})
+    assert not [p.name for p in out.iterdir() if ".tmp" in p.name]
+    assert not (out / "report.html").exists()
+
+
+def test_interactive_view(run):
+    """The 3-D view's frames hold the arm, the robot's modules and tips at each time step."""
+    from octoskill.plots import _octopus_points, interactive_view
+
+    objects, _ = run
+    tr = objects["transfer"]
+    best = min(objects["experiment"].runs["rwr"], key=lambda r: r.error_pct[-1]).policy
+    fig = interactive_view(tr, best, per_module=10, max_frames=20)
+    n_mod = tr.robot.n_modules
+    frames = fig["frames"]
+    assert len(frames) == 20
+    assert len(fig["layout"]["sliders"][0]["steps"]) == 20
+    assert [b["label"] for b in fig["layout"]["updatemenus"][0]["buttons"]] == ["play", "pause"]
+    # per frame: the arm and its tip, then per robot (before, after) its modules and tip
+    assert all(len(f["data"]) == 2 + 2 * (n_mod + 1) == len(f["traces"]) for f in frames)
+    assert max(frames[0]["traces"]) == len(fig["data"]) - 1
+    octo = _octopus_points(tr) * 1e3
+    last = frames[-1]["data"]
+    np.testing.assert_allclose(np.c_[last[0]["x"], last[0]["y"], last[0]["z"]], octo[-1], atol=0.006)
+    module = last[2 + n_mod + 1]  # module 1 after refinement, at t = 1
+    start = np.c_[module["x"], module["y"], module["z"]][0]
+    np.testing.assert_allclose(start, 0, atol=1e-9)  # the robot's base
+    assert module["name"] == "robot module 1, after refinement" and len(module["x"]) == 11
+    tip = last[-1]
+    robot_tip = tr.robot.tip(tr.problem.motion(best))[-1] * 1e3
+    np.testing.assert_allclose([tip["x"][0], tip["y"][0], tip["z"][0]], robot_tip, atol=0.006)

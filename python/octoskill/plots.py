@@ -24,6 +24,8 @@ from ._files import replacing
 __all__ = [
     "METHOD_LABELS",
     "animate",
+    "figure_dpi",
+    "interactive_view",
     "plot_arm_poses",
     "plot_errors",
     "plot_module_parameters",
@@ -34,8 +36,11 @@ __all__ = [
     "plot_tips",
 ]
 
-#: Resolution of the PNG figures (``octoskill demo`` and ``octoskill plot``).
+#: Highest resolution of the PNG figures (``octoskill demo`` and ``octoskill plot``).
 DPI = 110
+#: Width in pixels of the report's column, the widest a figure is ever shown:
+#: wider figures are drawn at this width (:func:`figure_dpi`), not finer.
+SHOWN_WIDTH = 1160
 #: Display names of the refinement methods.
 METHOD_LABELS = {"rwr": "RWR", "power": "PoWER", "cmaes": "CMA-ES"}
 #: Colours of the refinement methods.
@@ -46,6 +51,16 @@ MODULE_COLOURS = ("tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown
 _SURFACES = ((r"$\theta_z$", "deg"), (r"$\theta_y$", "deg"), (r"$\theta_x$", "deg"),
              (r"$\Delta L$", "mm"))
 _MM = 1e3
+
+
+def figure_dpi(fig: Figure) -> float:
+    """Resolution at which ``fig`` is as wide as it is shown, at most :data:`DPI`.
+
+    The report shows every figure at most :data:`SHOWN_WIDTH` pixels wide;
+    drawing a 16-inch figure at 110 dpi (1,760 pixels) only for the browser
+    to shrink it costs twice the pixels and makes the text no sharper.
+    """
+    return float(min(DPI, SHOWN_WIDTH / fig.get_figwidth()))
 
 
 def _module_colour(m: int) -> str:
@@ -137,17 +152,22 @@ def plot_surfaces(chains: dict, title: str = "Link-chain surfaces x = [θz, θy,
     if not chains:
         raise ValueError("chains must hold at least one LinkChain")
     rows = len(chains)
-    fig = plt.figure(figsize=(16, 3.9 * rows + 0.5))
+    fig = plt.figure(figsize=(12.5, 3.3 * rows + 1.1))
     values = {name: _surface_values(c.x) for name, c in chains.items()}
     # one colour scale per quantity, shared by all rows, so rows compare by colour
     limits = []
     for q in range(4):
         vals = np.concatenate([values[n][q].ravel() for n in chains])
         limits.append((float(np.nanmin(vals)), float(np.nanmax(vals))))
+    # the panels fill the figure above one colour bar per quantity, under its column
+    top = 1 - 0.75 / fig.get_figheight()
+    bottom = 0.75 / fig.get_figheight()
+    height = (top - bottom) / rows
     for r, (name, chain) in enumerate(chains.items()):
         S, T = _ts_grid(chain.n_t, chain.n_links)
         for q, (sym, unit) in enumerate(_SURFACES):
-            ax = fig.add_subplot(rows, 4, 4 * r + q + 1, projection="3d")
+            ax = fig.add_axes((0.03 + 0.245 * q, top - (r + 1) * height, 0.225, height),
+                              projection="3d")
             Z = values[name][q]
             vmin, vmax = limits[q]
             surf = ax.plot_surface(S, T, Z, cmap="viridis", vmin=vmin, vmax=vmax, linewidth=0,
@@ -155,20 +175,25 @@ def plot_surfaces(chains: dict, title: str = "Link-chain surfaces x = [θz, θy,
             for ts in time_slices:
                 i = _nearest(chain.t, ts)
                 ax.plot(S[i], T[i], Z[i], color="k", lw=1.6, zorder=10)
-            ax.set_xlabel("s (arm index)", labelpad=1, fontsize=8)
-            ax.set_ylabel("t (time)", labelpad=1, fontsize=8)
-            ax.set_zlabel(f"{sym} ({unit})", labelpad=3, fontsize=9)
-            ax.tick_params(labelsize=7, pad=0)
+            ax.set_xlabel("s (arm index)", labelpad=-4, fontsize=8)
+            ax.set_ylabel("t (time)", labelpad=-4, fontsize=8)
+            ax.set_zlabel(f"{sym} ({unit})", labelpad=0, fontsize=9)
+            ax.set_xticks([0, 0.5, 1])
+            ax.set_yticks([0, 0.5, 1])
+            ax.zaxis.set_major_locator(plt.MaxNLocator(5))
+            ax.tick_params(labelsize=7, pad=-2)
             ax.view_init(elev=28, azim=-125)
-            ax.set_title(f"{name}: {sym}", fontsize=10)
+            ax.set_title(f"{name}: {sym}", fontsize=10, pad=0)
             pad = 0.02 * (vmax - vmin) or 1e-9
             ax.set_zlim(vmin - pad, vmax + pad)  # same scale in every row
-            cb = fig.colorbar(surf, ax=ax, shrink=0.5, pad=0.16, aspect=14)
-            cb.ax.tick_params(labelsize=7)
+            if r == rows - 1:
+                cax = fig.add_axes((0.07 + 0.245 * q, 0.42 / fig.get_figheight(), 0.15,
+                                    0.12 / fig.get_figheight()))
+                cb = fig.colorbar(surf, cax=cax, orientation="horizontal")
+                cb.set_label(f"{sym} ({unit})", fontsize=8, labelpad=1)
+                cb.ax.tick_params(labelsize=7)
     slices = ", ".join(f"{ts:g}" for ts in time_slices)
     fig.suptitle(f"{title}\nblack lines: poses at t = {slices}", fontsize=12)
-    fig.subplots_adjust(left=0.03, right=0.97, bottom=0.03, top=0.86 if rows == 1 else 0.9,
-                        wspace=0.18, hspace=0.15)
     return fig
 
 
@@ -244,27 +269,29 @@ def plot_robot_surfaces(transfer, *, title: str = "Octopus link surfaces (grey) 
     S_r, T_r = _ts_grid(n_t, n_links)
     n_mod = transfer.robot.n_modules
     mod = module_of_link(n_links, n_mod)
-    fig = plt.figure(figsize=(16, 4.6))
+    fig = plt.figure(figsize=(12.5, 4.0))
     for q, (sym, unit) in enumerate(_SURFACES):
-        ax = fig.add_subplot(1, 4, q + 1, projection="3d")
+        ax = fig.add_axes((0.03 + 0.245 * q, 0.1, 0.225, 0.76), projection="3d")
         ax.plot_surface(S_o, T_o, octo[q], color="0.75", alpha=0.45, linewidth=0, shade=False)
         ax.plot_wireframe(S_o, T_o, octo[q], color="0.55", linewidth=0.3, rstride=7, cstride=7)
         for m in range(n_mod):
             idx = np.flatnonzero(mod == m)
             ax.plot_surface(S_r[:, idx], T_r[:, idx], robot[q][:, idx], color=_module_colour(m),
                             alpha=0.75, linewidth=0, shade=True)
-        ax.set_xlabel("s (arm index)", labelpad=1, fontsize=8)
-        ax.set_ylabel("t (time)", labelpad=1, fontsize=8)
-        ax.set_zlabel(f"{sym} ({unit})", labelpad=3, fontsize=9)
-        ax.tick_params(labelsize=7, pad=0)
+        ax.set_xlabel("s (arm index)", labelpad=-4, fontsize=8)
+        ax.set_ylabel("t (time)", labelpad=-4, fontsize=8)
+        ax.set_zlabel(f"{sym} ({unit})", labelpad=0, fontsize=9)
+        ax.set_xticks([0, 0.5, 1])
+        ax.set_yticks([0, 0.5, 1])
+        ax.zaxis.set_major_locator(plt.MaxNLocator(5))
+        ax.tick_params(labelsize=7, pad=-2)
         ax.view_init(elev=26, azim=-125)
-        ax.set_title(sym, fontsize=11)
+        ax.set_title(sym, fontsize=11, pad=0)
     handles = [matplotlib.patches.Patch(color="0.7", label="octopus (robot scale)")]
     handles += [matplotlib.patches.Patch(color=_module_colour(m), label=f"robot module {m + 1}")
                 for m in range(n_mod)]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=False)
     fig.suptitle(title, fontsize=12)
-    fig.subplots_adjust(left=0.01, right=0.98, bottom=0.1, top=0.88, wspace=0.1)
     return fig
 
 
@@ -538,8 +565,13 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
     (initial) policy; the octopus tip trajectory is drawn in blue on both
     panels. At most ``max_frames`` frames (evenly spaced time steps) with
     fixed axis limits. Written atomically. Returns the path.
+
+    Only the moving lines are drawn frame by frame, over one rendering of the
+    axes (panes, ticks, labels do not move: the view is fixed), and every
+    frame shares one palette, so that the GIF stores only what changed from
+    the frame before.
     """
-    from matplotlib.animation import PillowWriter
+    from PIL import Image
 
     path = Path(path)
     robot = transfer.robot
@@ -555,58 +587,203 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
     limits_pts = np.concatenate([octo.reshape(-1, 3), bb.reshape(-1, 3), np.zeros((1, 3))])
 
     view = _plane_view(octo)
-    fig = plt.figure(figsize=(9.5, 5.2))
-    axes = [fig.add_subplot(1, 2, k + 1, projection="3d") for k in range(2)]
-    names = ["octopus arm (robot scale)",
-             "STIFF-FLOP robot, " + ("refined" if refined_policy is not None else "initial")
-             + " policy"]
-    for ax, name in zip(axes, names):
-        _set_equal_3d(ax, limits_pts)
-        _label_3d(ax, nbins=4)
-        ax.view_init(*view)
-        ax.set_title(name, fontsize=10)
-        ax.plot(*octo_tips.T, ls="", marker=".", ms=2, color="tab:blue", alpha=0.5)
-    (arm_line,) = axes[0].plot([], [], [], color="0.4", lw=4)
-    (arm_tip,) = axes[0].plot([], [], [], "o", color="tab:blue", ms=7)
-    (ghost,) = axes[1].plot([], [], [], color="0.6", lw=3, alpha=0.35)
-    mods = [axes[1].plot([], [], [], color=_module_colour(m), lw=4)[0]
-            for m in range(robot.n_modules)]
-    (rob_trail,) = axes[1].plot([], [], [], ls="", marker=".", ms=3,
-                                color="k" if refined_policy is not None else "tab:red")
-    (rob_tip,) = axes[1].plot([], [], [], "o", color="k" if refined_policy is not None
-                              else "tab:red", ms=7)
-    label = fig.suptitle("", fontsize=11)
-    fig.subplots_adjust(left=0.02, right=0.92, top=0.86, bottom=0.12, wspace=0.15)
-
-    def put(line, pts):
-        pts = np.atleast_2d(pts)
-        line.set_data(pts[:, 0], pts[:, 1])
-        line.set_3d_properties(pts[:, 2])
-
-    def update(i):
-        put(arm_line, octo[i])
-        put(arm_tip, octo[i, -1])
-        put(ghost, octo[i])
-        for m, line in enumerate(mods):
-            put(line, bb[i, m * per_module:(m + 1) * per_module + 1])
-        put(rob_trail, tips[:i + 1])
-        put(rob_tip, tips[i])
-        err = np.linalg.norm(tips[i] - octo_tips[i])
-        label.set_text(f"t = {t[i]:.2f}  (tip error {err:.1f} mm;"
-                       " blue dots: octopus tip trajectory)")
-        return [arm_line, arm_tip, ghost, *mods, rob_trail, rob_tip, label]
-
+    fig = plt.figure(figsize=(9.5, 5.2), dpi=dpi)
     try:
-        with replacing(path) as tmp:
-            # the writer directly, not FuncAnimation.save: that draws every frame twice
-            writer = PillowWriter(fps=fps)
-            with writer.saving(fig, str(tmp), dpi):
-                for i in idx:
-                    update(int(i))
-                    writer.grab_frame()
+        axes = [fig.add_subplot(1, 2, k + 1, projection="3d") for k in range(2)]
+        names = ["octopus arm (robot scale)",
+                 "STIFF-FLOP robot, " + ("refined" if refined_policy is not None else "initial")
+                 + " policy"]
+        for ax, name in zip(axes, names):
+            _set_equal_3d(ax, limits_pts)
+            _label_3d(ax, nbins=4)
+            ax.view_init(*view)
+            ax.set_title(name, fontsize=10)
+            ax.plot(*octo_tips.T, ls="", marker=".", ms=2, color="tab:blue", alpha=0.5)
+        robot_colour = "k" if refined_policy is not None else "tab:red"
+        # animated: left out of the full draw below, drawn on its copy frame by frame
+        (arm_line,) = axes[0].plot([], [], [], color="0.4", lw=4, animated=True)
+        (arm_tip,) = axes[0].plot([], [], [], "o", color="tab:blue", ms=7, animated=True)
+        (ghost,) = axes[1].plot([], [], [], color="0.6", lw=3, alpha=0.35, animated=True)
+        mods = [axes[1].plot([], [], [], color=_module_colour(m), lw=4, animated=True)[0]
+                for m in range(robot.n_modules)]
+        (rob_trail,) = axes[1].plot([], [], [], ls="", marker=".", ms=3, color=robot_colour,
+                                    animated=True)
+        (rob_tip,) = axes[1].plot([], [], [], "o", color=robot_colour, ms=7, animated=True)
+        label = fig.suptitle("", fontsize=11)
+        label.set_animated(True)
+        fig.subplots_adjust(left=0.02, right=0.92, top=0.86, bottom=0.12, wspace=0.15)
+        moving = [(axes[0], arm_line), (axes[0], arm_tip), (axes[1], ghost),
+                  *[(axes[1], line) for line in mods], (axes[1], rob_trail), (axes[1], rob_tip),
+                  (fig, label)]
+
+        def put(line, pts):
+            pts = np.atleast_2d(pts)
+            line.set_data(pts[:, 0], pts[:, 1])
+            line.set_3d_properties(pts[:, 2])
+
+        def update(i):
+            put(arm_line, octo[i])
+            put(arm_tip, octo[i, -1])
+            put(ghost, octo[i])
+            for m, line in enumerate(mods):
+                put(line, bb[i, m * per_module:(m + 1) * per_module + 1])
+            put(rob_trail, tips[:i + 1])
+            put(rob_tip, tips[i])
+            err = np.linalg.norm(tips[i] - octo_tips[i])
+            label.set_text(f"t = {t[i]:.2f}  (tip error {err:.1f} mm;"
+                           " blue dots: octopus tip trajectory)")
+
+        canvas = fig.canvas
+        canvas.draw()  # everything that does not move, and each 3-D axes' projection
+        background = canvas.copy_from_bbox(fig.bbox)
+        width, height = canvas.get_width_height()
+        frames = []
+        for i in idx:
+            update(int(i))
+            canvas.restore_region(background)
+            for owner, artist in moving:
+                owner.draw_artist(artist)
+            frames.append(Image.frombuffer("RGBA", (width, height), bytes(canvas.buffer_rgba()),
+                                           "raw", "RGBA", 0, 1).convert("RGB"))
     finally:
         plt.close(fig)
+    # One palette for all frames, from the first, middle and last (every colour
+    # that ever shows), without dithering: unchanged pixels keep their index.
+    sample = Image.new("RGB", (width, 3 * height))
+    for k, frame in enumerate((frames[0], frames[len(frames) // 2], frames[-1])):
+        sample.paste(frame, (0, k * height))
+    palette = sample.quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    indexed = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    with replacing(path) as tmp:
+        indexed[0].save(tmp, format="GIF", save_all=True, append_images=indexed[1:],
+                        duration=round(1000 / fps), loop=0, disposal=1)
     return path
+
+
+def interactive_view(transfer, refined_policy=None, *, per_module: int = 12,
+                     max_frames: int = 50) -> dict:
+    """A plotly figure (as a plain dict) of the octopus arm and the robot over time.
+
+    The octopus arm (grey) and the robot before refinement (dashed) and, if
+    ``refined_policy`` is given, after it (solid), each module in its colour
+    of the other figures, with the tips and their whole trajectories (octopus
+    blue, robot before red, after black) in the robot's base frame, in mm. A
+    slider and a play button move through ``max_frames`` evenly spaced time
+    steps; the scene turns with the mouse; legend entries hide what they name.
+
+    Parameters
+    ----------
+    transfer : Transfer
+    refined_policy : ndarray of shape (n_policy,), optional
+        A refined policy of ``transfer.problem`` (e.g. the best RWR run's).
+    per_module : int
+        Backbone points per module.
+    max_frames : int
+        Most time steps in the animation.
+
+    Returns
+    -------
+    dict
+        ``{"data": [...], "layout": {...}, "frames": [...]}``, for
+        ``plotly.io.to_html`` or ``plotly.graph_objects.Figure``; plain lists,
+        so building it needs no plotly.
+    """
+    from matplotlib.colors import to_hex
+
+    robot = transfer.robot
+    n_mod = robot.n_modules
+    octo = _octopus_points(transfer) * _MM
+    n_t = octo.shape[0]
+    t = np.linspace(0.0, 1.0, n_t)
+    octo_tips = np.asarray(transfer.octopus_tips) * _MM
+    robots = [("before refinement", _motion(transfer, transfer.problem.policy0), "dash", 4,
+               "#d62728")]
+    if refined_policy is not None:
+        robots.append(("after refinement", _motion(transfer, refined_policy), "solid", 7, "#000000"))
+    robots = [(name, robot.backbone(p, per_module) * _MM, robot.tip(p) * _MM, dash, width, tip)
+              for name, p, dash, width, tip in robots]
+    idx = np.unique(np.linspace(0, n_t - 1, min(max_frames, n_t)).round().astype(int))
+
+    def xyz(points):  # 0.01 mm is finer than anything shown, and keeps the page small
+        p = np.round(np.asarray(points, dtype=float).reshape(-1, 3), 2)
+        return {"x": p[:, 0].tolist(), "y": p[:, 1].tolist(), "z": p[:, 2].tolist()}
+
+    def line(points, name, colour, width, dash="solid", group=None, opacity=1.0):
+        return {"type": "scatter3d", "mode": "lines", "name": name, **xyz(points),
+                "line": {"color": colour, "width": width, "dash": dash}, "opacity": opacity,
+                "legendgroup": group or name, "hoverinfo": "name"}
+
+    def dot(point, name, colour, group, size=7):
+        return {"type": "scatter3d", "mode": "markers", "name": name, **xyz(point),
+                "marker": {"color": colour, "size": size, "line": {"color": "#ffffff", "width": 1}},
+                "legendgroup": group, "showlegend": False, "hoverinfo": "name"}
+
+    static = [{"type": "scatter3d", "mode": "markers", "name": "octopus tip trajectory",
+               **xyz(octo_tips), "marker": {"color": "#1f77b4", "size": 2.5},
+               "legendgroup": "octopus", "hoverinfo": "name"}]
+    for name, _, tips, _, _, tip in robots:
+        static.append({"type": "scatter3d", "mode": "markers", "name": f"robot tip trajectory, {name}",
+                       **xyz(tips), "marker": {"color": tip, "size": 2.5}, "legendgroup": name,
+                       "hoverinfo": "name"})
+    static.append({"type": "scatter3d", "mode": "markers", "name": "robot base", **xyz([0, 0, 0]),
+                   "marker": {"color": "#000000", "size": 5, "symbol": "square"},
+                   "showlegend": False, "hoverinfo": "name"})
+
+    def moving(i):
+        # the octopus arm see-through: the robot follows it closely, often inside it
+        traces = [line(octo[i], "octopus arm", "#8c8c8c", 12, group="octopus", opacity=0.45),
+                  dot(octo_tips[i], "octopus tip", "#1f77b4", "octopus")]
+        for name, bb, tips, dash, width, tip in robots:
+            for m in range(n_mod):
+                traces.append(line(bb[i, m * per_module:(m + 1) * per_module + 1],
+                                   f"robot module {m + 1}, {name}", to_hex(_module_colour(m)),
+                                   width, dash, group=name))
+            traces.append(dot(tips[i], f"robot tip, {name}", tip, name))
+        return traces
+
+    first = moving(int(idx[0]))
+    dynamic = list(range(len(static), len(static) + len(first)))
+    frames = [{"name": f"{t[i]:.2f}", "traces": dynamic, "data": moving(int(i))} for i in idx]
+    step = {"mode": "immediate", "frame": {"duration": 0, "redraw": True}, "transition": {"duration": 0}}
+    limits = np.concatenate([octo.reshape(-1, 3), *[r[1].reshape(-1, 3) for r in robots],
+                             np.zeros((1, 3))])
+    # equal scale on the three axes, a flat one widened (as _set_equal_3d does)
+    lo, hi = limits.min(axis=0), limits.max(axis=0)
+    span = np.maximum(hi - lo, 0.25 * float((hi - lo).max())) * 1.1
+    mid = (lo + hi) / 2
+    ratio = span / span.max()
+    elev, azim = np.radians(_plane_view(octo))
+    eye = 1.45 * np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
+    axis = {"showbackground": True, "backgroundcolor": "#f4f4f4", "gridcolor": "#d0d0d0"}
+    scene = {"aspectmode": "manual", "aspectratio": dict(zip("xyz", ratio.round(3).tolist())),
+             "camera": {"eye": dict(zip("xyz", eye.round(3).tolist())), "up": {"x": 0, "y": 0, "z": 1}}}
+    for k, name in enumerate("xyz"):
+        scene[f"{name}axis"] = {**axis, "title": {"text": f"{name} (mm)"},
+                                "range": [float(mid[k] - span[k] / 2), float(mid[k] + span[k] / 2)]}
+    layout = {
+        "title": {"text": "Octopus arm and STIFF-FLOP robot over the reach (mm, robot base frame)",
+                  "x": 0.02},
+        "height": 680, "margin": {"l": 0, "r": 0, "t": 40, "b": 90},
+        "legend": {"x": 0.0, "y": 0.98, "font": {"size": 11}, "bgcolor": "rgba(255,255,255,0.7)"},
+        "scene": scene,
+        "updatemenus": [{
+            "type": "buttons", "direction": "left", "showactive": False,
+            "x": 0.0, "y": 0.0, "xanchor": "left", "yanchor": "top", "pad": {"r": 10, "t": 45},
+            "buttons": [
+                {"label": "play", "method": "animate",
+                 "args": [None, {"frame": {"duration": 80, "redraw": True}, "fromcurrent": True,
+                                 "transition": {"duration": 0}, "mode": "immediate"}]},
+                {"label": "pause", "method": "animate", "args": [[None], step]},
+            ],
+        }],
+        "sliders": [{
+            "active": 0, "x": 0.12, "y": 0.0, "len": 0.86, "xanchor": "left", "yanchor": "top",
+            "pad": {"t": 10, "b": 0}, "currentvalue": {"prefix": "t = ", "font": {"size": 13}},
+            "steps": [{"label": f["name"], "method": "animate", "args": [[f["name"]], step]}
+                      for f in frames],
+        }],
+    }
+    return {"data": static + first, "layout": layout, "frames": frames}
 
 
 def plot_primitives(models: dict, *, times=(0.0, 0.25, 0.5, 0.75, 1.0)) -> Figure:
@@ -624,8 +801,11 @@ def plot_primitives(models: dict, *, times=(0.0, 0.25, 0.5, 0.75, 1.0)) -> Figur
     models = dict(models)
     if not models:
         raise ValueError("models must hold at least one primitive")
-    fig, axes = plt.subplots(len(models), 3, figsize=(13, 3.4 * len(models)), squeeze=False,
-                             constrained_layout=True)
+    # Fixed margins rather than constrained layout, which measured every tick label
+    # of the nine panels twice and took half of the figure's time.
+    fig, axes = plt.subplots(len(models), 3, figsize=(13, 3.4 * len(models)), squeeze=False)
+    fig.subplots_adjust(left=0.06, right=0.97, top=1 - 0.75 / (3.4 * len(models)),
+                        bottom=0.5 / (3.4 * len(models)), wspace=0.42, hspace=0.45)
     for row, (name, model) in zip(axes, models.items()):
         chain = model.reproduce()
         x = chain.x

@@ -2,9 +2,10 @@
 
 :func:`write_report` is what ``octoskill demo`` calls after the refinement
 experiment: it draws every figure of :mod:`octoskill.plots` to PNG, the
-animation to GIF, and writes ``report.html`` with every image embedded (no
-external files, CSS or scripts), so the report can be mailed or archived
-as one file.
+animation to GIF and an interactive 3-D view (plotly), in worker processes
+(joblib), and writes ``report.html`` with every image, the view and
+plotly's JavaScript embedded (no external files, CSS or scripts), so the
+report opens offline and can be mailed or archived as one file.
 """
 
 from __future__ import annotations
@@ -12,6 +13,9 @@ from __future__ import annotations
 import base64
 import html
 import math
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +23,7 @@ import numpy as np
 from . import plots
 from ._files import atomic_savefig, atomic_write
 
-__all__ = ["FIGURES", "write_report"]
+__all__ = ["FIGURES", "VIEW_CAPTION", "write_report"]
 
 #: File name -> caption of every figure, in report order.
 FIGURES = {
@@ -60,6 +64,13 @@ FIGURES = {
         "the motion."),
 }
 
+#: Caption of the interactive 3-D view.
+VIEW_CAPTION = (
+    "The octopus arm (grey, blue tip) and the robot before refinement (dashed, red tip) and "
+    "after it (solid, black tip; the best RWR run), modules coloured as in the figures above, "
+    "with the tips' whole trajectories. Drag to turn, scroll to zoom, the slider or play to move "
+    "in time; a click on a legend entry hides it.")
+
 _CSS = """
 body { font-family: -apple-system, 'Segoe UI', Helvetica, Arial, sans-serif; margin: 2em auto;
        max-width: 1200px; color: #222; line-height: 1.45; padding: 0 1em; }
@@ -72,6 +83,7 @@ td:first-child, th:first-child { text-align: left; }
 figure { margin: 1.2em 0; }
 figure img { max-width: 100%; border: 1px solid #eee; }
 figcaption { font-size: 0.92em; color: #444; margin-top: 0.3em; }
+#view3d { border: 1px solid #eee; }
 .muted { color: #666; font-size: 0.9em; }
 """
 
@@ -156,7 +168,7 @@ def _refinement_rows(metrics, experiment):
     return rows
 
 
-def _html(metrics: dict, figures: list[Path], best_method, experiment=None) -> str:
+def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view: str | None = None) -> str:
     m = metrics
     data = m.get("data") or {}
     sm = m.get("smoothing") or {}
@@ -261,6 +273,10 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None) -> s
         label = plots.METHOD_LABELS.get(best_method, best_method)
         parts.append(f'<p class="muted">Refined policy shown: the best {html.escape(label)} '
                      "run.</p>")
+    if view is not None:
+        parts.append("<h2>Interactive 3-D view</h2>")
+        parts.append(f'<figure id="interactive">{view}<figcaption>{html.escape(VIEW_CAPTION)}'
+                     "</figcaption></figure>")
 
     # timing and versions
     seconds = m.get("seconds") or {}
@@ -281,7 +297,8 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None) -> s
 
 
 def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, transfer,
-                 experiment, primitives=None, dpi: int = plots.DPI) -> list[Path]:
+                 experiment, primitives=None, dpi: float | None = None, n_jobs: int | None = None,
+                 progress=None) -> list[Path]:
     """Draw every figure into ``out`` and write a self-contained ``report.html``.
 
     Parameters
@@ -296,36 +313,134 @@ def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, t
         :class:`Transfer`, :class:`ExperimentResult`.
     primitives : dict of str -> DSGMR, optional
         Manually designed primitives to draw.
-    dpi : int
-        Resolution of the PNG figures.
+    dpi : float, optional
+        Resolution of the PNG figures; by default each is drawn as wide as
+        the report shows it (:func:`octoskill.plots.figure_dpi`).
+    n_jobs : int, optional
+        Worker processes drawing the figures (joblib's loky backend); by
+        default one per core, at most one per figure. 1 draws them in this
+        process.
+    progress : callable, optional
+        Called with each file's name as it is finished (e.g. a progress bar's update).
 
     Returns
     -------
     list of Path
-        Every file written, ``report.html`` last. Each is written through a
-        temporary file in ``out`` and renamed, so none is ever half-written.
+        Every file written, in report order, ``report.html`` last. Each is
+        written through a temporary file in ``out`` and renamed, so none is
+        ever half-written. An interrupt (``KeyboardInterrupt`` or any other
+        exception) stops the workers before it propagates.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     policy, best_method = _best_policy(experiment)
+    jobs = _jobs(demo=demo, arm=arm, chain=chain, reproduction=reproduction, transfer=transfer,
+                 experiment=experiment, primitives=primitives, policy=policy)
+    names = [name for name, *_ in sorted(jobs, key=lambda j: _ORDER.index(j[0])) if name != _VIEW]
+    # The workers draw into a directory of their own, moved in only when all
+    # are done: a worker stopped mid-file (another's error, an interrupt)
+    # leaves its temporary file there, and that directory is removed.
+    stage = Path(tempfile.mkdtemp(prefix=".figures.", suffix=".tmp", dir=out))
+    try:
+        done = _run_jobs(jobs, stage, dpi, n_jobs, progress)
+        for name in names:
+            os.replace(stage / name, out / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    view = done.pop(_VIEW)
+    written = [out / name for name in names]
+    text = _html(metrics, written, best_method, experiment, view=view)
+    written.append(atomic_write(out / "report.html", text))
+    if progress is not None:
+        progress("report.html")
+    return written
+
+
+# ---------------------------------------------------------------------------
+# Drawing in worker processes
+
+_VIEW = "interactive view"
+#: Report order of the files; the jobs run longest first.
+_ORDER = [*FIGURES, _VIEW]
+_LONGEST_FIRST = ["animation.gif", "surfaces.png", "primitives.png", _VIEW, "robot_surfaces.png",
+                  "tips.png", "module_parameters.png", "smoothing.png", "tip_error.png",
+                  "arm_poses.png"]
+
+
+def _jobs(*, demo, arm, chain, reproduction, transfer, experiment, primitives, policy):
+    """(file name, function of :mod:`octoskill.plots`, arguments) of every file, longest first."""
     jobs = [
-        ("smoothing.png", lambda: plots.plot_smoothing(demo, arm)),
-        ("surfaces.png", lambda: plots.plot_surfaces(
-            {"demonstration": chain, "reproduction": reproduction})),
-        ("arm_poses.png", lambda: plots.plot_arm_poses(chain)),
+        ("smoothing.png", "plot_smoothing", (demo, arm)),
+        ("surfaces.png", "plot_surfaces", ({"demonstration": chain, "reproduction": reproduction},)),
+        ("arm_poses.png", "plot_arm_poses", (chain,)),
+        ("robot_surfaces.png", "plot_robot_surfaces", (transfer,)),
+        ("module_parameters.png", "plot_module_parameters", (transfer, policy)),
+        ("tips.png", "plot_tips", (transfer, policy)),
+        ("tip_error.png", "plot_errors", (experiment,)),
+        ("animation.gif", "animate", (transfer, None, policy)),
+        (_VIEW, "interactive_view", (transfer, policy)),
     ]
     if primitives:
-        jobs.append(("primitives.png", lambda: plots.plot_primitives(primitives)))
-    jobs += [
-        ("robot_surfaces.png", lambda: plots.plot_robot_surfaces(transfer)),
-        ("module_parameters.png", lambda: plots.plot_module_parameters(transfer, policy)),
-        ("tips.png", lambda: plots.plot_tips(transfer, policy)),
-        ("tip_error.png", lambda: plots.plot_errors(experiment)),
-    ]
-    written = []
-    for name, draw in jobs:
-        written.append(atomic_savefig(draw(), out / name, dpi))
-    written.append(plots.animate(transfer, out / "animation.gif", policy))
-    text = _html(metrics, written, best_method, experiment)
-    written.append(atomic_write(out / "report.html", text))
-    return written
+        jobs.append(("primitives.png", "plot_primitives", (primitives,)))
+    return sorted(jobs, key=lambda j: _LONGEST_FIRST.index(j[0]))
+
+
+def _run_jobs(jobs, out: Path, dpi, n_jobs, progress) -> dict:
+    """Run ``jobs`` on joblib workers; file name -> result (the view's HTML)."""
+    import joblib
+
+    if n_jobs is None:
+        n_jobs = min(len(jobs), joblib.cpu_count())
+    # The figures are files in ``out``: always local worker processes (loky),
+    # whatever backend a caller chose for other work. Workers ignore SIGINT (a
+    # Ctrl-C reaches the whole process group): the parent stops them instead,
+    # so a Ctrl-C prints one line, not one traceback per worker.
+    with joblib.parallel_config(backend="loky", initializer=_ignore_sigint, idle_worker_timeout=30):
+        results = joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+            joblib.delayed(_draw)(name, function, args, str(out), dpi) for name, function, args in jobs)
+        done = {}
+        try:
+            for name, value in results:
+                done[name] = value
+                if progress is not None:
+                    progress(name)
+        except BaseException:
+            # An interrupt between two results lands outside joblib's own
+            # handler: close the generator, which kills the workers.
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                results.close()
+            raise
+    return done
+
+
+def _ignore_sigint():
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _draw(name: str, function: str, args: tuple, out: str, dpi):
+    """One job, in a worker: draw ``name`` into ``out``; (name, the view's HTML or None)."""
+    path = Path(out) / name
+    if function == "interactive_view":
+        return name, _view_html(plots.interactive_view(*args))
+    if function == "animate":
+        transfer, _, policy = args
+        plots.animate(transfer, path, policy)
+        return name, None
+    fig = getattr(plots, function)(*args)
+    atomic_savefig(fig, path, plots.figure_dpi(fig) if dpi is None else dpi)
+    return name, None
+
+
+def _view_html(figure: dict) -> str:
+    """The interactive view as an HTML fragment with plotly's JavaScript inlined (no CDN)."""
+    import plotly.io as pio
+
+    return pio.to_html(figure, include_plotlyjs=True, full_html=False, validate=False,
+                       auto_play=False, div_id="view3d", default_height="680px",
+                       config={"displaylogo": False, "responsive": True,
+                               "toImageButtonOptions": {"filename": "octoskill-view"}})
