@@ -153,11 +153,10 @@ def _plot(args):
     import numpy as np
 
     from . import plots
-    from ._files import atomic_savefig
+    from ._files import atomic_savefig, check_out_dir, output_directory
     from .dsgmr import DSGMR
     from .link_chain import LinkChain
     from .persistence import file_kind
-    from .pipeline import check_out_dir
     from .policy import RobotPolicy
 
     out = check_out_dir(args.out, args.force)
@@ -181,9 +180,10 @@ def _plot(args):
                 jobs.append(("robot_surfaces.png", lambda: plots.plot_robot_surfaces(tr)))
     else:
         raise ValueError(f"{args.file} holds a {kind}; plot draws DSGMR models and RobotPolicy files")
-    out.mkdir(parents=True, exist_ok=True)
-    for name, draw in jobs:
-        atomic_savefig(draw(), out / name, plots.DPI)
+    with output_directory(out, force=args.force) as tmp:  # out changes only once all are drawn
+        for name, draw in jobs:
+            fig = draw()
+            atomic_savefig(fig, tmp / name, plots.figure_dpi(fig))
     if not args.quiet:
         print(f"wrote {', '.join(name for name, _ in jobs)} to {out}", file=sys.stderr)
 
@@ -194,9 +194,16 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv=None) -> int:
+    from ._files import Terminated, sigterm_raises
+
     with warnings.catch_warnings():
         warnings.showwarning = _warning_line
-        return _main(argv)
+        try:
+            with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does (no half-written output)
+                return _main(argv)
+        except Terminated:
+            print("octoskill: terminated", file=sys.stderr)
+            return 143
 
 
 def _main(argv) -> int:

@@ -12,11 +12,10 @@ from __future__ import annotations
 import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
-from ._files import atomic_write
+from ._files import atomic_write, check_out_dir, output_directory
 from ._validation import check_int
 from .data import Demonstration, load_demonstration, synthetic_reach
 from .dsgmr import DSGMR
@@ -64,16 +63,6 @@ def default_transfer(demo: Demonstration | None = None, random_state=0):
     return default_robot_transfer(decompose(default_smooth(demo)), random_state=random_state)
 
 
-def check_out_dir(out, force: bool) -> Path:
-    """An output directory: refused if it is a file, or non-empty without ``force``."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise ValueError(f"--out {out} is not empty; use --force to write into it")
-    return out
-
-
 def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int = 40, seed: int = 0,
              force: bool = False, progress: bool = False, figures: bool = True) -> dict:
     """Run the whole pipeline; write ``metrics.json``, ``model.npz``, ``policy.npz``, figures, report.
@@ -90,9 +79,11 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
     seed : int
         Seed of every random step.
     force : bool
-        Write into a non-empty directory (only octoskill's own file names are replaced).
+        Write into a non-empty directory: the files of this run replace those
+        of the same names, every other file in it is kept.
     progress : bool
-        Show progress bars on stderr.
+        Show progress bars on stderr: the stages, the refinement's rollouts, the figures.
+
     figures : bool
         Also draw the figures and the HTML report.
 
@@ -100,7 +91,14 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
     -------
     dict
         The metrics written to ``metrics.json``.
+
+    Notes
+    -----
+    Everything is written into a temporary directory beside ``out``, which
+    becomes ``out`` in one move at the end (:func:`octoskill._files.output_directory`):
+    an interrupt or an error leaves ``out`` as it was, and no temporary files.
     """
+
     runs = check_int(runs, "runs", minimum=1)
     iterations = check_int(iterations, "iterations", minimum=0)
     seed = check_int(seed, "seed", minimum=0)
@@ -108,12 +106,14 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
 
     seconds = {}
     clock = time.perf_counter()
+    stages = _StageBar(progress, figures)
 
     def lap(stage):
         nonlocal clock
         now = time.perf_counter()
         seconds[stage] = round(now - clock, 4)
         clock = now
+        stages.done(stage)
 
     if data is None:
         demo = synthetic_reach(seed=seed)
@@ -138,7 +138,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
     if progress:
         from tqdm.auto import tqdm
         bar = tqdm(total=runs * (N_INIT + iterations) * len(METHODS), desc="refinement rollouts",
-                   unit="rollout", leave=False)
+                   unit="rollout", leave=False, position=1)
     exp = run_experiment(tr.problem, n_runs=runs, n_iter=iterations, random_state=seed,
                          progress=bar.update if bar else None)
     if bar:
@@ -164,23 +164,66 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
         "n_runs": runs, "n_iterations": iterations, "seed": seed,
         "versions": _versions(),
     }
-    out.mkdir(parents=True, exist_ok=True)
     best = min(exp.runs["rwr"], key=lambda r: r.error_pct[-1])
-    model.save(out / MODEL_FILE, overwrite=force)
-    RobotPolicy.from_transfer(tr, best).save(out / POLICY_FILE, overwrite=force)
-    if figures:
-        from .primitives import bend_propagation, combine, elongation
-        from .report import write_report
-        bend, stretch = bend_propagation(), elongation()
-        prims = {"bend propagation": bend, "elongation": stretch,
-                 "bend + 0.5 elongation": combine({bend: 1.0, stretch: 0.5})}
-        write_report(out, metrics, demo=demo, arm=arm, chain=chain, model=model,
-                     reproduction=reproduction, transfer=tr, experiment=exp, primitives=prims)
-        lap("report")
-    seconds["total"] = round(sum(seconds.values()), 4)
-    metrics["seconds"] = seconds
-    atomic_write(out / "metrics.json", json.dumps(metrics, indent=2).encode())
+    with output_directory(out, force=force) as tmp:  # out itself changes only at the end
+        model.save(tmp / MODEL_FILE)
+        RobotPolicy.from_transfer(tr, best).save(tmp / POLICY_FILE)
+        if figures:
+            from .primitives import bend_propagation, combine, elongation
+            from .report import FIGURES, write_report
+            bend, stretch = bend_propagation(), elongation()
+            prims = {"bend propagation": bend, "elongation": stretch,
+                     "bend + 0.5 elongation": combine({bend: 1.0, stretch: 0.5})}
+            bar = None
+            if progress:
+                from tqdm.auto import tqdm
+                # the figures, the interactive view and the page itself
+                bar = tqdm(total=len(FIGURES) + 2, desc="figures and report", unit="file",
+                           leave=False, position=1)
+            try:
+                write_report(tmp, metrics, demo=demo, arm=arm, chain=chain, model=model,
+                             reproduction=reproduction, transfer=tr, experiment=exp, primitives=prims,
+                             progress=(lambda name: bar.update()) if bar else None)
+            finally:
+                if bar:
+                    bar.close()
+            lap("report")
+        stages.close()
+        seconds["total"] = round(sum(seconds.values()), 4)
+        metrics["seconds"] = seconds
+        atomic_write(tmp / "metrics.json", json.dumps(metrics, indent=2).encode())
     return metrics
+
+
+class _StageBar:
+    """A progress bar over the demo's stages, naming the one running (tqdm, on stderr)."""
+
+    NAMES = {"data": "data", "smoothing": "smoothing", "link_chain": "link chain", "dsgmr": "DS-GMR",
+             "transfer": "transfer", "refinement": "refinement", "report": "figures and report"}
+
+    def __init__(self, show: bool, figures: bool):
+        self._order = list(self.NAMES)[:None if figures else -1]
+        self._bar = None
+        if show:
+            from tqdm.auto import tqdm
+            self._bar = tqdm(total=len(self._order), unit="stage", leave=False, position=0,
+                             bar_format="{desc} |{bar}| {n}/{total} stages")
+            self._name(0)
+
+    def _name(self, k: int):
+        self._bar.set_description_str(f"octoskill demo: {self.NAMES[self._order[k]]}")
+
+    def done(self, stage: str):
+        if self._bar is None:
+            return
+        following = self._order.index(stage) + 1
+        self._bar.update()
+        if following < len(self._order):
+            self._name(following)
+
+    def close(self):
+        if self._bar is not None:
+            self._bar.close()
 
 
 def _versions() -> dict:
