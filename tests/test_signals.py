@@ -1,0 +1,174 @@
+"""Output that is complete or absent: real SIGINT / SIGTERM sent to ``octoskill`` mid-run.
+
+The command runs in a subprocess of its own session. The test watches its
+temporary output directory, freezes the process (SIGSTOP) at the moment it
+wants (before the output is written, with the model saved, with some figures
+drawn, with every figure drawn and the page not yet written), sends the
+signal and lets it go on (SIGCONT). Then: exit code 130 / 143, one line on
+stderr, ``--out`` absent (or exactly as it was, with ``--force``), nothing
+temporary left beside it, and no process of the run (figure workers) alive.
+SIGINT goes to the whole process group, as a Ctrl-C in a terminal sends it;
+SIGTERM to the process alone, as ``kill PID`` does.
+"""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+
+MESSAGES = {signal.SIGINT: ("octoskill: interrupted", 130), signal.SIGTERM: ("octoskill: terminated", 143)}
+FIGURE_SUFFIXES = (".png", ".gif")
+
+
+def _finished(directory: Path) -> list:
+    """Figures finished in ``directory`` (temporary files start with a dot)."""
+    try:
+        return [p for p in directory.iterdir() if p.suffix in FIGURE_SUFFIXES and not p.name.startswith(".")]
+    except OSError:
+        return []
+
+
+def _temporaries(parent: Path, out: Path) -> list:
+    return sorted(p for p in parent.iterdir() if p.name.startswith(f".{out.name}."))
+
+
+def _moment(parent: Path, out: Path, stderr: Path):
+    """Where the run is: None (nothing to see yet) or one of the moments tested."""
+    tmps = [p for p in _temporaries(parent, out) if p.is_dir()]
+    if not tmps:
+        text = stderr.read_text(errors="replace")
+        return "pipeline" if "refinement" in text else None
+    tmp = tmps[0]
+    try:
+        stages = [p for p in tmp.iterdir() if p.name.startswith(".figures.")]
+    except OSError:
+        return None
+    if (tmp / "animation.gif").exists() and not (tmp / "report.html").exists():
+        return "report"
+    if stages and _finished(stages[0]):
+        return "figures"
+    if (tmp / "policy.npz").exists() and not stages:
+        return "saved"
+    return None
+
+
+def _snapshot(directory: Path) -> dict:
+    if not directory.exists():
+        return {}
+    return {str(p.relative_to(directory)): (p.read_bytes() if p.is_file() else None)
+            for p in sorted(directory.rglob("*"))}
+
+
+def _alive_in_group(pgid: int) -> list:
+    """Processes (pid, command) whose process group is ``pgid``."""
+    alive = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            if int(fields[2]) == pgid and fields[0] != "Z":
+                alive.append((int(entry.name), (entry / "cmdline").read_bytes()[:120]))
+        except (OSError, IndexError, ValueError):
+            continue
+    return alive
+
+
+def interrupt(tmp_path: Path, moment: str, signum: int, *, force: bool = False, command=("demo",)) -> dict:
+    """Run ``octoskill COMMAND --out OUT``, signal it at ``moment``; what is left (a dict)."""
+    parent = tmp_path / "runs"
+    parent.mkdir(exist_ok=True)
+    out = parent / "out"
+    if force:
+        out.mkdir()
+        (out / "notes.txt").write_text("a user's own file\n")
+        (out / "report.html").write_text("<p>an earlier report</p>\n")
+        (out / "mine").mkdir()
+        (out / "mine" / "data.csv").write_text("t,x\n0,1\n")
+    before = _snapshot(out)
+    stderr_path = tmp_path / "stderr.txt"
+    args = [sys.executable, "-m", "octoskill", *command, "--runs", "3", "--iterations", "4", "--out", str(out)]
+    if moment != "pipeline":
+        args.append("--quiet")  # the pipeline moment is seen on the progress bar
+    if force:
+        args.append("--force")
+    with open(stderr_path, "wb") as err:
+        proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                start_new_session=True)
+        seen = None
+        try:
+            deadline = time.monotonic() + 300
+            while proc.poll() is None and time.monotonic() < deadline:
+                seen = _moment(parent, out, stderr_path)
+                if seen == moment:
+                    os.kill(proc.pid, signal.SIGSTOP)
+                    seen = _moment(parent, out, stderr_path)  # where it stopped, exactly
+                    if signum == signal.SIGINT:
+                        os.killpg(proc.pid, signum)  # a Ctrl-C reaches every process of the group
+                    else:
+                        os.kill(proc.pid, signum)
+                    os.kill(proc.pid, signal.SIGCONT)
+                    break
+                time.sleep(0.002)
+            code = proc.wait(timeout=300)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+    # the run's other processes (figure workers, loky's helper) go with it
+    deadline = time.monotonic() + 30
+    while _alive_in_group(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return {"moment": seen, "code": code, "stderr": stderr_path.read_text(errors="replace"),
+            "out": out, "before": before, "after": _snapshot(out),
+            "temporaries": [p.name for p in _temporaries(parent, out)],
+            "alive": _alive_in_group(proc.pid)}
+
+
+def _check(result, signum, moment):
+    message, code = MESSAGES[signum]
+    assert result["moment"] == moment, result["stderr"][-500:]
+    assert result["code"] == code, result["stderr"][-2000:]
+    text = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", result["stderr"])  # the bars' cursor moves
+    lines = [line.strip() for line in text.replace("\r", "\n").splitlines() if line.strip()]
+    if moment == "pipeline":  # progress bars before it
+        assert lines[-1] == message and sum(line.startswith("octoskill:") for line in lines) == 1, lines
+    else:
+        assert lines == [message]
+    assert result["temporaries"] == []
+    assert result["alive"] == []
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("moment", ["pipeline", "saved", "figures", "report"])
+def test_demo_interrupted_leaves_nothing(tmp_path, moment, signum):
+    result = interrupt(tmp_path, moment, signum)
+    _check(result, signum, moment)
+    assert not result["out"].exists()
+
+
+@pytest.mark.parametrize(("moment", "signum"), [("saved", signal.SIGTERM), ("figures", signal.SIGINT),
+                                                ("report", signal.SIGTERM)],
+                         ids=["saved-SIGTERM", "figures-SIGINT", "report-SIGTERM"])
+def test_demo_force_interrupted_keeps_old_output(tmp_path, moment, signum):
+    result = interrupt(tmp_path, moment, signum, force=True)
+    _check(result, signum, moment)
+    assert result["after"] == result["before"]  # not one byte changed, a user's files with it
+
+
+def test_demo_force_replaces_only_its_own_files(tmp_path):
+    """Not interrupted: the new run's files replace the old of the same names; the user's stay."""
+    result = interrupt(tmp_path, "never", signal.SIGTERM, force=True)
+    assert result["code"] == 0 and result["moment"] is None
+    after, before = result["after"], result["before"]
+    assert after["notes.txt"] == before["notes.txt"] and after["mine/data.csv"] == before["mine/data.csv"]
+    assert after["report.html"] != before["report.html"] and after["report.html"].startswith(b"<!DOCTYPE")
+    assert {"metrics.json", "model.npz", "policy.npz", "tips.png", "animation.gif"} <= set(after)
+    assert result["temporaries"] == [] and result["alive"] == []
