@@ -202,8 +202,20 @@ def main(argv=None) -> int:
             with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does (no half-written output)
                 return _main(argv)
         except Terminated:
+            _clear_progress()
             print("octoskill: terminated", file=sys.stderr)
             return 143
+
+
+def _clear_progress():
+    """Close the progress bars an interrupt or error left open, so the message gets its own line.
+
+    tqdm keeps every open bar in ``tqdm._instances``; a bar that is closed
+    clears its line (the bars are ``leave=False``).
+    """
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
+        bar.close()
 
 
 def _main(argv) -> int:
@@ -232,9 +244,11 @@ def _main(argv) -> int:
             _plot(args)
     except (ValueError, TypeError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        _clear_progress()
         print(f"octoskill: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        _clear_progress()
         print("octoskill: interrupted", file=sys.stderr)
         return 130
     return 0
