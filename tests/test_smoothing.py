@@ -295,3 +295,106 @@ def test_arm_motion_by_hand():
         ArmMotion(pos + 1e-9, 2.0)
     with pytest.raises(ValueError, match="positions"):
         ArmMotion(pos[..., :2], 2.0)
+
+
+# ---------------------------------------------------------------------------
+# Large recordings and the degree chosen by the data
+
+
+def test_chunked_fit_equals_one_block(small_reach):
+    """Runs of frames of a few hundred points give the fit of one block, to round-off."""
+    from octoskill import smoothing
+    rng = np.random.default_rng(4)
+    counts = rng.integers(20, 40, 30)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    s = rng.uniform(0, 1, counts.sum())
+    t = np.repeat(np.linspace(0, 1, 30), counts)
+    y = rng.normal(size=(counts.sum(), 3))
+    for base in BASES:
+        one = _Surface(7, base, np.array([1.0, 0.2]))
+        many = _Surface(7, base, np.array([1.0, 0.2]))
+        m1, s1 = _fit(one, s, t, y, starts, base != "free", chunk=10**9)
+        m2, s2 = _fit(many, s, t, y, starts, base != "free", chunk=100)
+        assert len(smoothing._chunks(counts, 100)) > 5
+        # Random data far from any surface: coefficients up to about 30, and the
+        # two summation orders differ by 7e-13 of that (measured).
+        tol = 1e-11 * np.abs(one.coef).max()
+        np.testing.assert_allclose(many.coef, one.coef, rtol=0, atol=tol)
+        np.testing.assert_allclose(m2, m1, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(s2, s1, rtol=0, atol=1e-11)
+        # ... and the least-squares solution itself (numpy's SVD solver on the whole design).
+        a = one.design(s, t)
+        if base == "free":
+            ref = np.linalg.lstsq(a, y, rcond=None)[0]
+            np.testing.assert_allclose(one.coef, ref, rtol=0, atol=tol)
+
+
+def test_chunks_cover_whole_frames():
+    from octoskill.smoothing import _chunks
+    counts = np.array([5, 7, 300, 2, 2, 9])
+    parts = _chunks(counts, 10)
+    # Whole frames up to 10 points; a frame larger than that is a run of its own.
+    assert [(f.start, f.stop) for f, _ in parts] == [(0, 1), (1, 2), (2, 3), (3, 5), (5, 6)]
+    assert [(p.start, p.stop) for _, p in parts] == [(0, 5), (5, 12), (12, 312), (312, 316), (316, 325)]
+
+
+def test_large_grid(small_reach):
+    """Grids above 50 x 50 go through smoothing, the link chain and DS-GMR like any other."""
+    import octoskill as o
+    m = smooth(small_reach, n_s=120, n_t=80, degree=5)
+    assert m.positions.shape == (80, 120, 3)
+    small = smooth(small_reach, n_s=7, n_t=11, degree=5)
+    # The same surface: the coarse grid's points lie on the fine one's where they meet.
+    np.testing.assert_allclose(m.positions[::79, ::119], small.positions[::10, ::6], atol=1e-15)
+    chain = o.decompose(m)
+    assert chain.x.shape == (80, 119, 4)
+    np.testing.assert_allclose(chain.positions(), m.positions, atol=1e-12)
+
+
+def _truth_rms_pct(m, arm_length=0.2):
+    """RMS distance of a smoothed synthetic reach from the noise-free arm at the same s, %."""
+    true_pos, true_arc = _reach_shapes(m.t, arm_length)
+    truth = np.stack([
+        np.column_stack([np.interp(m.s * a[-1], a, p[:, c]) for c in range(3)])
+        for p, a in zip(true_pos, true_arc)])
+    return 100 * np.sqrt(np.mean(np.sum((m.positions - truth) ** 2, axis=2))) / arm_length
+
+
+def test_auto_degree_records_its_choice(reach):
+    m = smooth(reach, degree="auto")
+    assert m.cv_scores is not None and m.degree in m.cv_scores
+    assert m.degree == min(m.cv_scores, key=m.cv_scores.get)
+    degrees = sorted(m.cv_scores)
+    assert degrees[0] == 3 and degrees == list(range(3, degrees[-1] + 1))
+    # Scores fall steeply from degree 3 (1.2 %, the bend flattened) to a floor
+    # at the noise (0.66 % measured on seed 0); the search stops two degrees
+    # past the best.
+    assert m.cv_scores[3] > 1.5 * m.cv_scores[m.degree]
+    assert degrees[-1] <= m.degree + 2
+    # The chosen degree's result is exactly what asking for it gives.
+    np.testing.assert_array_equal(m.positions, smooth(reach, degree=m.degree).positions)
+    assert smooth(reach).cv_scores is None
+
+
+def test_auto_degree_follows_the_noise():
+    """No noise: the highest degree tried, far closer to the truth; 6 mm noise: a lower degree than 1 mm."""
+    clean = smooth(synthetic_reach(seed=0, noise=0.0, dropout=False), degree="auto")
+    seven_clean = smooth(synthetic_reach(seed=0, noise=0.0, dropout=False), degree=7)
+    # Measured: degree 15, 0.002 % from the truth against 0.18 % for degree 7.
+    assert clean.degree == 15
+    assert _truth_rms_pct(clean) < 0.1 * _truth_rms_pct(seven_clean)
+    tracked = smooth(synthetic_reach(seed=0), degree="auto")
+    noisy = smooth(synthetic_reach(seed=0, noise=0.006), degree="auto")
+    # Measured on seed 0: 1 mm noise -> degree 11 (pilot passes at 11), 6 mm -> 7.
+    assert noisy.degree < tracked.degree
+    seven_noisy = smooth(synthetic_reach(seed=0, noise=0.006), degree=7)
+    assert _truth_rms_pct(noisy) <= 1.05 * _truth_rms_pct(seven_noisy)
+
+
+def test_auto_degree_bad_input():
+    with pytest.raises(TypeError, match="degree"):
+        smooth(synthetic_reach(seed=0, n_frames=20, n_points=30), degree="best")
+    # A recording too small for the usual degrees gets one it allows.
+    tiny = synthetic_reach(seed=0, n_frames=6, n_points=5, dropout=False)
+    m = smooth(tiny, degree="auto")
+    assert max(m.cv_scores) <= 3 and m.degree <= 3

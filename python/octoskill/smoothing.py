@@ -58,6 +58,17 @@ _DENSE = 257
 # stretching such a frame to s = 1 costs less than that fraction anyway.
 _SHORT_SIGMAS = 4.0
 _SHORT_MIN = 0.005
+# Points per run of frames in the least-squares accumulation: a run's design
+# matrix (64 columns at degree 7) is then about 30 MB, whatever the recording.
+_CHUNK_POINTS = 65_536
+# degree="auto": the degrees tried (upwards, until two in a row do not
+# improve), the degree of the passes that fix the parameterisation first,
+# the folds of held-out frames, and the most points the CV looks at (a
+# larger recording is judged on every m-th frame, to bound the cost).
+_AUTO_DEGREES = tuple(range(3, 16))
+_AUTO_PILOT = 11
+_CV_FOLDS = 5
+_CV_MAX_POINTS = 200_000
 
 
 class ArmMotion:
@@ -82,6 +93,9 @@ class ArmMotion:
         Base tangent directions; by default those of the first grid segment.
     short_frames : array_like of int, optional
         Indices of demonstration frames judged to end short of the tip.
+    cv_scores : dict of int -> float, optional
+        Cross-validation scores of the degrees tried, when the degree was
+        chosen by the data (``smooth(degree="auto")``).
     name : str, optional
         Label, usually the demonstration's.
 
@@ -115,13 +129,18 @@ class ArmMotion:
     short_frames : ndarray of int
         Demonstration frames judged to have lost the tip; their points were
         given ``s`` up to their estimated fraction of the arm, not up to 1.
+    cv_scores : dict of int -> float, or None
+        With ``smooth(degree="auto")``: for each degree tried, the RMS
+        distance of held-out frames' points from the surface fitted without
+        them, in % of the arm length; ``degree`` is the lowest-scoring one.
+        ``None`` when the degree was given.
     name : str or None
         Label.
     """
 
     def __init__(self, positions, duration, *, residual_rms_pct=np.nan, residual_max_pct=np.nan,
                  scale=1.0, degree=None, base=None, base_tangents=None, short_frames=(),
-                 name=None):
+                 cv_scores=None, name=None):
         positions = as_float_array(positions, "positions", shape=(None, None, 3)).copy()
         if positions.shape[0] < 2 or positions.shape[1] < 2:
             raise ValueError(
@@ -147,6 +166,12 @@ class ArmMotion:
             raise ValueError("base_tangents must be non-zero vectors")
         self.base_tangents = base_tangents / norms[:, None]
         self.short_frames = np.asarray(short_frames, dtype=np.intp).reshape(-1)
+        if cv_scores is not None:
+            if not isinstance(cv_scores, dict):
+                raise TypeError(f"cv_scores must be a dict of degree -> score or None, "
+                                f"got {type(cv_scores).__name__}")
+            cv_scores = {check_int(d, "cv_scores degree", minimum=1): float(v) for d, v in cv_scores.items()}
+        self.cv_scores = cv_scores
         self.name = name
         self.arm_length = float(self.lengths()[0])
 
@@ -249,7 +274,32 @@ class _Surface:
         return out
 
 
-def _fit(surface, s, t, y, starts, offsets):
+def _chunks(counts, size=None):
+    """Split frames into runs of whole frames of about ``size`` points: (frame slice, point slice)."""
+    size = _CHUNK_POINTS if size is None else size
+    ends = np.cumsum(counts)
+    out, f0 = [], 0
+    while f0 < len(counts):
+        p0 = 0 if f0 == 0 else int(ends[f0 - 1])
+        # Whole frames up to `size` points, at least one frame.
+        f1 = max(f0 + 1, int(np.searchsorted(ends, p0 + size, side="right")))
+        out.append((slice(f0, f1), slice(p0, int(ends[f1 - 1]))))
+        f0 = f1
+    return out
+
+
+def _centred_design(surface, s, t, counts, offsets):
+    """Design rows of whole frames, centred per frame with ``offsets``; also the frame means."""
+    a = surface.design(s, t)
+    if not offsets:
+        return a, None
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    mean_a = np.add.reduceat(a, starts, axis=0) / counts[:, None]
+    a -= np.repeat(mean_a, counts, axis=0)
+    return a, mean_a
+
+
+def _fit(surface, s, t, y, starts, offsets, *, values=True, chunk=None):
     """Least-squares fit of ``surface`` to points ``y`` at (s, t).
 
     With ``offsets``, each frame (rows ``starts[f]:starts[f+1]``) also gets
@@ -258,22 +308,65 @@ def _fit(surface, s, t, y, starts, offsets):
     offsets are eliminated by centring rows and columns per frame
     (Frisch-Waugh), which leaves an ordinary least-squares problem.
 
-    Returns the per-point model values (translation included) and the
-    per-frame translations, shape (n_frames, 3).
+    The design matrix is never formed whole (2 million points at degree 7
+    would be 1 GB, and a least-squares solver copies it): the normal
+    equations are accumulated over runs of whole frames of about
+    ``chunk`` points, with the columns scaled to unit norm, solved through an
+    SVD of the small Gram matrix (so a rank-deficient design gives the
+    minimum-norm solution, as ``lstsq`` does), and refined once with the
+    residual of a second pass, which restores the accuracy a QR solve would
+    have (the Gram matrix squares the condition number).
+
+    Returns the per-point model values (translation included; ``None``
+    unless ``values``) and the per-frame translations, shape (n_frames, 3).
     """
-    a = surface.design(s, t)
     counts = np.diff(np.append(starts, len(y)))
-    frame_of = np.repeat(np.arange(len(starts)), counts)
-    if offsets:
-        mean_a = np.add.reduceat(a, starts, axis=0) / counts[:, None]
-        mean_y = np.add.reduceat(y, starts, axis=0) / counts[:, None]
-        coef = np.linalg.lstsq(a - mean_a[frame_of], y - mean_y[frame_of], rcond=None)[0]
-        shift = mean_y - mean_a @ coef
-    else:
-        coef = np.linalg.lstsq(a, y, rcond=None)[0]
-        shift = np.zeros((len(starts), 3))
+    parts = _chunks(counts, chunk)
+    n_cols = surface.design(s[:1], t[:1]).shape[1]
+    mean_y = np.add.reduceat(y, starts, axis=0) / counts[:, None] if offsets else None
+    mean_a = np.zeros((len(starts), n_cols)) if offsets else None
+
+    def rows(fs, ps):
+        a, m = _centred_design(surface, s[ps], t[ps], counts[fs], offsets)
+        yc = y[ps] if not offsets else y[ps] - np.repeat(mean_y[fs], counts[fs], axis=0)
+        if offsets:
+            mean_a[fs] = m
+        return a, yc
+
+    gram = np.zeros((n_cols, n_cols))
+    rhs = np.zeros((n_cols, 3))
+    for fs, ps in parts:
+        a, yc = rows(fs, ps)
+        gram += a.T @ a
+        rhs += a.T @ yc
+    scale = np.sqrt(np.diag(gram))
+    scale[scale == 0] = 1.0
+    g = gram / np.outer(scale, scale)
+
+    def solve(b):
+        return np.linalg.lstsq(g, b / scale[:, None], rcond=None)[0] / scale[:, None]
+
+    coef = solve(rhs)
+    # One step of iterative refinement: solve for the correction from the
+    # residual's projection, accumulated in a second pass.
+    resid_rhs = np.zeros((n_cols, 3))
+    for fs, ps in parts:
+        a, yc = rows(fs, ps)
+        resid_rhs += a.T @ (yc - a @ coef)
+    coef = coef + solve(resid_rhs)
     surface.coef = coef
-    return a @ coef + shift[frame_of], shift
+    shift = mean_y - mean_a @ coef if offsets else np.zeros((len(starts), 3))
+    if not values:
+        return None, shift
+    return _values(surface, s, t, shift, counts, parts), shift
+
+
+def _values(surface, s, t, shift, counts, parts):
+    """Model values at every point, translation included, computed by runs of frames."""
+    out = np.empty((len(s), 3))
+    for fs, ps in parts:
+        out[ps] = surface.design(s[ps], t[ps]) @ surface.coef + np.repeat(shift[fs], counts[fs], axis=0)
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -366,9 +459,8 @@ def _length_trend(t, lengths):
     n = len(t)
     short = np.zeros(n, dtype=bool)
     floor = _SHORT_MIN * np.median(lengths)
-    dist = np.abs(t[:, None] - t[None, :])
     for _ in range(20):
-        trend = _local_quadratic(t, lengths, dist, ~short)
+        trend = _local_quadratic(t, lengths, ~short)
         resid = lengths - trend
         keep = resid[~short]
         mad = np.median(np.abs(keep - np.median(keep)))
@@ -378,30 +470,41 @@ def _length_trend(t, lengths):
         if np.array_equal(new, short) or new.sum() > n // 2:
             break
         short = new
-    trend = _local_quadratic(t, lengths, dist, ~short)
+    trend = _local_quadratic(t, lengths, ~short)
     return np.where(short, trend, lengths), short
 
 
-def _local_quadratic(t, y, dist, use):
+def _local_quadratic(t, y, use):
     """Local quadratic fit of ``y(t)`` at every ``t``, from the frames ``use``.
 
     Each fit uses the ``k`` nearest usable frames (about 15 % of them, at
     least 7) with tricube weights over 1.5 times the distance to the k-th,
-    so that a run of a few bad frames cannot pull it.
+    so that a run of a few bad frames cannot pull it. Rows of frames are
+    done in blocks (memory stays at a block times the frame count), and
+    each fit's weighted moments are sums of powers of the time offsets.
     """
     m = int(use.sum())
     k = min(m, max(7, round(0.15 * m)))
     order = min(2, k - 1)
-    d = np.where(use[None, :], dist, np.inf)
-    reach = 1.5 * np.sort(d, axis=1)[:, k - 1]
-    reach = np.where(reach > 0, reach, 1.0)
-    u = d / reach[:, None]
-    w = np.where(u < 1.0, (1.0 - np.minimum(u, 1.0) ** 3) ** 3, 0.0)
-    x = (t[None, :] - t[:, None]) / reach[:, None]          # centred on each frame
-    powers = x[:, :, None] ** np.arange(order + 1)          # (n, n, order+1)
-    lhs = np.einsum("ij,ija,ijb->iab", w, powers, powers)
-    rhs = np.einsum("ij,ija,j->ia", w, powers, y)
-    return np.linalg.solve(lhs, rhs[:, :, None])[:, 0, 0]
+    out = np.empty(len(t))
+    block = max(1, 2_000_000 // max(len(t), 1))
+    for lo in range(0, len(t), block):
+        ti = t[lo:lo + block]
+        d = np.where(use[None, :], np.abs(t[None, :] - ti[:, None]), np.inf)
+        reach = 1.5 * np.partition(d, k - 1, axis=1)[:, k - 1]
+        reach = np.where(reach > 0, reach, 1.0)
+        u = d / reach[:, None]
+        w = np.where(u < 1.0, (1.0 - np.minimum(u, 1.0) ** 3) ** 3, 0.0)
+        x = (t[None, :] - ti[:, None]) / reach[:, None]       # centred on each frame
+        xp = [w]
+        for _ in range(2 * order):
+            xp.append(xp[-1] * x)
+        sums = np.stack([p.sum(axis=1) for p in xp], axis=1)  # (block, 2 order + 1)
+        idx = np.arange(order + 1)
+        lhs = sums[:, idx[:, None] + idx[None, :]]
+        rhs = np.stack([xp[a] @ y for a in range(order + 1)], axis=1)
+        out[lo:lo + block] = np.linalg.solve(lhs, rhs[:, :, None])[:, 0, 0]
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -490,18 +593,24 @@ def smooth(demo, n_s: int = 50, n_t: int = 50, degree: int = 7, *, arm_length=No
         raise TypeError(f"demo must be a Demonstration, got {type(demo).__name__}")
     n_s = check_int(n_s, "n_s", minimum=3)
     n_t = check_int(n_t, "n_t", minimum=3)
-    degree = check_int(degree, "degree", minimum=1)
+    if isinstance(degree, str):
+        if degree != "auto":
+            raise TypeError(f"degree must be a positive integer or 'auto', got {degree!r}")
+    else:
+        degree = check_int(degree, "degree", minimum=1)
     base = check_choice(base, "base", _BASES)
     if arm_length is not None:
         arm_length = check_float(arm_length, "arm_length", positive=True)
-    if degree >= demo.n_frames:
+    if degree != "auto" and degree >= demo.n_frames:
         raise ValueError(
             f"degree must be below the number of frames ({demo.n_frames}), got {degree}")
     spans = [float(np.linalg.norm(np.diff(f, axis=0), axis=1).sum()) for f in demo.frames]
     if min(spans) <= 1e-12 * max(max(spans), 1e-300):
         raise ValueError(f"demo: frame {int(np.argmin(spans))} has zero length (all its points coincide)")
     fewest = int(demo.n_points.min())
-    if degree >= fewest:
+    # (degree="auto" tries only the degrees the data allows: below the fewest
+    # points and below the frames left when a fold is held out.)
+    if degree != "auto" and degree >= fewest:
         raise ValueError(
             f"degree must be below the fewest points in a frame ({fewest}), got {degree}")
 
@@ -512,45 +621,145 @@ def smooth(demo, n_s: int = 50, n_t: int = 50, degree: int = 7, *, arm_length=No
         return _smooth(demo, n_s, n_t, degree, arm_length, base)
 
 
-def _smooth(demo, n_s, n_t, degree, arm_length, base):
-    frames = [f - f[0] for f in demo.frames]
-    y = np.concatenate(frames)
-    counts = demo.n_points
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    frame_of = np.repeat(np.arange(demo.n_frames), counts)
-    index = np.arange(len(y)) - starts[frame_of]
-    t_frame = (demo.times - demo.times[0]) / demo.duration
-    t = t_frame[frame_of]
-    offsets = base != "free"
+class _Points:
+    """The demonstration's points as flat arrays, base of each frame at the origin."""
 
-    arc = np.concatenate([_chord_arc(f) for f in frames])
-    shift = np.zeros((demo.n_frames, 3))
+    def __init__(self, demo):
+        frames = [f - f[0] for f in demo.frames]
+        self.y = np.concatenate(frames)
+        self.counts = demo.n_points
+        self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
+        self.frame_of = np.repeat(np.arange(demo.n_frames), self.counts)
+        self.index = np.arange(len(self.y)) - self.starts[self.frame_of]
+        self.t_frame = (demo.times - demo.times[0]) / demo.duration
+        self.t = self.t_frame[self.frame_of]
+        self.chord_arc = np.concatenate([_chord_arc(f) for f in frames])
+        self.n_frames = demo.n_frames
+
+
+def _passes(pts, degree, base, values=True):
+    """Fit, re-parameterise, fit again (steps 2-4 of :func:`smooth`).
+
+    Returns the surface, every point's s, the model values at the points
+    (``None`` unless ``values``), the frames judged short and the full
+    length of every frame.
+    """
+    offsets = base != "free"
+    arc = pts.chord_arc
     s_dense = np.linspace(0.0, 1.0, _DENSE)
     for k in range(_PASSES + 1):
-        lengths = arc[starts + counts - 1]
-        full, short = _length_trend(t_frame, lengths)
-        s = arc / full[frame_of]
-        # l(t) for "clamped": a polynomial of the surface's own degree in t.
-        # It must be smooth: a trend that follows the frame-to-frame scatter
-        # of the measured lengths feeds that scatter back into the fit (the
-        # base tangent came out 2-4 deg off instead of 0.1-0.5 deg).
-        length_coef = _leg.legfit(2.0 * t_frame - 1.0, full, degree)
-        surface = _Surface(degree, base, length_coef / length_coef[0])
-        model, shift = _fit(surface, s, t, y, starts, offsets)
-        if k == _PASSES:
+        lengths = arc[pts.starts + pts.counts - 1]
+        full, short = _length_trend(pts.t_frame, lengths)
+        s = arc / full[pts.frame_of]
+        surface = _surface(degree, base, pts.t_frame, full)
+        last = k == _PASSES
+        model, shift = _fit(surface, s, pts.t, pts.y, pts.starts, offsets, values=last and values)
+        if last:
             break
-        curves = surface.grid(s_dense, t_frame)
+        curves = surface.grid(s_dense, pts.t_frame)
         steps = np.linalg.norm(np.diff(curves, axis=1), axis=2)
-        dense_arc = np.concatenate([np.zeros((demo.n_frames, 1)), np.cumsum(steps, axis=1)],
-                                   axis=1)
-        padded = np.zeros((demo.n_frames, counts.max(), 3))
-        padded[frame_of, index] = y - shift[frame_of]
+        dense_arc = np.concatenate([np.zeros((pts.n_frames, 1)), np.cumsum(steps, axis=1)], axis=1)
+        padded = np.zeros((pts.n_frames, pts.counts.max(), 3))
+        padded[pts.frame_of, pts.index] = pts.y - shift[pts.frame_of]
         arc = _project_arc(curves, dense_arc, padded)
         # Arc length is measured from the first tracked point (the base by
         # definition). Without this anchor a frame could slide along itself
         # (translation plus a shift of all its s), and repeated passes drift.
         arc -= arc[:, :1]
-        arc = arc[frame_of, index]
+        arc = arc[pts.frame_of, pts.index]
+    return surface, s, model, short, full
+
+
+def _surface(degree, base, t_frame, full):
+    # l(t) for "clamped": a polynomial of the surface's own degree in t.
+    # It must be smooth: a trend that follows the frame-to-frame scatter
+    # of the measured lengths feeds that scatter back into the fit (the
+    # base tangent came out 2-4 deg off instead of 0.1-0.5 deg).
+    length_coef = _leg.legfit(2.0 * t_frame - 1.0, full, degree)
+    return _Surface(degree, base, length_coef / length_coef[0])
+
+
+def _cv_scores(pts, s, full, base, degrees, folds, max_points):
+    """Held-out-frame error of each degree, RMS % of the median full length.
+
+    Frames go to ``folds`` folds in turn (frame i to fold i mod folds), so
+    that every fold spans the motion; the surface of each degree is fitted
+    to the other folds' frames and judged on the held-out ones, each
+    held-out frame keeping its own best translation (its base position is a
+    nuisance parameter, as in the fit). Each degree costs one pass over the
+    points: per fold, the centred normal equations and sum of squares are
+    accumulated, and a held-out fold's residual is got from its own sums.
+    Recordings of more than ``max_points`` points are judged on every m-th
+    frame (m the smallest that brings them under it).
+
+    Returns a dict ``degree -> score``. Degrees are tried upwards and the
+    search stops once two degrees in a row have not improved the best score.
+    """
+    offsets = base != "free"
+    use = np.arange(pts.n_frames)
+    step = 1
+    while pts.counts[use].sum() > max_points and len(use) >= 2 * 3 * folds:
+        step += 1
+        use = np.arange(0, pts.n_frames, step)
+    fold_of_frame = np.full(pts.n_frames, -1)
+    fold_of_frame[use] = np.arange(len(use)) % folds
+    rows = np.repeat(fold_of_frame, pts.counts)
+    scores, best, worse = {}, np.inf, 0
+    for d in degrees:
+        surface = _surface(d, base, pts.t_frame, full)
+        n_cols = surface.design(s[:1], pts.t[:1]).shape[1]
+        gram = np.zeros((folds, n_cols, n_cols))
+        rhs = np.zeros((folds, n_cols, 3))
+        yy = np.zeros(folds)
+        npts = np.zeros(folds)
+        for f in range(folds):
+            pick = rows == f
+            frames = np.flatnonzero(fold_of_frame == f)
+            counts = pts.counts[frames]
+            ss, tt, y = s[pick], pts.t[pick], pts.y[pick]
+            starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            for fs, ps in _chunks(counts):
+                a, _ = _centred_design(surface, ss[ps], tt[ps], counts[fs], offsets)
+                yc = y[ps]
+                if offsets:
+                    st = starts[fs] - starts[fs][0]
+                    yc = yc - np.repeat(np.add.reduceat(yc, st, axis=0) / counts[fs][:, None],
+                                        counts[fs], axis=0)
+                gram[f] += a.T @ a
+                rhs[f] += a.T @ yc
+                yy[f] += float((yc**2).sum())
+            npts[f] = pick.sum()
+        sse = 0.0
+        for f in range(folds):
+            g, b = gram.sum(0) - gram[f], rhs.sum(0) - rhs[f]
+            scale = np.sqrt(np.diag(g))
+            scale[scale == 0] = 1.0
+            coef = np.linalg.lstsq(g / np.outer(scale, scale), b / scale[:, None], rcond=None)[0]
+            coef /= scale[:, None]
+            sse += max(yy[f] - 2.0 * float((coef * rhs[f]).sum()) + float((coef * (gram[f] @ coef)).sum()),
+                       0.0)
+        scores[d] = 100.0 * np.sqrt(sse / npts.sum()) / float(np.median(full))
+        if scores[d] < best:
+            best, worse = scores[d], 0
+        else:
+            worse += 1
+            if worse == 2:
+                break
+    return scores
+
+
+def _smooth(demo, n_s, n_t, degree, arm_length, base):
+    pts = _Points(demo)
+    cv_scores = None
+    if degree == "auto":
+        top = min(_AUTO_DEGREES[-1], int(demo.n_points.min()) - 1,
+                  demo.n_frames - -(-demo.n_frames // _CV_FOLDS) - 1)
+        pilot = min(_AUTO_PILOT, top)
+        surface, s, model, short, full = _passes(pts, pilot, base, values=False)
+        degrees = [d for d in _AUTO_DEGREES if d <= top] or [pilot]
+        cv_scores = _cv_scores(pts, s, full, base, degrees, _CV_FOLDS, _CV_MAX_POINTS)
+        degree = min(cv_scores, key=cv_scores.get)
+    surface, s, model, short, full = _passes(pts, degree, base)
 
     s_grid = np.linspace(0.0, 1.0, n_s)
     t_grid = np.linspace(0.0, 1.0, n_t)
@@ -559,12 +768,16 @@ def _smooth(demo, n_s, n_t, degree, arm_length, base):
     if base == "free":
         # Subtracting the value at s = 0 itself makes the base exactly 0.0.
         positions -= positions[:, :1]
-    resid = np.linalg.norm(y - model, axis=1)
+    resid = np.linalg.norm(pts.y - model, axis=1)
     length0 = float(np.linalg.norm(np.diff(positions[0], axis=0), axis=1).sum())
     scale = 1.0 if arm_length is None else arm_length / length0
     positions *= scale
     rms = 100.0 * np.sqrt(np.mean(resid**2)) / length0
     worst = 100.0 * resid.max() / length0
+    if cv_scores is not None:
+        # In % of the arm length, as the residual (they were of the median frame length).
+        ratio = float(np.median(full)) / length0
+        cv_scores = {d: v * ratio for d, v in cv_scores.items()}
     return ArmMotion(positions, demo.duration, residual_rms_pct=rms, residual_max_pct=worst,
                      scale=scale, degree=degree, base=base, base_tangents=tangents,
-                     short_frames=np.flatnonzero(short), name=demo.name)
+                     short_frames=np.flatnonzero(short), cv_scores=cv_scores, name=demo.name)
