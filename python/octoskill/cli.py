@@ -68,6 +68,14 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--out", required=True, metavar="DIR", help="directory of the PNG figures")
     g.add_argument("--force", action="store_true", help="write into a non-empty output directory")
     g.add_argument("--quiet", action="store_true", help="no summary line")
+
+    w = sub.add_parser("sweep", help="run a grid of settings x seeds x recordings; write a table and a figure")
+    w.add_argument("config", metavar="CONFIG", help="sweep configuration (.json or .toml; see octoskill.sweep)")
+    w.add_argument("--out", default="octoskill-sweep", metavar="DIR",
+                   help="directory of sweep.csv, sweep.parquet, sweep.png (default: octoskill-sweep)")
+    w.add_argument("--jobs", type=int, default=None, metavar="N", help="joblib workers (default: this process)")
+    w.add_argument("--force", action="store_true", help="replace sweep.* files in DIR")
+    w.add_argument("--quiet", action="store_true", help="no tables on stdout")
     return p
 
 
@@ -242,6 +250,9 @@ def _main(argv) -> int:
             _transfer(args)
         elif args.command == "plot":
             _plot(args)
+        elif args.command == "sweep":
+            from .sweep import run_config
+            run_config(args.config, args.out, n_jobs=args.jobs, force=args.force, quiet=args.quiet)
     except (ValueError, TypeError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         _clear_progress()

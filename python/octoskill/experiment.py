@@ -3,8 +3,9 @@
 Runs are split into batches that :func:`joblib.Parallel` executes; inside a
 batch the runs step in lockstep so that each step is one Rust call. Switch
 the joblib backend (``with joblib.parallel_config(backend="dask"): ...``)
-to spread the batches over a cluster; nothing else changes, and each run's
-numbers depend only on the experiment seed and the run's index.
+to spread the batches over a cluster (with ``n_jobs=None``, the default,
+they then go to every worker); nothing else changes, and each run's numbers
+depend only on the experiment seed and the run's index.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from joblib import Parallel, delayed, effective_n_jobs
+from joblib.parallel import get_active_backend
 
 from ._validation import check_int
 from .refinement import METHODS, N_INIT, refine, run_seeds
@@ -54,6 +56,27 @@ class ExperimentResult:
         return out
 
 
+def parallel_jobs(n_jobs):
+    """The ``n_jobs`` to give :class:`joblib.Parallel`, or ``None`` to run in this process.
+
+    ``n_jobs=None`` runs in this process with joblib's default backend, and
+    on every worker of any other backend a user activated with
+    ``joblib.parallel_config`` (dask, ray, ...; also ``n_jobs=`` set there):
+    ``Parallel(n_jobs=None)`` would fall back to one job in this process, and
+    the cluster would never see the work. ``n_jobs=1`` always runs here.
+    """
+    if n_jobs == 1:
+        return None
+    if n_jobs is not None:
+        return n_jobs
+    backend, config_jobs = get_active_backend()
+    if config_jobs not in (None, 1):
+        return config_jobs
+    if type(backend).__name__ in ("LokyBackend", "SequentialBackend"):
+        return None  # the default: no worker processes for a call that did not ask for them
+    return -1
+
+
 def _batches(n_runs, n_jobs, batch_size):
     if batch_size is None:
         workers = effective_n_jobs(n_jobs)  # -1: every CPU, as in joblib
@@ -86,7 +109,10 @@ def run_experiment(problem=None, n_runs: int = 30, n_init: int = N_INIT, n_iter:
         Experiment seed; run ``r`` of every method uses the seed sequence
         ``(random_state, r)``.
     n_jobs : int, optional
-        joblib workers (``None`` or 1: one batch in this process).
+        joblib workers. ``None``: one batch in this process, unless a
+        backend was chosen with ``joblib.parallel_config`` (e.g.
+        ``backend="dask"`` on a cluster), whose workers then get the batches;
+        1: always in this process.
     batch_size : int, optional
         Runs per joblib task (default: the runs split evenly over workers).
     progress : callable, optional
@@ -113,14 +139,16 @@ def run_experiment(problem=None, n_runs: int = 30, n_init: int = N_INIT, n_iter:
         from .pipeline import default_transfer
         problem = default_transfer(random_state=random_state).problem
     seeds = run_seeds(random_state, n_runs)
-    batches = _batches(n_runs, n_jobs, None if batch_size is None else check_int(batch_size, "batch_size", minimum=1))
+    jobs = parallel_jobs(n_jobs)
+    batches = _batches(n_runs, 1 if jobs is None else jobs,
+                       None if batch_size is None else check_int(batch_size, "batch_size", minimum=1))
     runs = {}
     for m in methods:
-        if n_jobs in (None, 1):
+        if jobs is None:
             out = [refine(problem, m, n_init, n_iter, seeds=[seeds[i] for i in b],
                           progress=_scaled(progress, len(b)), **refine_kwargs) for b in batches]
         else:
-            out = Parallel(n_jobs=n_jobs)(
+            out = Parallel(n_jobs=jobs)(
                 delayed(refine)(problem, m, n_init, n_iter, seeds=[seeds[i] for i in b], **refine_kwargs)
                 for b in batches)
             if progress:
