@@ -690,6 +690,38 @@ case(E, "weight str", lambda c: prim.combine({c.model: "1"}), T, "weights")
 case(E, "different grids", lambda c: prim.combine({c.model: 1.0, prim.elongation(): 1.0}), V, "grid_shape_")
 case(E, "list of models", lambda c: prim.combine([c.model]), VT, "weights")
 
+# Recordings' order and checks, smooth's degree, sweep ----------------------
+E = "Demonstration"
+case(E, "order unknown", lambda c: o.Demonstration([0, 1, 2], frames(), order="sideways"), V, "order")
+case(E, "check not bool", lambda c: o.Demonstration([0, 1, 2], frames(), check=1), T, "check")
+E = "load_demonstration"
+case(E, "order unknown", lambda c: o.load_demonstration(c.write("ord.csv", CSV_OK), order="up"), V, "order")
+case(E, "check not bool", lambda c: o.load_demonstration(c.write("chk.csv", CSV_OK), check="no"), T, "check")
+case(E, "csv no header", lambda c: o.load_demonstration(c.write("nh.csv", CSV_OK.split("\n", 1)[1])), V,
+     "nh.csv")
+case(E, "npz second arm mixed in", lambda c: o.load_demonstration(c.npz(
+    "two.npz", t=np.arange(3.0), points=np.concatenate(
+        [np.stack([np.c_[np.zeros(20), np.zeros(20), np.linspace(0, 0.2, 20)]] * 3),
+         np.stack([np.c_[np.full(20, 0.3), np.zeros(20), np.linspace(0, 0.2, 20)]] * 3)], axis=1))), V,
+     "two.npz")
+E = "smooth"
+case(E, "degree str", lambda c: o.smooth(o.synthetic_reach(n_frames=10, n_points=20), degree="best"), T,
+     "degree")
+E = "sweep"
+case(E, "grid int", lambda c: o.sweep(5), T, "grid")
+case(E, "grid values not a list", lambda c: o.sweep({"dsgmr.kp": 5.0}), T, "grid")
+case(E, "grid unknown stage", lambda c: o.sweep({"gmm.kp": [1.0]}), V, "grid")
+case(E, "grid unknown argument", lambda c: o.sweep({"dsgmr.kpp": [1.0]}), V, "grid")
+case(E, "grid value a list", lambda c: o.sweep([{"dsgmr.kp": [1.0]}]), T, "grid")
+case(E, "recordings missing file", lambda c: o.sweep({"dsgmr.kp": [600.0]}, recordings=[c.path("none.npz")]),
+     (FileNotFoundError,), "recordings")
+case(E, "recordings int", lambda c: o.sweep({"dsgmr.kp": [600.0]}, recordings=[3]), T, "recordings")
+case(E, "seeds negative", lambda c: o.sweep({"dsgmr.kp": [600.0]}, seeds=[-1]), V, "seeds")
+case(E, "until unknown", lambda c: o.sweep({"dsgmr.kp": [600.0]}, until="report"), V, "until")
+case(E, "n_jobs 0", lambda c: o.sweep({"dsgmr.kp": [600.0]}, n_jobs=0), V, "n_jobs")
+case(E, "overwrite str", lambda c: o.sweep({"dsgmr.kp": [600.0]}, overwrite="yes"), T, "overwrite")
+case(E, "out is a file", lambda c: o.sweep({"dsgmr.kp": [600.0]}, out=c.write("f.txt", "x")), V, "out")
+
 CASE_COUNTS = dict(collections.Counter(c.entry for c in CASES))
 BUG_COUNT = sum(c.bug is not None for c in CASES)
 

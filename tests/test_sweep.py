@@ -12,7 +12,7 @@ import octoskill as o
 import pytest
 from octoskill.cli import main
 from octoskill.experiment import parallel_jobs
-from octoskill.sweep import METRICS, SOURCES, load_config, sweep
+from octoskill.sweeps import METRICS, SOURCES, load_config, sweep
 
 # A coarse grid keeps every run cheap (DS-GMR on 12 x 15 points).
 SMALL = {"smooth.n_s": [12], "smooth.n_t": [15]}
@@ -156,7 +156,7 @@ def test_example_config_is_valid():
 
     path = pathlib.Path(__file__).parent.parent / "examples" / "sweep_defaults.json"
     config = load_config(path)
-    from octoskill.sweep import _check_grid
+    from octoskill.sweeps import _check_grid
     assert len(_check_grid(config["grid"])) == 24
     assert {t["metric"] for t in config["tables"]} <= set(METRICS)
 

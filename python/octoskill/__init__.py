@@ -35,6 +35,7 @@ _EXPORTS = {
     "RobotPolicy": "policy",
     "RefinementResult": "refinement", "refine": "refinement",
     "ExperimentResult": "experiment", "run_experiment": "experiment",
+    "sweep": "sweeps",
 }
 
 # Submodules reachable as attributes (``octoskill.primitives.bend_propagation()``).

@@ -251,7 +251,7 @@ def _main(argv) -> int:
         elif args.command == "plot":
             _plot(args)
         elif args.command == "sweep":
-            from .sweep import run_config
+            from .sweeps import run_config
             run_config(args.config, args.out, n_jobs=args.jobs, force=args.force, quiet=args.quiet)
     except (ValueError, TypeError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
