@@ -161,3 +161,19 @@ def test_parameters_drawn_within_documented_ranges():
     # About 40 % of the draws start already moving.
     moving = np.mean([d["start_phase"] > 0 for d in draws])
     assert 0.3 < moving < 0.5
+
+
+def test_command_line_writes_a_loadable_family(tmp_path, monkeypatch, capsys):
+    from octoskill.datasets import _families
+
+    member = _families.Member("m", 1, dict(duration=0.2, tail=0.0, start_phase=0.0, youngs_modulus=5e4))
+    monkeypatch.setattr(_families, "FAMILIES", (_families.Family("reaches", "reaches.npz", (member,)),))
+    assert S.main(["--quick", "--out", str(tmp_path)]) == 0
+    data = _families.read(tmp_path / "reaches.npz")
+    assert data["points"].shape == (1, 20, 20, 3) and data["points"].dtype == np.float32
+    assert list(data["names"]) == ["m"]
+    np.testing.assert_allclose(data["targets"][0], data["points"][0, -1, -1] @ data["base_rotation"], atol=1e-6)
+    # Coarse data never lands in the package by accident.
+    with pytest.raises(SystemExit) as info:
+        S.main(["--quick"])
+    assert info.value.code == 2 and "--out" in capsys.readouterr().err

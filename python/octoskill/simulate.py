@@ -530,6 +530,20 @@ def _build(p: dict, n_elements: int, dt: float, filter_order: int, base_rotation
 def default_time_step(params: dict, n_elements: int = _N_ELEMENTS) -> float:
     """Largest time step (s) the default Courant number allows for these parameters.
 
+    Parameters
+    ----------
+    params : dict
+        Physical parameters, as returned by :func:`reach_parameters`.
+    n_elements : int
+        Elements of the rod.
+
+    Returns
+    -------
+    float
+        Time step in seconds.
+
+    Notes
+    -----
     ``0.3 * h / sqrt(E / rho)`` with ``h`` the smaller of the element length
     and the thinnest radius: the axial wave, the fastest in the rod, crosses
     0.3 of an element per step, and the fastest element mode (an element
@@ -580,8 +594,8 @@ def simulate(seed: int = 0, *, n_frames: int = 100, n_points: int = 100, n_eleme
             raise ValueError("base_rotation must be a rotation matrix (orthonormal, det +1)")
     dt_max = default_time_step(p, n_elements) if dt is None else check_float(dt, "dt", positive=True)
     if dt is not None and dt > 3.0 * default_time_step(p, n_elements):
-        raise ValueError(f"dt must be at most {3.0 * default_time_step(p, n_elements):.3g} s "
-                         f"(1 Courant number) for these parameters, got {dt:g}")
+        raise ValueError(f"dt must be at most {3.0 * default_time_step(p, n_elements):.3g} s for these "
+                         f"parameters (3 times the default time step, near the stability limit), got {dt:g}")
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be callable or None, got {type(progress).__name__}")
 
@@ -812,6 +826,8 @@ def main(argv=None) -> int:
     parser.add_argument("--convergence", action="store_true",
                         help="print the convergence check (default vs half dt and twice the elements) and exit")
     args = parser.parse_args(argv)
+    if args.quick and args.out is None:
+        parser.error("--quick needs --out: coarse reaches must not replace the shipped data")
     if args.convergence:
         # A reach drawn from seed 0, and the sharpest bend of the shipped reaches.
         sharp = next(m for m in _families.REACHES.members if m.name == "sim-13")
