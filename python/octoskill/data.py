@@ -26,8 +26,10 @@ import csv
 import errno
 import io
 import os
+import struct
 import warnings
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -408,10 +410,20 @@ def _build(path: Path, t, frames, name, **kwargs) -> Demonstration:
 
 
 def _load_npz(path: Path, name, **kwargs) -> Demonstration:
+    from .persistence import check_npz_members
+
     try:
+        if zipfile.is_zipfile(path):
+            check_npz_members(path)
         data = np.load(path, allow_pickle=False)
-    except (ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: not a readable .npz archive ({_one_line(exc)})") from None
+    except (ValueError, EOFError, OSError, MemoryError, zipfile.BadZipFile, zlib.error, NotImplementedError,
+            KeyError, struct.error) as exc:
+        # (zlib.error, struct.error, NotImplementedError, KeyError: what zipfile
+        # raises on some corrupted archives.)
+        msg = _one_line(exc)
+        if msg.startswith(str(path)):
+            raise ValueError(msg) from None
+        raise ValueError(f"{path}: not a readable .npz archive ({msg})") from None
     if not isinstance(data, np.lib.npyio.NpzFile):
         # Bad file content, not a bad argument: ValueError, as for all formats.
         raise ValueError(f"{path}: not an .npz archive (a single array was found)")  # noqa: TRY004
@@ -423,7 +435,8 @@ def _load_npz(path: Path, name, **kwargs) -> Demonstration:
                 f"'t' and 'points', found {', '.join(map(repr, data.files)) or 'nothing'}")
         try:
             t, points = data["t"], data["points"]
-        except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+        except (ValueError, zipfile.BadZipFile, EOFError, OSError, MemoryError, zlib.error,
+                NotImplementedError, struct.error) as exc:
             raise ValueError(f"{path}: cannot read arrays ({_one_line(exc)})") from None
     return _from_arrays(path, t, points, name, **kwargs)
 
@@ -435,7 +448,9 @@ def _load_mat(path: Path, name, **kwargs) -> Demonstration:
     try:
         data = loadmat(path)
     except (MatReadError, ValueError, TypeError, EOFError, NotImplementedError, IndexError,
-            KeyError, OverflowError) as exc:
+            KeyError, OverflowError, OSError, MemoryError, zlib.error) as exc:
+        # (OSError: scipy's stream reader on a truncated file; MemoryError: a
+        # corrupted header that claims a huge array.)
         raise ValueError(f"{path}: not a readable MATLAB file ({_one_line(exc)})") from None
     found = [k for k in data if not k.startswith("__")]
     missing = [k for k in ("t", "points") if k not in data]

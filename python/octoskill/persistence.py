@@ -21,14 +21,17 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
+import struct
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 from ._files import atomic_write
 
-__all__ = ["FORMAT_VERSION", "save_arrays", "load_arrays", "file_kind"]
+__all__ = ["FORMAT_VERSION", "save_arrays", "load_arrays", "file_kind", "check_npz_members"]
 
 FORMAT_VERSION = 1
 
@@ -37,6 +40,44 @@ def _path(path) -> Path:
     if not isinstance(path, (str, Path)) and not hasattr(path, "__fspath__"):
         raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
     return Path(path)
+
+
+def check_npz_members(path) -> None:
+    """Check every array header of an ``.npz`` archive before anything is loaded.
+
+    ``np.load`` allocates an array of the shape a member's header claims
+    before it reads the data, so a corrupted or hostile header (a shape of
+    10^12) would ask for terabytes. Here each claimed size is compared with
+    the bytes the member holds, and object arrays (which need pickle) are
+    refused. Raises ``ValueError`` naming the file; archive errors
+    (``zipfile.BadZipFile``, ``OSError``, ...) are left to the caller.
+    """
+    from numpy.lib import format as npy
+
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            with zf.open(info) as fh:
+                version = npy.read_magic(fh)
+                if version == (1, 0):
+                    shape, _, dtype = npy.read_array_header_1_0(fh)
+                elif version in ((2, 0), (3, 0)):
+                    shape, _, dtype = npy.read_array_header_2_0(fh)
+                else:
+                    raise ValueError(f"{path}: {info.filename} has an unknown .npy format version {version}")
+                if dtype.hasobject:
+                    raise ValueError(f"{path}: {info.filename} holds Python objects, which are not "
+                                     "loaded (they would need pickle)")
+                claimed = math.prod(int(n) for n in shape) * dtype.itemsize
+                held = info.file_size - fh.tell()
+                if claimed > held:
+                    raise ValueError(f"{path}: {info.filename} claims an array of shape {tuple(shape)} "
+                                     f"({claimed:,} bytes) but holds {max(held, 0):,} bytes")
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def _digest(kind: str, version: int, meta: str, arrays: dict) -> str:
@@ -75,14 +116,16 @@ def file_kind(path) -> str:
     if not path.is_file():
         raise FileNotFoundError(f"no model file at {path}")
     try:
+        check_npz_members(path)
         with np.load(path, allow_pickle=False) as z:
             if "__format__" not in z.files or str(z["__format__"]) != "octoskill" or "__kind__" not in z.files:
                 raise ValueError(f"{path} is not an octoskill model file")
             return str(z["__kind__"])
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, MemoryError, zlib.error,
+            NotImplementedError, KeyError, struct.error) as exc:
         if str(exc).startswith(str(path)):
             raise
-        raise ValueError(f"{path} is not a readable octoskill model file ({exc})") from None
+        raise ValueError(f"{path} is not a readable octoskill model file ({_one_line(exc)})") from None
 
 
 def load_arrays(path, kind: str) -> tuple[dict, dict]:
@@ -91,16 +134,22 @@ def load_arrays(path, kind: str) -> tuple[dict, dict]:
     if not path.is_file():
         raise FileNotFoundError(f"no model file at {path}")
     try:
+        check_npz_members(path)
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise ValueError(f"{path} is not a readable octoskill model file ({exc})") from None
-    try:
-        fmt, got_kind = str(data.pop("__format__")), str(data.pop("__kind__"))
-        version, meta_s = int(data.pop("__version__")), str(data.pop("__meta__"))
-        digest = str(data.pop("__sha256__"))
-    except KeyError as exc:
-        raise ValueError(f"{path} is not an octoskill model file (missing {exc})") from None
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, MemoryError, zlib.error,
+            NotImplementedError, KeyError, struct.error) as exc:
+        # (zlib.error, struct.error, NotImplementedError, KeyError: what zipfile
+        # raises on some corrupted archives; MemoryError: a header that slipped
+        # past the size check.)
+        if str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path} is not a readable octoskill model file ({_one_line(exc)})") from None
+    fmt = _field(path, data, "__format__", "U")
+    got_kind = _field(path, data, "__kind__", "U")
+    version = int(_field(path, data, "__version__", "iu"))
+    meta_s = _field(path, data, "__meta__", "U")
+    digest = _field(path, data, "__sha256__", "U")
     if fmt != "octoskill":
         raise ValueError(f"{path} is not an octoskill model file")
     if version > FORMAT_VERSION:
@@ -110,4 +159,33 @@ def load_arrays(path, kind: str) -> tuple[dict, dict]:
         raise ValueError(f"{path} holds a {got_kind}, not a {kind}")
     if _digest(got_kind, version, meta_s, data) != digest:
         raise ValueError(f"{path} is corrupted or was modified (checksum mismatch)")
-    return data, json.loads(meta_s)
+    try:
+        meta = json.loads(meta_s)
+    except ValueError as exc:
+        raise ValueError(f"{path}: its metadata is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: its metadata must be a JSON object, got {type(meta).__name__}")
+    return _Arrays(path, data), meta
+
+
+class _Arrays(dict):
+    """The arrays of a model file; a missing one is a ``ValueError`` naming the file, not a ``KeyError``."""
+
+    def __init__(self, path, data):
+        super().__init__(data)
+        self.path = path
+
+    def __missing__(self, key):
+        raise ValueError(f"{self.path} is not a valid model file (no array {key!r}; it holds "
+                         f"{', '.join(sorted(self)) or 'none'})")
+
+
+def _field(path, data: dict, key: str, kinds: str):
+    """A 0-d header field of a model file, of dtype kind in ``kinds``, as a Python scalar."""
+    if key not in data:
+        raise ValueError(f"{path} is not an octoskill model file (missing {key!r})")
+    value = data.pop(key)
+    if value.shape != () or value.dtype.kind not in kinds:
+        raise ValueError(f"{path} is not an octoskill model file ({key!r} has dtype {value.dtype} "
+                         f"and shape {value.shape})")
+    return value.item()
