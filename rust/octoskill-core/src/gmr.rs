@@ -512,7 +512,7 @@ impl Scratch {
 /// Up to [`BLOCK`] queries `xb` (row major, `rows.len()` inputs each) into
 /// structure-of-arrays rows; padding lanes repeat the last query so that
 /// they stay finite.
-fn transpose(xb: &[f64], rows: &mut [[f64; BLOCK]]) {
+pub(crate) fn transpose(xb: &[f64], rows: &mut [[f64; BLOCK]]) {
     let d_in = rows.len();
     let nb = xb.len() / d_in;
     for (i, row) in rows.iter_mut().enumerate() {
@@ -536,14 +536,14 @@ type BlockFn = unsafe fn(
 /// Levels of SIMD the kernels are compiled for, in order: a CPU that has
 /// one level has every level below it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-enum Simd {
+pub(crate) enum Simd {
     Portable,
     Avx2Fma,
     Avx512,
 }
 
 /// The widest level this CPU offers, checked once.
-fn simd() -> Simd {
+pub(crate) fn simd() -> Simd {
     #[cfg(target_arch = "x86_64")]
     {
         static LEVEL: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
@@ -600,6 +600,9 @@ macro_rules! simd_variants {
     };
 }
 
+// The EM kernels (`em.rs`) are compiled the same way.
+pub(crate) use simd_variants;
+
 simd_variants!(mean_rows => rows_kernel -> RowsFn: rows_portable, rows_avx2, rows_avx512;
     (c: &Conditional, s: &mut Scratch));
 simd_variants!(block => block_kernel -> BlockFn: block_portable, block_avx2, block_avx512; (
@@ -613,7 +616,7 @@ simd_variants!(block => block_kernel -> BlockFn: block_portable, block_avx2, blo
 
 /// `a * b + c`, fused where the caller was compiled with FMA.
 #[inline(always)]
-fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+pub(crate) fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
     if FMA {
         a.mul_add(b, c)
     } else {

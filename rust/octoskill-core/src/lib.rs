@@ -6,13 +6,14 @@
 //!
 //! The modules follow the pipeline:
 //! [`link_chain`] (arm as a chain of links) -> [`attractor`] (DS attractor
-//! and its double integration) -> [`gmr`] (Gaussian mixture regression) ->
+//! and its double integration) -> [`gmr`] (Gaussian mixture regression, whose GMM [`em`] fits) ->
 //! [`constant_curvature`] (robot kinematics) -> [`rollout`] (policy
 //! evaluation for self-refinement); [`parallel`] shares their work between
 //! the calling thread and rayon's pool.
 
 pub mod attractor;
 pub mod constant_curvature;
+pub mod em;
 pub mod error;
 pub mod gmr;
 pub mod link_chain;
