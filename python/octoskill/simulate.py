@@ -53,9 +53,9 @@ Numerical resolution
 --------------------
 ``n_elements = 100`` and a time step of 0.3 times the axial wave's transit
 time through one element or the thinnest radius (``dt = 0.3 h / sqrt(E /
-rho)``, ``h = min(l, r_tip / sqrt(2))``, position Verlet; 0.04-0.14 ms for the shipped reaches),
-with a weak Laplace filter (order 7) on the velocities against grid-scale
-noise. Chosen by a convergence check (``python -m octoskill.simulate
+rho)``, ``h = min(l, r_tip / sqrt(2))``; 0.04-0.14 ms for the shipped
+reaches), position Verlet, with a weak Laplace filter (order 7) on the
+velocities against grid-scale noise. Chosen by a convergence check (``python -m octoskill.simulate
 --convergence``): halving the time step and doubling the elements moved the
 arm by at most 0.30 % of its length (RMS 0.13 %) over the reach ``seed=0``,
 and by at most 0.10 % (RMS 0.03 %) over the sharpest bend shipped
