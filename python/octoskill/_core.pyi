@@ -52,3 +52,16 @@ class RolloutProblem:
         """(reward (n,), error (n,), tips (n, n_eval, 3), projected (n,), violations (n,))."""
     def motion(self, policy: F64) -> tuple[F64, bool]:
         """Module parameters (n_t, n_modules, 3) and whether anything was projected."""
+
+def gmm_em_step(x: F64, weights: F64, means: F64, precisions_cholesky: F64,
+                reg_covar: float) -> tuple[float, F64, F64, F64, F64]:
+    """One EM iteration on x (N, D) from a full-covariance GMM (K,), (K, D), (K, D, D).
+
+    Returns (lower_bound, weights (K,), means (K, D), covariances (K, D, D),
+    precisions_cholesky (K, D, D)); the lower bound is the mean log-likelihood
+    under the parameters given. A new covariance that is not positive
+    definite raises ``ValueError`` naming its component.
+    """
+
+def gmm_log_prob(x: F64, weights: F64, means: F64, precisions_cholesky: F64) -> tuple[F64, F64]:
+    """Weighted log-probabilities (N, K) of x (N, D) and their log-sum-exp (N,)."""

@@ -13,6 +13,7 @@ use numpy::{
     PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use octoskill_core::attractor::{self as dynamics, Gains};
+use octoskill_core::em::Mixture;
 use octoskill_core::error::size;
 use octoskill_core::gmr::{Conditional, CovarianceMode};
 use octoskill_core::rollout::{Limits, Problem};
@@ -189,6 +190,104 @@ fn gmr_responsibilities<'py>(
     Ok(Array2::from_shape_vec((n, k), h)
         .expect("shape matches length")
         .into_pyarray(py))
+}
+
+/// A full-covariance GMM's shapes: K and D from weights (K,) and means (K, D),
+/// checked against precisions_cholesky (K, D, D) and x (N, D).
+fn gmm_shapes(
+    weights: &PyReadonlyArray1<'_, f64>,
+    means: &PyReadonlyArray2<'_, f64>,
+    precisions_cholesky: &PyReadonlyArray3<'_, f64>,
+    x: &PyReadonlyArray2<'_, f64>,
+) -> PyResult<(usize, usize, usize)> {
+    let (k, d) = (weights.len(), means.shape()[1]);
+    if means.shape()[0] != k {
+        return Err(shape_err("means", "(K, D)", means.shape()));
+    }
+    if precisions_cholesky.shape() != [k, d, d] {
+        return Err(shape_err(
+            "precisions_cholesky",
+            "(K, D, D)",
+            precisions_cholesky.shape(),
+        ));
+    }
+    if x.shape()[1] != d {
+        return Err(shape_err("x", "(N, D)", x.shape()));
+    }
+    Ok((x.shape()[0], k, d))
+}
+
+/// One EM iteration of a full-covariance GMM on x (N, D), E and M steps fused:
+/// (lower_bound, weights (K,), means (K, D), covariances (K, D, D), precisions_cholesky (K, D, D)).
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn gmm_em_step<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArray2<'py, f64>,
+    weights: PyReadonlyArray1<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    precisions_cholesky: PyReadonlyArray3<'py, f64>,
+    reg_covar: f64,
+) -> PyResult<(
+    f64,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray3<f64>>,
+)> {
+    let (_, k, d) = gmm_shapes(&weights, &means, &precisions_cholesky, &x)?;
+    let (xs, w, m, p) = (
+        slice(&x, "x")?,
+        slice(&weights, "weights")?,
+        slice(&means, "means")?,
+        slice(&precisions_cholesky, "precisions_cholesky")?,
+    );
+    let step = run(py, move || Mixture::new(w, m, p)?.em_step(xs, reg_covar))?;
+    let square = |v: Vec<f64>| {
+        Array3::from_shape_vec((k, d, d), v)
+            .expect("shape matches length")
+            .into_pyarray(py)
+    };
+    Ok((
+        step.lower_bound,
+        Array1::from_vec(step.weights).into_pyarray(py),
+        Array2::from_shape_vec((k, d), step.means)
+            .expect("shape matches length")
+            .into_pyarray(py),
+        square(step.covariances),
+        square(step.precisions_cholesky),
+    ))
+}
+
+/// Weighted log-probabilities ln w_k N(x | mu_k, S_k) (N, K) of x (N, D) and
+/// their log-sum-exp over the components (N,).
+#[pyfunction]
+fn gmm_log_prob<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArray2<'py, f64>,
+    weights: PyReadonlyArray1<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    precisions_cholesky: PyReadonlyArray3<'py, f64>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+    let (n, k, _) = gmm_shapes(&weights, &means, &precisions_cholesky, &x)?;
+    let (xs, w, m, p) = (
+        slice(&x, "x")?,
+        slice(&weights, "weights")?,
+        slice(&means, "means")?,
+        slice(&precisions_cholesky, "precisions_cholesky")?,
+    );
+    let mut weighted = zeros(out_size("x", &[n, k])?)?;
+    let mut norm = zeros(n)?;
+    let (weighted, norm) = run(py, move || {
+        Mixture::new(w, m, p)?.log_prob(xs, &mut weighted, &mut norm)?;
+        Ok((weighted, norm))
+    })?;
+    Ok((
+        Array2::from_shape_vec((n, k), weighted)
+            .expect("shape matches length")
+            .into_pyarray(py),
+        Array1::from_vec(norm).into_pyarray(py),
+    ))
 }
 
 /// Attractor of a motion x (n_steps, n_channels) on a uniform grid.
@@ -458,6 +557,8 @@ impl RolloutProblem {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gmr, m)?)?;
     m.add_function(wrap_pyfunction!(gmr_responsibilities, m)?)?;
+    m.add_function(wrap_pyfunction!(gmm_em_step, m)?)?;
+    m.add_function(wrap_pyfunction!(gmm_log_prob, m)?)?;
     m.add_function(wrap_pyfunction!(attractor, m)?)?;
     m.add_function(wrap_pyfunction!(integrate, m)?)?;
     m.add_function(wrap_pyfunction!(substeps, m)?)?;
