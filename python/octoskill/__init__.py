@@ -28,6 +28,7 @@ _EXPORTS = {
     "LinkChain": "link_chain", "decompose": "link_chain",
     "attractor": "dynamics", "integrate": "dynamics",
     "gmr": "regression",
+    "GaussianMixture": "mixture",
     "DSGMR": "dsgmr",
     "StiffFlop": "robot", "cc_transform": "robot",
     "RefinementProblem": "problem",
