@@ -238,5 +238,19 @@ def table() -> str:
     return "\n".join(rows)
 
 
+
+def test_numbers_in_messages_are_numbers():
+    """numpy scalars in a message read as the number, not as np.float64(...)."""
+    with pytest.raises(TypeError) as info:
+        o.synthetic_reach(seed=np.float64(0.5))
+    assert str(info.value) == "seed must be an integer, got 0.5"
+    with pytest.raises(ValueError) as info:
+        o.smooth(o.synthetic_reach(n_frames=10, n_points=20), base=np.float64(1.5))
+    assert "got 1.5" in str(info.value) and "np." not in str(info.value)
+    with pytest.raises(TypeError) as info:
+        o.sweep({"dsgmr.kp": [600.0]}, seeds=[np.float64(0.5)])
+    assert "got [0.5]" in str(info.value)
+
+
 if __name__ == "__main__":
     sys.stdout.write(table() + "\n")

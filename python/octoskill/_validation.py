@@ -74,10 +74,17 @@ def _convert(value, name: str) -> np.ndarray:
     return np.asarray(arr, dtype=np.float64, order="C")  # keeps 0-d arrays 0-d
 
 
+def show(value) -> str:
+    """``value`` for a message: numpy scalars as the plain number (``2.5``, not ``np.float64(2.5)``)."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    return repr(value)
+
+
 def check_int(value, name: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
     """Check that ``value`` is an integer within ``[minimum, maximum]``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
+        raise TypeError(f"{name} must be an integer, got {show(value)}")
     value = int(value)
     if minimum is not None and value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value}")
@@ -90,7 +97,7 @@ def check_float(value, name: str, *, positive: bool = False, nonnegative: bool =
                 minimum: float | None = None, maximum: float | None = None) -> float:
     """Check that ``value`` is a finite real number within the given bounds."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
+        raise TypeError(f"{name} must be a real number, got {show(value)}")
     value = float(value)
     if not np.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
@@ -108,5 +115,5 @@ def check_float(value, name: str, *, positive: bool = False, nonnegative: bool =
 def check_choice(value, name: str, choices: Sequence[str]) -> str:
     """Check that ``value`` is one of the strings in ``choices``."""
     if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {show(value)}")
     return value

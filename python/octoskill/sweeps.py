@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validation import check_choice, check_int
+from ._validation import check_choice, check_int, show
 
 __all__ = ["sweep", "SweepResult", "SOURCES", "METRICS", "STAGES", "load_config"]
 
@@ -373,7 +373,7 @@ def sweep(grid, recordings=("synthetic:0",), seeds=(0,), *, until: str | None = 
     try:
         seeds = [check_int(s, "seeds", minimum=0) for s in seeds]
     except TypeError:
-        raise TypeError(f"seeds must be a list of non-negative integers, got {seeds!r}") from None
+        raise TypeError(f"seeds must be a list of non-negative integers, got [{', '.join(show(s) for s in seeds)}]") from None
     if not seeds:
         raise ValueError("seeds must hold at least one seed")
     named = [k.split(".")[0] for s in settings for k in s]
