@@ -7,6 +7,7 @@
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use octoskill_core::attractor::{attractor, integrate, Gains};
 use octoskill_core::constant_curvature::backbone;
+use octoskill_core::em::Mixture;
 use octoskill_core::gmr::{Conditional, CovarianceMode};
 use octoskill_core::link_chain::forward_kinematics;
 use octoskill_core::rollout::{Limits, Problem, DIM};
@@ -148,9 +149,75 @@ fn bench_rollouts(c: &mut Criterion) {
     g.finish();
 }
 
+/// EM on `n` points of a K-cluster mixture in 6-D: the points and a start
+/// (weights equal, means on every (n / k)-th point, unit precisions).
+fn em_problem(n: usize, k: usize) -> (Vec<f64>, Mixture) {
+    let d = 6;
+    let centres: Vec<f64> = noise(k * d, 8).iter().map(|v| 2.0 * v).collect();
+    let e = noise(n * d, 9);
+    let x: Vec<f64> = (0..n * d)
+        .map(|i| centres[(i / d * 7 % k) * d + i % d] + 0.3 * e[i])
+        .collect();
+    let means: Vec<f64> = (0..k)
+        .flat_map(|c| x[c * (n / k) * d..(c * (n / k) + 1) * d].to_vec())
+        .collect();
+    let pc: Vec<f64> = (0..k * d * d)
+        .map(|i| if i % (d * d) % (d + 1) == 0 { 1.0 } else { 0.0 })
+        .collect();
+    (
+        x,
+        Mixture::new(&vec![1.0 / k as f64; k], &means, &pc).unwrap(),
+    )
+}
+
+/// One EM iteration, the E-step's log-probabilities alone, and a whole fit (iterations until the lower bound
+/// gains less than 1e-3, scikit-learn's default `tol`, at most 100). The
+/// pool's size is rayon's default or `RAYON_NUM_THREADS`:
+/// `RAYON_NUM_THREADS=1 cargo bench -p octoskill-benches -- em` for one thread.
+fn bench_em(c: &mut Criterion) {
+    let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "all".into());
+    let mut g = c.benchmark_group(format!("em_threads_{threads}"));
+    for &(n, k) in &[(2_500usize, 3usize), (2_500, 15), (2_500, 30), (40_000, 15)] {
+        let (x, start) = em_problem(n, k);
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_with_input(BenchmarkId::new(format!("step_k{k}"), n), &n, |b, _| {
+            b.iter(|| start.em_step(black_box(&x), 1e-6).unwrap())
+        });
+        let (mut weighted, mut norm) = (vec![0.0; n * k], vec![0.0; n]);
+        g.bench_with_input(BenchmarkId::new(format!("log_prob_k{k}"), n), &n, |b, _| {
+            b.iter(|| {
+                start
+                    .log_prob(black_box(&x), &mut weighted, &mut norm)
+                    .unwrap()
+            })
+        });
+        let fit = || {
+            let (mut m, mut lb, mut iters) = (start.clone(), f64::NEG_INFINITY, 0);
+            while iters < 100 {
+                let s = m.em_step(&x, 1e-6).unwrap();
+                iters += 1;
+                let done = (s.lower_bound - lb).abs() < 1e-3;
+                lb = s.lower_bound;
+                m = Mixture::new(&s.weights, &s.means, &s.precisions_cholesky).unwrap();
+                if done {
+                    break;
+                }
+            }
+            (lb, iters)
+        };
+        let (_, iters) = fit();
+        g.bench_with_input(
+            BenchmarkId::new(format!("fit_{iters}_iterations_k{k}"), n),
+            &n,
+            |b, _| b.iter(fit),
+        );
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20);
-    targets = bench_gmr, bench_dynamics, bench_rollouts
+    targets = bench_gmr, bench_dynamics, bench_rollouts, bench_em
 }
 criterion_main!(benches);
