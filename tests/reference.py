@@ -210,3 +210,121 @@ def cc_chain_reference(params):
         acc = acc @ cc_transform_reference(a, b, ell)
         out.append(acc.copy())
     return out
+
+
+def clip_modules_reference(params, l0, max_stretch, max_bending):
+    """Module parameters (..., 3) onto the limits, and whether each moved (...,).
+
+    A negative beta is first written as the same arc, |beta| towards
+    alpha + pi (no move); then beta is clipped to [0, max_bending] and L to
+    [L0, max_stretch L0].
+    """
+    p = np.array(params, dtype=float, copy=True)
+    neg = p[..., 1] < 0
+    p[..., 0] = np.where(neg, p[..., 0] + np.pi, p[..., 0])
+    p[..., 1] = np.abs(p[..., 1])
+    clipped = p.copy()
+    clipped[..., 1] = np.minimum(p[..., 1], max_bending)
+    clipped[..., 2] = np.clip(p[..., 2], l0, max_stretch * l0)
+    return clipped, (clipped != p).any(axis=-1)
+
+
+def within_limits_reference(params, l0, max_stretch, max_bending, rtol=1e-12):
+    """Whether every module of each configuration (..., n_modules, 3) is within the limits."""
+    p = np.asarray(params, dtype=float)
+    b, ell = p[..., 1], p[..., 2]
+    ok = ((b >= 0) & (b <= max_bending * (1 + rtol))
+          & (ell >= l0 * (1 - rtol)) & (ell <= max_stretch * l0 * (1 + rtol)))
+    return ok.all(axis=-1)
+
+
+def to_uve_reference(params, l0):
+    """[alpha, beta, L] -> [beta cos alpha, beta sin alpha, L / L0 - 1]."""
+    a, b, ell = params[..., 0], params[..., 1], params[..., 2]
+    return np.stack([b * np.cos(a), b * np.sin(a), ell / l0 - 1.0], axis=-1)
+
+
+def from_uve_reference(uve, l0):
+    """[u, v, e] -> [atan2(v, u), hypot(u, v), L0 (1 + e)]."""
+    u, v, e = uve[..., 0], uve[..., 1], uve[..., 2]
+    return np.stack([np.arctan2(v, u), np.hypot(u, v), l0 * (1.0 + e)], axis=-1)
+
+
+# --------------------------------------------------------------------------
+# Step 3, inverse: points -> link variables (the numpy implementation that
+# octoskill.decompose used before it moved to the Rust core)
+# --------------------------------------------------------------------------
+
+
+def euler_zyx_reference(q):
+    """ZYX Euler angles [th_z, th_y, th_x] of rotations q (..., 3, 3), R = Rz Ry Rx."""
+    thz = np.arctan2(q[..., 1, 0], q[..., 0, 0])
+    thy = np.arctan2(-q[..., 2, 0], np.hypot(q[..., 0, 0], q[..., 1, 0]))
+    thx = np.arctan2(q[..., 2, 1], q[..., 2, 2])
+    return np.stack([thz, thy, thx], axis=-1)
+
+
+def _min_rotation(a, b):
+    """Smallest rotation taking unit vectors a to b, batched (n, 3) -> (n, 3, 3) (Rodrigues)."""
+    v = np.cross(a, b)
+    c = np.einsum("ij,ij->i", a, b)
+    if (1.0 + c < 1e-9).any():
+        raise ValueError("a link turns back by 180 degrees onto the previous one (or onto the base "
+                         "direction): no bending is that sharp")
+    vx = np.zeros((len(a), 3, 3))
+    vx[:, 0, 1], vx[:, 0, 2] = -v[:, 2], v[:, 1]
+    vx[:, 1, 0], vx[:, 1, 2] = v[:, 2], -v[:, 0]
+    vx[:, 2, 0], vx[:, 2, 1] = -v[:, 1], v[:, 0]
+    return np.eye(3) + vx + (vx @ vx) / (1.0 + c)[:, None, None]
+
+
+def _frenet_twist(r, u, i):
+    """Turn transported frames r (n_t, 3, 3) about their z so that x is the binormal."""
+    n_l = u.shape[1]
+    a, b = u[:, max(i - 1, 0)], u[:, min(i + 1, n_l - 1)]
+    bn = np.cross(a, b)
+    norm = np.linalg.norm(bn, axis=1)
+    ok = norm > 1e-9
+    out = r.copy()
+    if ok.any():
+        bx = bn[ok] / norm[ok, None]
+        z = r[ok, :, 2]
+        bx -= np.einsum("ij,ij->i", bx, z)[:, None] * z
+        bx /= np.linalg.norm(bx, axis=1, keepdims=True)
+        out[ok, :, 0] = bx
+        out[ok, :, 1] = np.cross(z, bx)
+    return out
+
+
+def decompose_reference(points, base, frames="parallel"):
+    """Link variables x (n_t, n_s - 1, 4) of points (n_t, n_s, 3) measured from ``base`` (3, 3).
+
+    Each link's frame is the previous one turned by the smallest rotation
+    onto the link direction (and, for ``"frenet"``, about its z onto the
+    binormal), re-orthonormalised by an SVD; the relative rotations are read
+    as ZYX Euler angles. Raises ValueError naming ``base_rotation`` (first
+    link) or ``arm`` for a link that turns back by 180 degrees.
+    """
+    points = np.asarray(points, dtype=float)
+    seg = np.diff(points, axis=1)
+    dl = np.linalg.norm(seg, axis=2)
+    u = seg / dl[..., None]
+    n_t, n_l = dl.shape
+    rb = np.asarray(base, dtype=float)
+    rot = np.empty((n_t, n_l, 3, 3))
+    prev = np.broadcast_to(rb, (n_t, 3, 3))
+    for i in range(n_l):
+        try:
+            r = _min_rotation(prev[:, :, 2], u[:, i]) @ prev
+        except ValueError as exc:
+            raise ValueError(f"{'base_rotation' if i == 0 else 'arm'}: {exc}") from None
+        if frames == "frenet":
+            r = _frenet_twist(r, u, i)
+        uu, _, vv = np.linalg.svd(r)
+        rot[:, i] = uu @ vv
+        prev = rot[:, i]
+    q = np.empty_like(rot)
+    q[:, 0] = rb.T @ rot[:, 0]
+    q[:, 1:] = np.swapaxes(rot[:, :-1], -1, -2) @ rot[:, 1:]
+    return np.concatenate([euler_zyx_reference(q), dl[..., None]], axis=-1)
+

@@ -11,7 +11,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from octoskill.robot import StiffFlop, cc_transform
-from reference import cc_chain_reference, cc_transform_reference, rot_y, rot_z
+from reference import (
+    cc_chain_reference,
+    cc_transform_reference,
+    clip_modules_reference,
+    rot_y,
+    rot_z,
+    within_limits_reference,
+)
 
 ATOL = 1e-12
 
@@ -170,6 +177,15 @@ def test_cc_transform_by_hand():
 def test_cc_transform_bad_input(args, name):
     with pytest.raises(ValueError, match=name):
         cc_transform(*args)
+
+
+def test_cc_transform_refuses_a_negative_length():
+    with pytest.raises(ValueError, match="length"):
+        cc_transform(0.1, 0.5, -0.05)
+    with pytest.raises(ValueError, match="length"):
+        cc_transform([0.1, 0.2], 0.5, [0.05, -1e-300])
+    # Zero is a degenerate module, not an impossible one.
+    np.testing.assert_array_equal(cc_transform(0.1, 0.0, 0.0), np.eye(4))
 
 
 def test_cc_transform_bad_type():
@@ -361,3 +377,79 @@ def test_stiff_flop_bad_input(call, name):
 def test_stiff_flop_bad_construction(kwargs, name):
     with pytest.raises(ValueError, match=name):
         StiffFlop(**kwargs)
+
+
+# --------------------------------------------------------------------------
+# One implementation, in Rust, against the numpy references
+# --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n_modules", [1, 2, 3, 8])
+def test_frames_and_tips_of_many_modules_match_reference_to_round_off(n_modules):
+    """Module frames and tips (any number of modules, batched) against the textbook chain.
+
+    Measured: at most 2.6e-15 over 1,000 chains of 1-8 modules with lengths
+    up to 0.15 m and bending up to 3 rad; 1e-14 leaves room for longer chains.
+    """
+    rng = np.random.default_rng(10 + n_modules)
+    robot = StiffFlop(n_modules=n_modules, module_length=0.05)
+    params = random_params(rng, (5, 40), n_modules, within=False)
+    frames = robot.module_frames(params)
+    tips = robot.tip(params)
+    for idx in np.ndindex(5, 40):
+        want = np.array(cc_chain_reference(params[idx]))
+        np.testing.assert_allclose(frames[idx], want, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(tips[idx], want[-1, :3, 3], rtol=0, atol=1e-14)
+    # The tip is the last frame's translation to the last bit.
+    np.testing.assert_array_equal(tips, frames[..., -1, :3, 3])
+
+
+def test_negative_module_length_is_refused_by_the_kinematics():
+    robot = StiffFlop(n_modules=2, module_length=0.05)
+    bad = [[0.1, 0.5, 0.05], [0.0, 0.2, -0.05]]
+    for call in (robot.tip, robot.module_frames, robot.backbone):
+        with pytest.raises(ValueError, match="params"):
+            call(bad)
+    # The limits still take it: it is projected onto L0.
+    proj, moved = robot.project(bad)
+    assert moved and proj[1, 2] == 0.05
+
+
+def test_limits_match_the_numpy_reference_exactly():
+    """Clipping and the limit check are the same arithmetic as numpy's: bit-identical."""
+    rng = np.random.default_rng(5)
+    robot = StiffFlop(n_modules=3, module_length=0.04, max_stretch=1.5, max_bending=2.0)
+    params = random_params(rng, (300,), 3, l0=0.04, within=False)
+    params[:20] = random_params(rng, (20,), 3, l0=0.04, within=True)
+    params[0, 0] = [0.3, 2.0, 0.06]            # on the limits
+    params[1, 0] = [0.3, -0.0, 0.04]
+    lim = (0.04, 1.5, 2.0)
+    clipped, moved = robot.clip_modules(params)
+    want_c, want_m = clip_modules_reference(params, *lim)
+    np.testing.assert_array_equal(clipped, want_c)
+    np.testing.assert_array_equal(moved, want_m)
+    assert moved.any() and not moved.all()
+    proj, any_moved = robot.project(params)
+    np.testing.assert_array_equal(proj, want_c)
+    np.testing.assert_array_equal(any_moved, want_m.any(axis=-1))
+    for rtol in (0.0, 1e-12, 1e-3):
+        np.testing.assert_array_equal(robot.within_limits(params, rtol=rtol),
+                                      within_limits_reference(params, *lim, rtol=rtol))
+    assert robot.within_limits(proj).all()
+
+
+@pytest.mark.parametrize("rtol, exc", [(-1e-3, ValueError), (np.nan, ValueError), ("x", TypeError)])
+def test_within_limits_bad_rtol(rtol, exc):
+    with pytest.raises(exc, match="rtol"):
+        StiffFlop().within_limits(np.zeros((2, 3)) + 0.05, rtol=rtol)
+
+
+def test_kinematics_of_a_large_batch_runs_in_parallel_and_agrees():
+    """Batches of 512 configurations or more are shared with the pool: same numbers."""
+    rng = np.random.default_rng(7)
+    robot = StiffFlop(n_modules=2, module_length=0.05)
+    params = random_params(rng, (3000,), 2, within=False)
+    tips = robot.tip(params)
+    one_by_one = np.array([robot.tip(p) for p in params[::97]])
+    np.testing.assert_array_equal(tips[::97], one_by_one)
+    np.testing.assert_array_equal(robot.module_frames(params)[:, -1, :3, 3], tips)

@@ -5,6 +5,7 @@ import octoskill as o
 import pytest
 from octoskill.extraction import extract_modules, from_uve, to_uve
 from octoskill.problem import EVAL_TIMES
+from reference import from_uve_reference, to_uve_reference
 
 
 def test_chord_extraction_puts_the_tip_on_the_arm(transferred):
@@ -29,6 +30,33 @@ def test_uve_roundtrip():
     p = np.array([[0.3, 0.7, 0.06], [-2.0, 1e-9, 0.05], [0.0, 0.0, 0.09]])
     np.testing.assert_allclose(to_uve(from_uve(to_uve(p, 0.05), 0.05), 0.05), to_uve(p, 0.05),
                                atol=1e-15)
+
+
+def test_uve_maps_match_the_numpy_reference():
+    """to_uve is numpy's arithmetic exactly; from_uve's arctan2 differs from numpy's by at most
+    one ulp of pi (measured 4.4e-16 on 6,000 triples)."""
+    rng = np.random.default_rng(2)
+    p = np.stack([rng.uniform(-np.pi, np.pi, (50, 4)), rng.uniform(0, 3, (50, 4)),
+                  rng.uniform(0.01, 0.2, (50, 4))], axis=-1)
+    uve = to_uve(p, 0.05)
+    assert uve.shape == (50, 4, 3)
+    np.testing.assert_allclose(uve, to_uve_reference(p, 0.05), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(from_uve(uve, 0.05), from_uve_reference(uve, 0.05), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(from_uve(uve, 0.05), p, rtol=0, atol=1e-14)
+    assert from_uve(np.zeros(3), 0.05).tolist() == [0.0, 0.0, 0.05]   # alpha = 0 at beta = 0
+
+
+@pytest.mark.parametrize("call, exc, name", [
+    (lambda: to_uve(np.zeros((2, 4)), 0.05), ValueError, "params"),
+    (lambda: to_uve([[np.nan, 0, 0]], 0.05), ValueError, "params"),
+    (lambda: from_uve([[0, np.inf, 0]], 0.05), ValueError, "uve"),
+    (lambda: from_uve("uve", 0.05), TypeError, "uve"),
+    (lambda: to_uve(np.zeros(3), 0.0), ValueError, "l0"),
+    (lambda: from_uve(np.zeros(3), "x"), TypeError, "l0"),
+])
+def test_uve_bad_input(call, exc, name):
+    with pytest.raises(exc, match=name):
+        call()
 
 
 def test_policy_rollout_matches_python_kinematics(transferred):

@@ -6,10 +6,10 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use octoskill_core::attractor::{attractor, integrate, Gains};
-use octoskill_core::constant_curvature::backbone;
+use octoskill_core::constant_curvature::{backbone, module_frames, tip, tips, transforms};
 use octoskill_core::em::Mixture;
 use octoskill_core::gmr::{Conditional, CovarianceMode};
-use octoskill_core::link_chain::forward_kinematics;
+use octoskill_core::link_chain::{decompose, forward_kinematics, Frames};
 use octoskill_core::rollout::{Limits, Problem, DIM};
 
 /// Deterministic pseudo-random numbers in [-1, 1) (no dependency needed).
@@ -101,6 +101,52 @@ fn bench_dynamics(c: &mut Criterion) {
     c.bench_function("cc_backbone_1000x2x20", |b| {
         b.iter(|| backbone(black_box(&params), 2, 20, &mut bb).unwrap())
     });
+}
+
+fn bench_kinematics(c: &mut Criterion) {
+    let cfg = [0.3, 1.0, 0.06, -2.0, 0.5, 0.07];
+    c.bench_function("cc_tip_2modules", |b| b.iter(|| tip(black_box(&cfg))));
+    let n = 1000;
+    let a = noise(n, 8);
+    let beta: Vec<f64> = noise(n, 9).iter().map(|v| 2.0 * v.abs()).collect();
+    let len: Vec<f64> = noise(n, 10).iter().map(|v| 0.05 + 0.04 * v.abs()).collect();
+    let mut out = vec![0.0; n * 16];
+    c.bench_function("cc_transforms_1000", |b| {
+        b.iter(|| transforms(black_box(&a), &beta, &len, &mut out).unwrap())
+    });
+    let params: Vec<f64> = (0..n * 2)
+        .flat_map(|i| [a[i % n], beta[(i + 1) % n], len[(i + 2) % n]])
+        .collect();
+    let mut tp = vec![0.0; n * 3];
+    c.bench_function("cc_tips_1000x2", |b| {
+        b.iter(|| tips(black_box(&params), 2, &mut tp).unwrap())
+    });
+    let mut frames = vec![0.0; n * 2 * 16];
+    c.bench_function("cc_module_frames_1000x2", |b| {
+        b.iter(|| module_frames(black_box(&params), 2, &mut frames).unwrap())
+    });
+    // Decomposition of a 50 x 50 motion (the demo's grid): points from a chain.
+    let (n_t, n_l) = (50, 49);
+    let x: Vec<f64> = noise(n_t * n_l * 4, 11)
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            if i % 4 == 3 {
+                0.004 + 0.001 * v
+            } else {
+                0.1 * v
+            }
+        })
+        .collect();
+    let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let mut pts = vec![0.0; n_t * (n_l + 1) * 3];
+    forward_kinematics(&x, n_l, &eye, &mut pts, None).unwrap();
+    let mut back = vec![0.0; x.len()];
+    for (name, frames) in [("parallel", Frames::Parallel), ("frenet", Frames::Frenet)] {
+        c.bench_function(&format!("chain_decompose_50x50_{name}"), |b| {
+            b.iter(|| decompose(black_box(&pts), n_l + 1, &eye, frames, &mut back).unwrap())
+        });
+    }
 }
 
 fn bench_rollouts(c: &mut Criterion) {
@@ -218,6 +264,6 @@ fn bench_em(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20);
-    targets = bench_gmr, bench_dynamics, bench_rollouts, bench_em
+    targets = bench_gmr, bench_dynamics, bench_kinematics, bench_rollouts, bench_em
 }
 criterion_main!(benches);

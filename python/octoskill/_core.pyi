@@ -33,11 +33,38 @@ def substeps(kp: float, kv: float, dt: float) -> int:
 def chain_positions(x: F64, base: F64, return_frames: bool = False) -> F64 | tuple[F64, F64]:
     """Points (n_t, n_links + 1, 3) [and frames (n_t, n_links, 3, 3)] of x (n_t, n_links, 4)."""
 
+def chain_decompose(points: F64, base: F64, frames: str) -> F64:
+    """Link variables x (n_t, n_s - 1, 4) of points (n_t, n_s, 3) from the base (3, 3);
+    ``frames`` is ``"parallel"`` or ``"frenet"``."""
+
+def euler_zyx_angles(r: F64) -> F64:
+    """ZYX Euler angles [th_z, th_y, th_x] (n, 3) of rotations r (n, 3, 3)."""
+
 def cc_transforms(alpha: F64, beta: F64, length: F64) -> F64:
-    """Module transforms (n, 4, 4) from three (n,) arrays."""
+    """Module transforms (n, 4, 4) from three (n,) arrays; a negative length is an error."""
 
 def cc_backbone(params: F64, per_module: int) -> F64:
     """Points (n, n_modules * per_module + 1, 3) along chains params (n, n_modules, 3)."""
+
+def cc_frames(params: F64) -> F64:
+    """Module end frames (n, n_modules, 4, 4), cumulative, of chains params (n, n_modules, 3)."""
+
+def cc_tips(params: F64) -> F64:
+    """Tip positions (n, 3) of chains params (n, n_modules, 3)."""
+
+def cc_clip(params: F64, l0: float, max_stretch: float,
+            max_beta: float) -> tuple[F64, npt.NDArray[np.bool_]]:
+    """Modules (n, 3) of [alpha, beta, L] clipped onto the limits, and whether each moved (n,)."""
+
+def cc_within_limits(params: F64, l0: float, max_stretch: float, max_beta: float,
+                     rtol: float) -> npt.NDArray[np.bool_]:
+    """Whether each module (n, 3) of [alpha, beta, L] is within the limits (n,)."""
+
+def cc_to_uve(params: F64, l0: float) -> F64:
+    """[alpha, beta, L] (n, 3) -> [beta cos alpha, beta sin alpha, L / l0 - 1] (n, 3)."""
+
+def cc_from_uve(uve: F64, l0: float) -> F64:
+    """[u, v, e] (n, 3) -> [atan2(v, u), hypot(u, v), l0 (1 + e)] (n, 3)."""
 
 class RolloutProblem:
     """Everything a rollout needs but the policy vectors."""

@@ -7,15 +7,17 @@ ends (the journal's ``R = R_start^T R_end``, ``alpha = atan2(R_23, R_13)``,
 at the module boundary (the default: the robot's module ends lie on the arm).
 The robot policy is learnt over the singularity-free module parameters
 ``u = beta cos(alpha)``, ``v = beta sin(alpha)``, ``e = L / L0 - 1`` (alpha
-is undefined at beta = 0; u, v are not).
+is undefined at beta = 0; u, v are not); the maps both ways are
+octoskill-core's, in Rust, as are the kinematics of the modules.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ._validation import check_choice
-from .link_chain import LinkChain, _euler_zyx
+from . import _core
+from ._validation import as_float_array, check_choice, check_float
+from .link_chain import LinkChain, euler_zyx_angles
 from .robot import StiffFlop, cc_transform
 
 __all__ = ["EXTRACTIONS", "module_of_link", "extract_modules", "to_uve", "from_uve", "link_surfaces"]
@@ -71,8 +73,10 @@ def extract_modules(chain: LinkChain, n_modules: int, method: str = "chord",
             out[:, m, 1] = np.arccos(np.clip(r[:, 2, 2], -1.0, 1.0))
             out[:, m, 2] = chain.x[:, mol == m, 3].sum(axis=1)
         return out
-    frame = np.broadcast_to(np.eye(4), (n_t, 4, 4)).copy()
+    frame = np.broadcast_to(np.eye(4), (n_t, 4, 4))
     for m in range(n_modules):
+        if m > 0:  # the robot's own end frame of the modules so far
+            frame = _core.cc_frames(np.ascontiguousarray(out[:, :m]))[:, -1]
         target = pts[:, ends[m] + 1]
         d = np.einsum("tji,tj->ti", frame[:, :3, :3], target - frame[:, :3, 3])
         rho = np.hypot(d[:, 0], d[:, 1])
@@ -83,20 +87,26 @@ def extract_modules(chain: LinkChain, n_modules: int, method: str = "chord",
         out[:, m, 2] = chord / np.sinc(half / np.pi)
         if robot is not None:
             out[:, m] = robot.clip_modules(out[:, m])[0]
-        frame = frame @ cc_transform(out[:, m, 0], out[:, m, 1], out[:, m, 2])
     return out
 
 
-def to_uve(params: np.ndarray, l0: float) -> np.ndarray:
-    """``[alpha, beta, L]`` -> ``[beta cos alpha, beta sin alpha, L / L0 - 1]``."""
-    a, b, l = params[..., 0], params[..., 1], params[..., 2]
-    return np.stack([b * np.cos(a), b * np.sin(a), l / l0 - 1.0], axis=-1)
+def _triples(values, name: str) -> np.ndarray:
+    v = as_float_array(values, name, min_size=0, check_values=False)  # the core checks finiteness
+    if v.shape[-1:] != (3,):
+        raise ValueError(f"{name} must have shape (..., 3), got {v.shape}")
+    return v
 
 
-def from_uve(uve: np.ndarray, l0: float) -> np.ndarray:
-    """Inverse of :func:`to_uve` (alpha = 0 where beta = 0)."""
-    u, v, e = uve[..., 0], uve[..., 1], uve[..., 2]
-    return np.stack([np.arctan2(v, u), np.hypot(u, v), l0 * (1.0 + e)], axis=-1)
+def to_uve(params, l0: float) -> np.ndarray:
+    """``[alpha, beta, L]`` -> ``[beta cos alpha, beta sin alpha, L / L0 - 1]``, any shape (..., 3)."""
+    p = _triples(params, "params")
+    return _core.cc_to_uve(p.reshape(-1, 3), check_float(l0, "l0", positive=True)).reshape(p.shape)
+
+
+def from_uve(uve, l0: float) -> np.ndarray:
+    """Inverse of :func:`to_uve` (alpha = atan2(v, u), 0 where beta = 0), any shape (..., 3)."""
+    y = _triples(uve, "uve")
+    return _core.cc_from_uve(y.reshape(-1, 3), check_float(l0, "l0", positive=True)).reshape(y.shape)
 
 
 def link_surfaces(params: np.ndarray, n_links: int) -> np.ndarray:
@@ -116,7 +126,7 @@ def link_surfaces(params: np.ndarray, n_links: int) -> np.ndarray:
         a, b, l = params[:, m, 0], params[:, m, 1] / n, params[:, m, 2] / n
         # Rz(a) Ry(b/n) Rz(-a): the twist-free step of one link.
         q = cc_transform(a, b, np.ones_like(a))[:, :3, :3]
-        x[:, links, :3] = _euler_zyx(q)[:, None, :]
+        x[:, links, :3] = euler_zyx_angles(q)[:, None, :]
         x[:, links, 3] = l[:, None]
     return x
 

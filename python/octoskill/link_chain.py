@@ -5,6 +5,9 @@ angles of its rotation relative to the previous link's frame,
 ``Q_i = Rz(th_z) Ry(th_y) Rx(th_x)``, and its length ``dL`` along its local
 z axis. The first link is measured from a fixed base frame ``R_b``, kept out
 of the learnt surfaces: it is a pose, not a relative rotation.
+
+Forward kinematics, the decomposition of points into links and the Euler
+angles of rotations are octoskill-core's ``link_chain`` module, in Rust.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import numpy as np
 from . import _core
 from ._validation import as_float_array, check_choice, check_float
 
-__all__ = ["LinkChain", "decompose", "base_frame"]
+__all__ = ["LinkChain", "decompose", "base_frame", "euler_zyx_angles"]
 
 
 class LinkChain:
@@ -50,9 +53,7 @@ class LinkChain:
         if base_rotation is None:
             base_rotation = np.eye(3)
         base_rotation = as_float_array(base_rotation, "base_rotation", shape=(3, 3))
-        if (np.abs(base_rotation.T @ base_rotation - np.eye(3)).max() > 1e-9
-                or np.linalg.det(base_rotation) < 0):
-            raise ValueError("base_rotation must be a rotation matrix (orthonormal, det +1)")
+        _check_rotation(base_rotation, "base_rotation")
         if (x[..., 3] <= 0).any():
             raise ValueError("x: link lengths dL (x[..., 3]) must be > 0")
         self.x = x
@@ -102,31 +103,22 @@ class LinkChain:
                 f"arm_length={self.arm_length:.4g} m, frames={self.frames!r})")
 
 
-def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking unit vectors ``a`` to ``b``, batched (n, 3) -> (n, 3, 3).
+def _check_rotation(r: np.ndarray, name: str) -> None:
+    if np.abs(r.T @ r - np.eye(3)).max() > 1e-9 or np.linalg.det(r) < 0:
+        raise ValueError(f"{name} must be a rotation matrix (orthonormal, det +1)")
 
-    Rodrigues: ``R = I + [v]x + [v]x^2 / (1 + c)`` with ``v = a x b``,
-    ``c = a . b``; exact for any angle short of pi, which consecutive links
-    never approach.
+
+def euler_zyx_angles(rotations) -> np.ndarray:
+    """ZYX Euler angles ``[th_z, th_y, th_x]`` of rotations (..., 3, 3), shape (..., 3).
+
+    The inverse of ``R = Rz(th_z) Ry(th_y) Rx(th_x)`` for ``|th_y| < pi / 2``:
+    ``th_z = atan2(R21, R11)``, ``th_y = atan2(-R31, hypot(R11, R21))``,
+    ``th_x = atan2(R32, R33)`` (in Rust).
     """
-    v = np.cross(a, b)
-    c = np.einsum("ij,ij->i", a, b)
-    if (1.0 + c < 1e-9).any():
-        raise ValueError("a link turns back by 180 degrees onto the previous one (or onto the base "
-                         "direction): no bending is that sharp")
-    vx = np.zeros((len(a), 3, 3))
-    vx[:, 0, 1], vx[:, 0, 2] = -v[:, 2], v[:, 1]
-    vx[:, 1, 0], vx[:, 1, 2] = v[:, 2], -v[:, 0]
-    vx[:, 2, 0], vx[:, 2, 1] = -v[:, 1], v[:, 0]
-    return np.eye(3) + vx + (vx @ vx) / (1.0 + c)[:, None, None]
-
-
-def _euler_zyx(q: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles ``[th_z, th_y, th_x]`` of rotations ``q`` (..., 3, 3)."""
-    thz = np.arctan2(q[..., 1, 0], q[..., 0, 0])
-    thy = np.arctan2(-q[..., 2, 0], np.hypot(q[..., 0, 0], q[..., 1, 0]))
-    thx = np.arctan2(q[..., 2, 1], q[..., 2, 2])
-    return np.stack([thz, thy, thx], axis=-1)
+    r = as_float_array(rotations, "rotations", min_size=0)
+    if r.shape[-2:] != (3, 3):
+        raise ValueError(f"rotations must have shape (..., 3, 3), got {r.shape}")
+    return _core.euler_zyx_angles(r.reshape(-1, 3, 3)).reshape(r.shape[:-2] + (3,))
 
 
 def base_frame(points: np.ndarray) -> np.ndarray:
@@ -161,7 +153,9 @@ def decompose(arm, frames: str = "parallel", base_rotation=None) -> LinkChain:
         direction), robust through inflections and straight segments.
         ``"frenet"``: Frenet frames as drawn in the paper (local x along the
         binormal); where the arm is straight the normal is undefined and the
-        previous frame is transported instead.
+        previous frame is transported instead. Either way each frame is
+        re-orthonormalised, and the relative rotations of consecutive frames
+        are read as ZYX Euler angles (in Rust).
     base_rotation : ndarray, shape (3, 3), optional
         Fixed base frame; by default :func:`base_frame` of the motion.
 
@@ -181,45 +175,19 @@ def decompose(arm, frames: str = "parallel", base_rotation=None) -> LinkChain:
     dl = np.linalg.norm(seg, axis=2)
     if (dl <= 1e-12 * dl.max()).any():
         raise ValueError("arm has zero-length links (repeated points); resample it with octoskill.smooth")
-    u = seg / dl[..., None]
-    n_t, n_l = dl.shape
-    rb = base_frame(points) if base_rotation is None else as_float_array(
-        base_rotation, "base_rotation", shape=(3, 3))
-
-    rot = np.empty((n_t, n_l, 3, 3))
-    prev = np.broadcast_to(rb, (n_t, 3, 3))
-    for i in range(n_l):
-        try:
-            r = _min_rotation(prev[:, :, 2], u[:, i]) @ prev
-        except ValueError as exc:
-            name = "base_rotation" if i == 0 and base_rotation is not None else "arm"
-            raise ValueError(f"{name}: {exc}") from None
-        if frames == "frenet":
-            r = _frenet_twist(r, u, i)
-        # Re-orthonormalise: keeps round-off from accumulating along the chain.
-        uu, _, vv = np.linalg.svd(r)
-        rot[:, i] = uu @ vv
-        prev = rot[:, i]
-    q = np.empty_like(rot)
-    q[:, 0] = rb.T @ rot[:, 0]
-    q[:, 1:] = np.swapaxes(rot[:, :-1], -1, -2) @ rot[:, 1:]
-    x = np.concatenate([_euler_zyx(q), dl[..., None]], axis=-1)
+    if base_rotation is None:
+        rb = base_frame(points)
+    else:
+        rb = as_float_array(base_rotation, "base_rotation", shape=(3, 3))
+        _check_rotation(rb, "base_rotation")
+    try:
+        x = _core.chain_decompose(points, rb, frames)
+    except ValueError as exc:
+        # The core names the base for a first link that turns back onto its z;
+        # a base computed here from the arm is the arm's fault.
+        msg = str(exc)
+        if base_rotation is None and msg.startswith("base_rotation:"):
+            msg = "arm:" + msg[len("base_rotation:"):]
+        raise ValueError(msg) from None
     return LinkChain(x, rb, duration=duration, frames=frames)
 
-
-def _frenet_twist(r: np.ndarray, u: np.ndarray, i: int) -> np.ndarray:
-    """Turn transported frames ``r`` (n_t, 3, 3) about their z so that x is the binormal."""
-    n_l = u.shape[1]
-    a, b = u[:, max(i - 1, 0)], u[:, min(i + 1, n_l - 1)]
-    bn = np.cross(a, b)
-    norm = np.linalg.norm(bn, axis=1)
-    ok = norm > 1e-9
-    out = r.copy()
-    if ok.any():
-        bx = bn[ok] / norm[ok, None]
-        z = r[ok, :, 2]
-        bx -= np.einsum("ij,ij->i", bx, z)[:, None] * z
-        bx /= np.linalg.norm(bx, axis=1, keepdims=True)
-        out[ok, :, 0] = bx
-        out[ok, :, 1] = np.cross(z, bx)
-    return out

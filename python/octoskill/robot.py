@@ -8,7 +8,10 @@ length ``L``; its tip frame is (twist-free form, Webster & Jones 2010)
     p = L\\,\\mathrm{sinc}(\\beta/2)\\,[\\cos\\alpha \\sin(\\beta/2),\\ \\sin\\alpha \\sin(\\beta/2),\\ \\cos(\\beta/2)],
     \\qquad R = R_z(\\alpha) R_y(\\beta) R_z(-\\alpha),
 
-so ``beta = 0`` needs no special case. Kernels are in Rust.
+so ``beta = 0`` needs no special case. The kinematics (module transforms,
+the frames and tips of chains of modules, backbones) and the hardware limits
+(their check and the projection onto them) are octoskill-core's
+``constant_curvature`` module, in Rust; this module validates and reshapes.
 """
 
 from __future__ import annotations
@@ -33,6 +36,11 @@ def cc_transform(alpha, beta, length) -> np.ndarray:
     Returns
     -------
     T : ndarray, shape broadcast_shape + (4, 4)
+
+    Raises
+    ------
+    ValueError
+        For non-finite values or a negative ``length``.
     """
     a, b, l = (as_float_array(v, n, min_size=0) for v, n in
                ((alpha, "alpha"), (beta, "beta"), (length, "length")))
@@ -86,6 +94,10 @@ class StiffFlop:
         """Longest total length, ``n_modules max_stretch L0``."""
         return self.min_length * self.max_stretch
 
+    @property
+    def _limits(self) -> tuple[float, float, float]:
+        return self.module_length, self.max_stretch, self.max_bending
+
     def _params(self, params) -> np.ndarray:
         p = as_float_array(params, "params")
         if p.ndim < 2 or p.shape[-2:] != (self.n_modules, 3):
@@ -94,13 +106,15 @@ class StiffFlop:
         return p
 
     def within_limits(self, params, *, rtol: float = 1e-12) -> np.ndarray:
-        """Whether each configuration respects every module's limits, shape params.shape[:-2]."""
+        """Whether each configuration respects every module's limits, shape params.shape[:-2].
+
+        ``0 <= beta <= max_bending`` and ``L0 <= L <= max_stretch L0``, each
+        bound with a relative slack ``rtol`` for round-off.
+        """
         p = self._params(params)
-        b, l = p[..., 1], p[..., 2]
-        l0 = self.module_length
-        ok = ((b >= 0) & (b <= self.max_bending * (1 + rtol))
-              & (l >= l0 * (1 - rtol)) & (l <= self.max_stretch * l0 * (1 + rtol)))
-        return ok.all(axis=-1)
+        rtol = check_float(rtol, "rtol", nonnegative=True)
+        ok = _core.cc_within_limits(p.reshape(-1, 3), *self._limits, rtol)
+        return ok.reshape(p.shape[:-1]).all(axis=-1)
 
     def project(self, params):
         """Nearest configuration within the limits and whether it moved.
@@ -114,32 +128,22 @@ class StiffFlop:
 
     def clip_modules(self, params):
         """:meth:`project` for module parameters of any shape (..., 3), module by module."""
-        p = as_float_array(params, "params").copy()
+        p = as_float_array(params, "params")
         if p.shape[-1:] != (3,):
             raise ValueError(f"params must have shape (..., 3) = [alpha, beta, L], got {p.shape}")
-        neg = p[..., 1] < 0
-        p[..., 0] = np.where(neg, p[..., 0] + np.pi, p[..., 0])
-        p[..., 1] = np.abs(p[..., 1])
-        clipped = p.copy()
-        clipped[..., 1] = np.minimum(p[..., 1], self.max_bending)
-        clipped[..., 2] = np.clip(p[..., 2], self.module_length, self.max_stretch * self.module_length)
-        moved = (clipped != p).any(axis=-1)
-        return clipped, moved
+        clipped, moved = _core.cc_clip(p.reshape(-1, 3), *self._limits)
+        return clipped.reshape(p.shape), moved.reshape(p.shape[:-1])
 
     def module_frames(self, params) -> np.ndarray:
         """Frames at the end of each module, shape params.shape[:-1] + (4, 4) (cumulative)."""
         p = self._params(params)
-        t = cc_transform(p[..., 0], p[..., 1], p[..., 2])
-        out = np.empty_like(t)
-        acc = np.broadcast_to(np.eye(4), t.shape[:-3] + (4, 4))
-        for m in range(self.n_modules):
-            acc = acc @ t[..., m, :, :]
-            out[..., m, :, :] = acc
-        return out
+        frames = _core.cc_frames(p.reshape(-1, self.n_modules, 3))
+        return frames.reshape(p.shape[:-1] + (4, 4))
 
     def tip(self, params) -> np.ndarray:
         """Tip position, shape params.shape[:-2] + (3,)."""
-        return self.module_frames(params)[..., -1, :3, 3]
+        p = self._params(params)
+        return _core.cc_tips(p.reshape(-1, self.n_modules, 3)).reshape(p.shape[:-2] + (3,))
 
     def backbone(self, params, per_module: int = 20) -> np.ndarray:
         """Points along the backbone, shape params.shape[:-2] + (n_modules * per_module + 1, 3)."""

@@ -1,4 +1,5 @@
-//! Constant-curvature modules (Webster & Jones, 2010), twist-free form.
+//! Constant-curvature modules (Webster & Jones, 2010), twist-free form, and
+//! their hardware limits.
 //!
 //! A module with bending direction `alpha`, bending angle `beta` and length
 //! `L` (backbone along local z) ends at
@@ -8,11 +9,27 @@
 //! R = Rz(alpha) Ry(beta) Rz(-alpha)
 //! ```
 //!
-//! with `sinc(u) = sin(u)/u`, which has no branch at `beta = 0`. A chain of
-//! modules is `T = T_1 T_2 ...`, each `alpha` measured in the previous
-//! module's tip frame.
+//! with `sinc(u) = sin(u)/u`, which has no branch at `beta = 0`. `R` turns
+//! by `beta` about the in-plane axis `(-sin(alpha), cos(alpha), 0)`, so its
+//! unit quaternion is `[cos(beta/2), sin(beta/2) (-sin(alpha), cos(alpha), 0)]`.
+//! A module is therefore an [`Isometry3`] (unit quaternion and translation),
+//! and a chain of modules is the product `T = T_1 T_2 ...`, each `alpha`
+//! measured in the previous module's tip frame. The batched functions write
+//! 4 x 4 homogeneous matrices row major, as numpy reads them (nalgebra
+//! stores its matrices column major).
+//!
+//! The robot learns over the singularity-free module parameters
+//! `[u, v, e] = [beta cos(alpha), beta sin(alpha), L/L0 - 1]` ([`to_uve`],
+//! [`from_uve`]); [`Limits`] holds the hardware limits and projects onto them.
+
+use nalgebra::{Isometry3, Matrix4, Point3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::error::{check_finite, check_len, invalid, size, Result};
+use crate::parallel::for_each_item;
+
+/// Configurations per task of the batched kinematics; batches of fewer than
+/// two tasks (a task is tens of microseconds) run on the calling thread.
+const PAR_MIN_CONFIGS: usize = 256;
 
 /// `sin(u) / u`, smooth and exact to round-off through `u = 0`.
 #[inline]
@@ -26,60 +43,135 @@ pub fn sinc(u: f64) -> f64 {
     }
 }
 
-/// Homogeneous transform of one module, row major 4 x 4.
+/// The tip frame of one module relative to its base.
+///
+/// No checks (see [`transforms`] for the checked, batched form): `length`
+/// should be finite and `>= 0`.
 #[inline]
-pub fn transform(alpha: f64, beta: f64, length: f64) -> [f64; 16] {
+pub fn transform(alpha: f64, beta: f64, length: f64) -> Isometry3<f64> {
     let (sa, ca) = alpha.sin_cos();
     let (sh, ch) = (0.5 * beta).sin_cos();
-    let (sb, cb) = beta.sin_cos();
-    // cos(beta) - 1 = -2 sin^2(beta/2), without cancellation near beta = 0.
-    let cbm1 = -2.0 * sh * sh;
     let k = length * sinc(0.5 * beta);
-    [
-        1.0 + ca * ca * cbm1,
-        ca * sa * cbm1,
-        ca * sb,
-        k * ca * sh,
-        ca * sa * cbm1,
-        1.0 + sa * sa * cbm1,
-        sa * sb,
-        k * sa * sh,
-        -ca * sb,
-        -sa * sb,
-        cb,
-        k * ch,
-        0.0,
-        0.0,
-        0.0,
-        1.0,
-    ]
+    let rotation = UnitQuaternion::new_unchecked(Quaternion::new(ch, -sa * sh, ca * sh, 0.0));
+    Isometry3::from_parts(
+        Translation3::new(k * ca * sh, k * sa * sh, k * ch),
+        rotation,
+    )
 }
 
-/// `a * b` for row-major 4 x 4 homogeneous transforms.
+/// Write a transform as a row-major 4 x 4 homogeneous matrix.
 #[inline]
-pub fn compose(a: &[f64; 16], b: &[f64; 16]) -> [f64; 16] {
-    let mut out = [0.0; 16];
+fn write_row_major(t: &Isometry3<f64>, out: &mut [f64]) {
+    let m: Matrix4<f64> = t.to_homogeneous();
     for r in 0..4 {
         for c in 0..4 {
-            out[r * 4 + c] = (0..4).map(|k| a[r * 4 + k] * b[k * 4 + c]).sum();
+            out[r * 4 + c] = m[(r, c)];
         }
     }
-    out
+}
+
+/// Refuse a negative module length (an arc cannot run backwards).
+fn check_lengths(name: &'static str, lengths: impl Iterator<Item = f64>) -> Result<()> {
+    for l in lengths {
+        if l < 0.0 {
+            return Err(invalid(
+                name,
+                format!("module lengths must be >= 0, got {l}"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Transforms of many modules: `alpha`, `beta`, `length` of equal length n,
-/// `out` n x 16.
+/// `out` n x 16 (row-major 4 x 4 matrices).
 pub fn transforms(alpha: &[f64], beta: &[f64], length: &[f64], out: &mut [f64]) -> Result<()> {
     let n = alpha.len();
     check_len("beta", beta.len(), n)?;
     check_len("length", length.len(), n)?;
-    check_len("out", out.len(), n * 16)?;
+    check_len("out", out.len(), size("alpha", &[n, 16])?)?;
     check_finite("alpha", alpha)?;
     check_finite("beta", beta)?;
     check_finite("length", length)?;
+    check_lengths("length", length.iter().copied())?;
     for (i, o) in out.chunks_exact_mut(16).enumerate() {
-        o.copy_from_slice(&transform(alpha[i], beta[i], length[i]));
+        write_row_major(&transform(alpha[i], beta[i], length[i]), o);
     }
+    Ok(())
+}
+
+/// Check a batch of configurations `params` (n, n_modules, 3) of
+/// `[alpha, beta, L]`; returns n.
+fn check_params(params: &[f64], n_modules: usize) -> Result<usize> {
+    if n_modules == 0 {
+        return Err(invalid("n_modules", "needs at least one module"));
+    }
+    let per_cfg = size("n_modules", &[n_modules, 3])?;
+    if params.is_empty() || !params.len().is_multiple_of(per_cfg) {
+        return Err(invalid(
+            "params",
+            format!("expected n x {n_modules} x 3 values, got {}", params.len()),
+        ));
+    }
+    check_finite("params", params)?;
+    check_lengths("params", params.chunks_exact(3).map(|m| m[2]))?;
+    Ok(params.len() / per_cfg)
+}
+
+/// Run `f(configuration, its output)` over a batch, in tasks of
+/// [`PAR_MIN_CONFIGS`] configurations (the pool only for two or more).
+fn for_each_config(
+    params: &[f64],
+    n_modules: usize,
+    out: &mut [f64],
+    out_per_cfg: usize,
+    f: impl Fn(&[f64], &mut [f64]) + Sync,
+) {
+    let n_cfg = params.len() / (n_modules * 3);
+    let tasks: Vec<_> = params
+        .chunks(PAR_MIN_CONFIGS * n_modules * 3)
+        .zip(out.chunks_mut(PAR_MIN_CONFIGS * out_per_cfg))
+        .collect();
+    for_each_item(tasks, n_cfg >= 2 * PAR_MIN_CONFIGS, |(p, o)| {
+        for (cfg, oc) in p
+            .chunks_exact(n_modules * 3)
+            .zip(o.chunks_exact_mut(out_per_cfg))
+        {
+            f(cfg, oc);
+        }
+    });
+}
+
+/// The frame at the end of every module of a chain, `cfg` = n_modules x
+/// `[alpha, beta, L]`, each in the robot's base frame.
+pub fn chain_frames(cfg: &[f64]) -> impl Iterator<Item = Isometry3<f64>> + '_ {
+    cfg.chunks_exact(3).scan(Isometry3::identity(), |acc, m| {
+        *acc *= transform(m[0], m[1], m[2]);
+        Some(*acc)
+    })
+}
+
+/// Module end frames of many chains: `params` (n, n_modules, 3) of
+/// `[alpha, beta, L]` -> `out` (n, n_modules, 4, 4), row major, cumulative
+/// (`out[i, m] = T_1 ... T_m`).
+pub fn module_frames(params: &[f64], n_modules: usize, out: &mut [f64]) -> Result<()> {
+    let n_cfg = check_params(params, n_modules)?;
+    check_len("out", out.len(), size("params", &[n_cfg, n_modules, 16])?)?;
+    for_each_config(params, n_modules, out, n_modules * 16, |cfg, o| {
+        for (t, om) in chain_frames(cfg).zip(o.chunks_exact_mut(16)) {
+            write_row_major(&t, om);
+        }
+    });
+    Ok(())
+}
+
+/// Tip positions of many chains: `params` (n, n_modules, 3) -> `out` (n, 3).
+pub fn tips(params: &[f64], n_modules: usize, out: &mut [f64]) -> Result<()> {
+    let n_cfg = check_params(params, n_modules)?;
+    check_len("out", out.len(), size("params", &[n_cfg, 3])?)?;
+    for_each_config(params, n_modules, out, 3, |cfg, o| {
+        o.copy_from_slice(&tip(cfg));
+    });
     Ok(())
 }
 
@@ -95,25 +187,14 @@ pub fn backbone(
     per_module: usize,
     out: &mut [f64],
 ) -> Result<()> {
-    if n_modules == 0 {
-        return Err(invalid("n_modules", "needs at least one module"));
-    }
     if per_module == 0 {
         return Err(invalid("per_module", "needs at least one point per module"));
     }
-    let per_cfg = size("n_modules", &[n_modules, 3])?;
-    if params.is_empty() || !params.len().is_multiple_of(per_cfg) {
-        return Err(invalid(
-            "params",
-            format!("expected n x {n_modules} x 3 values, got {}", params.len()),
-        ));
-    }
-    let n_cfg = params.len() / per_cfg;
+    let n_cfg = check_params(params, n_modules)?;
     let n_pts = size("per_module", &[n_modules, per_module])?
         .checked_add(1)
         .ok_or_else(|| invalid("per_module", "size too large"))?;
     check_len("out", out.len(), size("per_module", &[n_cfg, n_pts, 3])?)?;
-    check_finite("params", params)?;
     for (cfg, o) in params
         .chunks_exact(n_modules * 3)
         .zip(out.chunks_exact_mut(n_pts * 3))
@@ -123,45 +204,231 @@ pub fn backbone(
     Ok(())
 }
 
-pub(crate) fn backbone_one(cfg: &[f64], per_module: usize, out: &mut [f64]) {
-    let mut base = IDENTITY;
+fn backbone_one(cfg: &[f64], per_module: usize, out: &mut [f64]) {
+    let mut base = Isometry3::identity();
     out[..3].fill(0.0);
     let mut idx = 1;
     for m in cfg.chunks_exact(3) {
         for j in 1..=per_module {
+            // The arc fraction f of a module is the module (f beta, f L).
             let f = j as f64 / per_module as f64;
-            let t = compose(&base, &transform(m[0], f * m[1], f * m[2]));
-            out[idx * 3..idx * 3 + 3].copy_from_slice(&[t[3], t[7], t[11]]);
+            let t = transform(m[0], f * m[1], f * m[2]);
+            let p = base.transform_point(&Point3::from(t.translation.vector));
+            out[idx * 3..idx * 3 + 3].copy_from_slice(p.coords.as_slice());
             idx += 1;
             if j == per_module {
-                base = t;
+                base *= t;
             }
         }
     }
 }
 
-/// Tip position of a chain of modules, `cfg` = n_modules x `[alpha, beta, L]`.
+/// Tip position of a chain of modules, `cfg` = n_modules x `[alpha, beta, L]`
+/// (no checks; see [`tips`]).
 #[inline]
 pub fn tip(cfg: &[f64]) -> [f64; 3] {
-    let mut t = IDENTITY;
-    for m in cfg.chunks_exact(3) {
-        t = compose(&t, &transform(m[0], m[1], m[2]));
+    // The last module's rotation does not move the tip: only its end point.
+    let (head, last) = cfg.split_at(cfg.len().saturating_sub(3));
+    let base = chain_frames(head)
+        .last()
+        .unwrap_or_else(Isometry3::identity);
+    match last {
+        [a, b, l] => {
+            let p = transform(*a, *b, *l).translation.vector;
+            let p = base.transform_point(&Point3::from(p));
+            [p.x, p.y, p.z]
+        }
+        _ => [0.0; 3],
     }
-    [t[3], t[7], t[11]]
 }
 
-/// The 4 x 4 identity.
-pub const IDENTITY: [f64; 16] = [
-    1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
-];
+/// `[alpha, beta, L]` -> `[u, v, e] = [beta cos(alpha), beta sin(alpha), L/L0 - 1]`.
+#[inline]
+pub fn to_uve(m: [f64; 3], l0: f64) -> [f64; 3] {
+    let (sa, ca) = m[0].sin_cos();
+    [m[1] * ca, m[1] * sa, m[2] / l0 - 1.0]
+}
+
+/// `[u, v, e]` -> `[alpha, beta, L]`, the inverse of [`to_uve`] for
+/// `beta >= 0` (`alpha = atan2(v, u)`, 0 where `beta = 0`).
+#[inline]
+pub fn from_uve(y: [f64; 3], l0: f64) -> [f64; 3] {
+    [y[1].atan2(y[0]), y[0].hypot(y[1]), l0 * (1.0 + y[2])]
+}
+
+/// [`to_uve`] (or, with `inverse`, [`from_uve`]) of n triples, `values` and
+/// `out` n x 3.
+pub fn map_uve(values: &[f64], l0: f64, inverse: bool, out: &mut [f64]) -> Result<()> {
+    let name = if inverse { "uve" } else { "params" };
+    if !values.len().is_multiple_of(3) {
+        return Err(invalid(
+            name,
+            format!("expected n x 3 values, got {}", values.len()),
+        ));
+    }
+    check_len("out", out.len(), values.len())?;
+    if !(l0.is_finite() && l0 > 0.0) {
+        return Err(invalid(
+            "l0",
+            format!("must be a finite number > 0, got {l0}"),
+        ));
+    }
+    check_finite(name, values)?;
+    for (v, o) in values.chunks_exact(3).zip(out.chunks_exact_mut(3)) {
+        let v = [v[0], v[1], v[2]];
+        o.copy_from_slice(&if inverse {
+            from_uve(v, l0)
+        } else {
+            to_uve(v, l0)
+        });
+    }
+    Ok(())
+}
+
+/// Hardware limits of a constant-curvature module.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Rest (minimum) length L0.
+    pub l0: f64,
+    /// Maximum length as a multiple of L0 (1.8 for STIFF-FLOP).
+    pub max_stretch: f64,
+    /// Maximum bending angle (2 pi / 3 for STIFF-FLOP).
+    pub max_beta: f64,
+}
+
+/// Relative slack of [`Limits::contains`] for round-off.
+pub const LIMITS_RTOL: f64 = 1e-12;
+
+impl Limits {
+    /// Check the limits: `L0 > 0`, `max_stretch >= 1`, `max_beta > 0`, all finite.
+    pub fn validate(&self) -> Result<()> {
+        let positive = self.l0 > 0.0 && self.max_stretch >= 1.0 && self.max_beta > 0.0;
+        let finite =
+            self.l0.is_finite() && self.max_stretch.is_finite() && self.max_beta.is_finite();
+        if positive && finite {
+            Ok(())
+        } else {
+            Err(invalid(
+                "limits",
+                "need L0 > 0, max_stretch >= 1, max_beta > 0",
+            ))
+        }
+    }
+
+    /// The nearest module `[alpha, beta, L]` within the limits, and whether
+    /// it had to move.
+    ///
+    /// A negative `beta` is first written as the same arc, `|beta|` towards
+    /// `alpha + pi` (that alone is no move); then `beta` is clipped to
+    /// `[0, max_beta]` and `L` to `[L0, max_stretch L0]`.
+    #[inline]
+    pub fn clip(&self, m: [f64; 3]) -> ([f64; 3], bool) {
+        let [mut alpha, beta, len] = m;
+        if beta < 0.0 {
+            alpha += std::f64::consts::PI;
+        }
+        let beta = beta.abs();
+        let b = if beta > self.max_beta {
+            self.max_beta
+        } else {
+            beta
+        };
+        let (lo, hi) = (self.l0, self.max_stretch * self.l0);
+        let l = if len < lo {
+            lo
+        } else if len > hi {
+            hi
+        } else {
+            len
+        };
+        // `!=` rather than flags: a NaN counts as moved, as in numpy.
+        ([alpha, b, l], b != beta || l != len)
+    }
+
+    /// Project `[u, v, e]` onto the limits, returning `[alpha, beta, L]` and
+    /// whether anything had to move: [`Limits::clip`] of [`from_uve`].
+    #[inline]
+    pub fn project(&self, u: f64, v: f64, e: f64) -> ([f64; 3], bool) {
+        self.clip(from_uve([u, v, e], self.l0))
+    }
+
+    /// Whether `[alpha, beta, L]` is within the limits, with a relative
+    /// slack of `rtol` on each bound.
+    #[inline]
+    pub fn contains_within(&self, m: &[f64], rtol: f64) -> bool {
+        m[1] >= 0.0
+            && m[1] <= self.max_beta * (1.0 + rtol)
+            && m[2] >= self.l0 * (1.0 - rtol)
+            && m[2] <= self.max_stretch * self.l0 * (1.0 + rtol)
+    }
+
+    /// Whether `[alpha, beta, L]` is within the limits (slack [`LIMITS_RTOL`]).
+    #[inline]
+    pub fn contains(&self, m: &[f64]) -> bool {
+        self.contains_within(m, LIMITS_RTOL)
+    }
+
+    /// [`Limits::clip`] of n modules: `params` and `out` n x 3, `moved` n.
+    pub fn clip_all(&self, params: &[f64], out: &mut [f64], moved: &mut [bool]) -> Result<()> {
+        self.validate()?;
+        if !params.len().is_multiple_of(3) {
+            return Err(invalid(
+                "params",
+                format!("expected n x 3 values, got {}", params.len()),
+            ));
+        }
+        check_len("out", out.len(), params.len())?;
+        check_len("moved", moved.len(), params.len() / 3)?;
+        check_finite("params", params)?;
+        for ((p, o), mv) in params
+            .chunks_exact(3)
+            .zip(out.chunks_exact_mut(3))
+            .zip(moved.iter_mut())
+        {
+            let (c, m) = self.clip([p[0], p[1], p[2]]);
+            o.copy_from_slice(&c);
+            *mv = m;
+        }
+        Ok(())
+    }
+
+    /// [`Limits::contains_within`] of n modules: `params` n x 3, `out` n.
+    pub fn contains_all(&self, params: &[f64], rtol: f64, out: &mut [bool]) -> Result<()> {
+        self.validate()?;
+        if !(rtol.is_finite() && rtol >= 0.0) {
+            return Err(invalid(
+                "rtol",
+                format!("must be a finite number >= 0, got {rtol}"),
+            ));
+        }
+        if !params.len().is_multiple_of(3) {
+            return Err(invalid(
+                "params",
+                format!("expected n x 3 values, got {}", params.len()),
+            ));
+        }
+        check_len("out", out.len(), params.len() / 3)?;
+        check_finite("params", params)?;
+        for (p, o) in params.chunks_exact(3).zip(out.iter_mut()) {
+            *o = self.contains_within(p, rtol);
+        }
+        Ok(())
+    }
+}
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn row_major(t: &Isometry3<f64>) -> [f64; 16] {
+        let mut out = [0.0; 16];
+        write_row_major(t, &mut out);
+        out
+    }
+
     #[test]
     fn straight_module() {
-        let t = transform(0.7, 0.0, 0.05);
+        let t = row_major(&transform(0.7, 0.0, 0.05));
         let want = [
             1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0.05, 0., 0., 0., 1.,
         ];
@@ -174,7 +441,7 @@ mod tests {
     fn half_circle_in_xz_plane() {
         // beta = pi, alpha = 0: a half circle of radius L/pi ending at x = 2L/pi.
         let l = 1.0;
-        let t = transform(0.0, std::f64::consts::PI, l);
+        let t = row_major(&transform(0.0, std::f64::consts::PI, l));
         let r = l / std::f64::consts::PI;
         assert!((t[3] - 2.0 * r).abs() < 1e-15);
         assert!(t[7].abs() < 1e-15);
@@ -183,26 +450,84 @@ mod tests {
     }
 
     #[test]
-    fn rotation_is_orthonormal() {
+    fn rotation_is_the_twist_free_arc() {
+        // R = Rz(a) Ry(b) Rz(-a), written out; the quaternion gives it to round-off.
         for &(a, b) in &[(0.3, 1e-9), (2.0, 2.0), (-1.0, 2.0943951023931953)] {
-            let t = transform(a, b, 0.1);
+            let t = row_major(&transform(a, b, 0.1));
+            let (sa, ca, sb, cb) = (f64::sin(a), f64::cos(a), f64::sin(b), f64::cos(b));
+            let want = [
+                [1.0 + ca * ca * (cb - 1.0), ca * sa * (cb - 1.0), ca * sb],
+                [ca * sa * (cb - 1.0), 1.0 + sa * sa * (cb - 1.0), sa * sb],
+                [-ca * sb, -sa * sb, cb],
+            ];
             for i in 0..3 {
                 for j in 0..3 {
-                    let dot: f64 = (0..3).map(|k| t[k * 4 + i] * t[k * 4 + j]).sum();
-                    assert!((dot - f64::from(u8::from(i == j))).abs() < 1e-15);
+                    assert!((t[i * 4 + j] - want[i][j]).abs() < 1e-15, "{a} {b} {i} {j}");
                 }
             }
         }
     }
 
     #[test]
-    fn backbone_ends_at_tip() {
-        let cfg = [0.3, 1.0, 0.06, -2.0, 0.5, 0.07];
-        let mut pts = vec![0.0; (2 * 5 + 1) * 3];
-        backbone(&cfg, 2, 5, &mut pts).unwrap();
+    fn tip_is_the_last_frame_and_the_backbone_end() {
+        let cfg = [0.3, 1.0, 0.06, -2.0, 0.5, 0.07, 1.0, 0.0, 0.05];
+        let mut pts = vec![0.0; (3 * 5 + 1) * 3];
+        backbone(&cfg, 3, 5, &mut pts).unwrap();
+        let mut frames = vec![0.0; 3 * 16];
+        module_frames(&cfg, 3, &mut frames).unwrap();
         let tp = tip(&cfg);
         for k in 0..3 {
-            assert!((pts[30 + k] - tp[k]).abs() < 1e-15);
+            assert!((pts[45 + k] - tp[k]).abs() < 1e-15);
+            assert!((frames[32 + 4 * k + 3] - tp[k]).abs() < 1e-15);
+            // The end of module 1 is the 5th backbone point.
+            assert!((frames[4 * k + 3] - pts[15 + k]).abs() < 1e-15);
         }
+        assert_eq!(tip(&[]), [0.0; 3]);
+    }
+
+    #[test]
+    fn negative_length_is_refused() {
+        let mut out = [0.0; 16];
+        let err = transforms(&[0.1], &[0.5], &[-0.05], &mut out).unwrap_err();
+        assert!(err.to_string().starts_with("length:"), "{err}");
+        let mut tp = [0.0; 3];
+        let err = tips(&[0.1, 0.5, -0.05], 1, &mut tp).unwrap_err();
+        assert!(err.to_string().starts_with("params:"), "{err}");
+        assert!(transforms(&[0.1], &[0.5], &[0.0], &mut out).is_ok());
+    }
+
+    #[test]
+    fn uve_maps_invert_each_other() {
+        let l0 = 0.05;
+        for &m in &[[0.3, 0.7, 0.06], [-2.0, 1e-9, 0.05], [0.0, 0.0, 0.09]] {
+            let back = from_uve(to_uve(m, l0), l0);
+            for k in 0..3 {
+                assert!((back[k] - m[k]).abs() < 1e-15, "{m:?} {back:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn clipping_and_projection() {
+        let l = Limits {
+            l0: 0.05,
+            max_stretch: 1.8,
+            max_beta: 2.0 * std::f64::consts::PI / 3.0,
+        };
+        for &(u, v, e) in &[(3.0, 4.0, 2.0), (0.0, 0.0, -0.5), (0.1, -0.2, 0.3)] {
+            let (m, _) = l.project(u, v, e);
+            assert!(l.contains(&m), "{m:?}");
+        }
+        assert!(!l.project(0.1, -0.2, 0.3).1);
+        assert!(l.project(3.0, 4.0, 0.3).1);
+        // A negative beta is the same arc: re-expressed, not moved.
+        let (m, moved) = l.clip([0.5, -1.0, 0.06]);
+        assert_eq!(m, [0.5 + std::f64::consts::PI, 1.0, 0.06]);
+        assert!(!moved);
+        let (m, moved) = l.clip([0.5, 3.0, 0.01]);
+        assert_eq!(m, [0.5, l.max_beta, 0.05]);
+        assert!(moved);
+        assert!(l.contains_within(&[0.0, l.max_beta * (1.0 + 1e-9), 0.05], 1e-8));
+        assert!(!l.contains(&[0.0, l.max_beta * (1.0 + 1e-9), 0.05]));
     }
 }

@@ -17,55 +17,11 @@
 //! integrated.
 
 use crate::attractor::{integrate_unchecked, Gains};
-use crate::constant_curvature::tip;
+pub use crate::constant_curvature::Limits;
+use crate::constant_curvature::{from_uve, tip, to_uve};
 use crate::error::{check_finite, check_len, invalid, Result};
 use crate::gmr::{Blocks, Conditional, BLOCK};
 use crate::parallel::for_each_item;
-
-/// Hardware limits of a constant-curvature module.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Limits {
-    /// Rest (minimum) length L0.
-    pub l0: f64,
-    /// Maximum length as a multiple of L0 (1.8 for STIFF-FLOP).
-    pub max_stretch: f64,
-    /// Maximum bending angle (2 pi / 3 for STIFF-FLOP).
-    pub max_beta: f64,
-}
-
-impl Limits {
-    /// Project `[u, v, e]` onto the limits, returning `[alpha, beta, L]` and
-    /// whether anything had to move.
-    #[inline]
-    pub fn project(&self, u: f64, v: f64, e: f64) -> ([f64; 3], bool) {
-        let mut beta = u.hypot(v);
-        let mut moved = false;
-        if beta > self.max_beta {
-            beta = self.max_beta;
-            moved = true;
-        }
-        let mut len = self.l0 * (1.0 + e);
-        if len < self.l0 {
-            len = self.l0;
-            moved = true;
-        } else if len > self.max_stretch * self.l0 {
-            len = self.max_stretch * self.l0;
-            moved = true;
-        }
-        // atan2(0, 0) = 0: at beta = 0 the direction is irrelevant and finite.
-        ([v.atan2(u), beta, len], moved)
-    }
-
-    /// Whether `[alpha, beta, L]` is within the limits (with round-off slack).
-    #[inline]
-    pub fn contains(&self, m: &[f64]) -> bool {
-        let eps = 1e-12;
-        m[1] >= 0.0
-            && m[1] <= self.max_beta * (1.0 + eps)
-            && m[2] >= self.l0 * (1.0 - eps)
-            && m[2] <= self.max_stretch * self.l0 * (1.0 + eps)
-    }
-}
 
 /// Everything a rollout needs besides the policy vector.
 #[derive(Debug, Clone)]
@@ -183,15 +139,7 @@ impl Problem {
             return Err(invalid("n_t", "needs at least 2 time steps"));
         }
         self.gains.substeps(1.0 / (self.n_t - 1) as f64)?;
-        let l = self.limits;
-        let positive = l.l0 > 0.0 && l.max_stretch >= 1.0 && l.max_beta > 0.0;
-        let finite = l.l0.is_finite() && l.max_stretch.is_finite() && l.max_beta.is_finite();
-        if !(positive && finite) {
-            return Err(invalid(
-                "limits",
-                "need L0 > 0, max_stretch >= 1, max_beta > 0",
-            ));
-        }
+        self.limits.validate()?;
         if self.eval_times.is_empty() || self.eval_times.iter().any(|t| !(0.0..=1.0).contains(t)) {
             return Err(invalid(
                 "eval_times",
@@ -329,20 +277,20 @@ impl Problem {
         let mut tips = Vec::with_capacity(self.eval_times.len() * 3);
         let (mut reward, mut error) = (0.0, 0.0);
         let mut cfg = vec![0.0; n_m * 3];
+        let l0 = self.limits.l0;
         for (e, &t) in self.eval_times.iter().enumerate() {
-            // Interpolate (u, v, L) linearly: the limits are convex in them.
+            // Interpolate (u, v, e) linearly: the limits are convex in them.
             let pos = t * (self.n_t - 1) as f64;
             let j = (pos.floor() as usize).min(self.n_t - 2);
             let w = pos - j as f64;
             for m in 0..n_m {
-                let a = &params[(j * n_m + m) * 3..(j * n_m + m + 1) * 3];
-                let b = &params[((j + 1) * n_m + m) * 3..((j + 1) * n_m + m + 1) * 3];
-                let (ua, va) = (a[1] * a[0].cos(), a[1] * a[0].sin());
-                let (ub, vb) = (b[1] * b[0].cos(), b[1] * b[0].sin());
-                let (u, v) = (ua + w * (ub - ua), va + w * (vb - va));
-                cfg[m * 3] = v.atan2(u);
-                cfg[m * 3 + 1] = u.hypot(v);
-                cfg[m * 3 + 2] = a[2] + w * (b[2] - a[2]);
+                let at = |j: usize| {
+                    let p = &params[(j * n_m + m) * 3..(j * n_m + m + 1) * 3];
+                    to_uve([p[0], p[1], p[2]], l0)
+                };
+                let (a, b) = (at(j), at(j + 1));
+                let y = [0, 1, 2].map(|c| a[c] + w * (b[c] - a[c]));
+                cfg[m * 3..m * 3 + 3].copy_from_slice(&from_uve(y, l0));
             }
             let p = tip(&cfg);
             let target = &self.targets[e * 3..e * 3 + 3];

@@ -18,11 +18,17 @@
 //! `PROPTEST_CASES=20000 cargo test -p octoskill-core --release --test properties`
 //! runs every property with 20000 cases.
 
+use std::f64::consts::{FRAC_PI_2, PI};
+
 use nalgebra::DMatrix;
 use octoskill_core::attractor::{attractor, integrate, Gains, MAX_STEP};
-use octoskill_core::constant_curvature::{backbone, tip, transform, transforms};
+use octoskill_core::constant_curvature::{
+    backbone, from_uve, module_frames, tip, tips, to_uve, transform, transforms,
+};
 use octoskill_core::gmr::{Conditional, CovarianceMode};
-use octoskill_core::link_chain::forward_kinematics;
+use octoskill_core::link_chain::{
+    decompose, euler_zyx, euler_zyx_angles, euler_zyx_angles_all, forward_kinematics, Frames,
+};
 use octoskill_core::rollout::{Limits, Problem, DIM};
 use octoskill_core::Error;
 use proptest::collection::vec;
@@ -532,8 +538,10 @@ proptest! {
         beta in 0.0..=std::f64::consts::PI,
         length in prop_oneof![1e-300..1e-3f64, 1e-3..10.0f64, 10.0..1e300f64],
     ) {
-        let t = transform(alpha, beta, length);
-        prop_assert!(all_finite(&t));
+        // Row major, as the binding writes it.
+        let m = transform(alpha, beta, length).to_homogeneous().transpose();
+        let t = m.as_slice();
+        prop_assert!(all_finite(t));
         let r = DMatrix::from_fn(3, 3, |i, j| t[i * 4 + j]);
         prop_assert!((r.transpose() * &r - DMatrix::identity(3, 3)).amax() <= 1e-12);
         prop_assert!((r.determinant() - 1.0).abs() <= 1e-12);
@@ -543,7 +551,8 @@ proptest! {
         prop_assert!(chord <= 1.0 + 1e-12);
     }
 
-    /// Batched transforms equal single ones; bad lengths and non-finite values are errors.
+    /// Batched transforms equal single ones; bad lengths, non-finite values and
+    /// negative module lengths are errors.
     #[test]
     fn cc_transforms_batch_and_errors(
         a in vec(wild(), 0..8),
@@ -554,11 +563,12 @@ proptest! {
         let mut out = vec![0.0; out_len];
         let r = transforms(&a, &b, &l, &mut out);
         let ok = b.len() == a.len() && l.len() == a.len() && out_len == 16 * a.len()
-            && all_finite(&a) && all_finite(&b) && all_finite(&l);
+            && all_finite(&a) && all_finite(&b) && all_finite(&l) && l.iter().all(|v| *v >= 0.0);
         prop_assert_eq!(r.is_ok(), ok);
         if ok {
             for i in 0..a.len() {
-                prop_assert_eq!(&out[i * 16..(i + 1) * 16], &transform(a[i], b[i], l[i])[..]);
+                let m = transform(a[i], b[i], l[i]).to_homogeneous().transpose();
+                prop_assert_eq!(&out[i * 16..(i + 1) * 16], m.as_slice());
             }
         }
     }
@@ -577,18 +587,67 @@ proptest! {
         let out_len = if exact { n_cfg * n_pts * 3 } else { out_len };
         let mut out = vec![0.0; out_len];
         let r = backbone(&params, n_modules, per_module, &mut out);
-        let ok = n_modules > 0 && per_module > 0 && !params.is_empty() && params.len().is_multiple_of(n_modules * 3)
-            && out_len == n_cfg * n_pts * 3 && all_finite(&params);
+        let valid = n_modules > 0 && !params.is_empty() && params.len().is_multiple_of(n_modules * 3)
+            && all_finite(&params) && params.chunks(3).all(|m| m.len() < 3 || m[2] >= 0.0);
+        let ok = valid && per_module > 0 && out_len == n_cfg * n_pts * 3;
         prop_assert_eq!(r.is_ok(), ok);
+        // Module frames and tips of the same batch: the same checks, and the
+        // same points as the backbone's module ends.
+        let mut frames = vec![0.0; if exact { n_cfg * n_modules * 16 } else { out_len }];
+        let rf = module_frames(&params, n_modules, &mut frames);
+        prop_assert_eq!(rf.is_ok(), valid && frames.len() == n_cfg * n_modules * 16);
+        let mut tp = vec![0.0; if exact { n_cfg * 3 } else { out_len }];
+        let rt = tips(&params, n_modules, &mut tp);
+        prop_assert_eq!(rt.is_ok(), valid && tp.len() == n_cfg * 3);
         if ok {
-            for (cfg, pts) in params.chunks(n_modules * 3).zip(out.chunks(n_pts * 3)) {
+            for (c, (cfg, pts)) in params.chunks(n_modules * 3).zip(out.chunks(n_pts * 3)).enumerate() {
                 let t = tip(cfg);
                 let last = &pts[(n_pts - 1) * 3..];
                 for k in 0..3 {
-                    prop_assert!((t[k] - last[k]).abs() <= 1e-12 * (1.0 + t[k].abs()));
+                    let scale = 1.0 + t[k].abs();
+                    prop_assert!((t[k] - last[k]).abs() <= 1e-12 * scale);
+                    if rt.is_ok() {
+                        prop_assert_eq!(tp[c * 3 + k], t[k]);
+                    }
+                    if rf.is_ok() {
+                        for m in 0..n_modules {
+                            let end = &pts[((m + 1) * per_module) * 3..];
+                            let f = frames[(c * n_modules + m) * 16 + 4 * k + 3];
+                            prop_assert!((f - end[k]).abs() <= 1e-12 * (1.0 + f.abs()));
+                        }
+                    }
                 }
             }
         }
+    }
+
+    /// The (u, v, e) maps invert each other (for beta >= 0, alpha in (-pi, pi]).
+    #[test]
+    fn uve_maps_round_trip(
+        alpha in -0.9999 * PI..0.9999 * PI,
+        beta in 1e-6..3.0f64,
+        len in 1e-3..1.0f64,
+        l0 in 1e-3..1.0f64,
+    ) {
+        // A few ulps of each value: scaling (cos, sin) by beta leaves atan2's
+        // angle exact but for rounding; e = L / L0 - 1 carries eps L / L0.
+        let back = from_uve(to_uve([alpha, beta, len], l0), l0);
+        prop_assert!((back[0] - alpha).abs() <= 2e-15);
+        prop_assert!((back[1] - beta).abs() <= 4e-16 * beta);
+        prop_assert!((back[2] - len).abs() <= 1e-15 * (len + l0));
+    }
+
+    /// Limits: clipping lands inside, is idempotent, and keeps what is inside.
+    #[test]
+    fn limits_clip_lands_inside(
+        l in limits(),
+        m in vec(-10.0..10.0f64, 3),
+    ) {
+        let (c, moved) = l.clip([m[0], m[1], m[2]]);
+        prop_assert!(l.contains(&c));
+        prop_assert_eq!(l.clip(c), (c, false));
+        let inside = m[1].abs() <= l.max_beta && m[2] >= l.l0 && m[2] <= l.max_stretch * l.l0;
+        prop_assert_eq!(moved, !inside);
     }
 }
 
@@ -741,6 +800,89 @@ proptest! {
                 prop_assert_eq!(o.violations, 0);
                 prop_assert!(o.reward.is_finite());
             }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Decomposition of points into link variables
+
+proptest! {
+    /// Any buffers: Ok or Err, never a panic; wrong sizes and non-finite values are errors.
+    #[test]
+    fn decompose_never_panics(
+        points in vec(wild(), 0..60),
+        n_s in 0usize..8,
+        base in vec(wild(), 0..12),
+        x_len in 0usize..80,
+        frenet in any::<bool>(),
+    ) {
+        let mut x = vec![0.0; x_len];
+        let frames = if frenet { Frames::Frenet } else { Frames::Parallel };
+        let r = decompose(&points, n_s, &base, frames, &mut x);
+        let n_t = if n_s > 0 { points.len() / (n_s * 3) } else { 0 };
+        let sizes_ok = n_s >= 2 && !points.is_empty() && points.len().is_multiple_of(n_s * 3)
+            && base.len() == 9 && x_len == n_t * (n_s - 1) * 4;
+        if !sizes_ok || !all_finite(&points) || !all_finite(&base) {
+            prop_assert!(r.is_err());
+        }
+        if r.is_ok() {
+            prop_assert!(all_finite(&x));
+        }
+    }
+
+    /// Points of a chain decompose into variables whose forward kinematics
+    /// gives the points back, with either kind of frame.
+    #[test]
+    fn decompose_round_trips(
+        n_frames in 1usize..5,
+        n_links in 1usize..20,
+        seed in vec(-0.8..0.8f64, 5 * 20 * 4),
+        lengths in vec(1e-3..1.0f64, 5 * 20),
+        yaw in -3.0..3.0f64,
+        frenet in any::<bool>(),
+    ) {
+        let mut x = seed[..n_frames * n_links * 4].to_vec();
+        for i in 0..n_frames * n_links {
+            x[i * 4 + 3] = lengths[i];
+        }
+        let base = euler_zyx(yaw, 0.3, -0.2);
+        let b: Vec<f64> = base.matrix().transpose().as_slice().to_vec();
+        let mut points = vec![0.0; n_frames * (n_links + 1) * 3];
+        forward_kinematics(&x, n_links, &b, &mut points, None).unwrap();
+        let frames = if frenet { Frames::Frenet } else { Frames::Parallel };
+        let mut back = vec![0.0; x.len()];
+        decompose(&points, n_links + 1, &b, frames, &mut back).unwrap();
+        let mut again = vec![0.0; points.len()];
+        forward_kinematics(&back, n_links, &b, &mut again, None).unwrap();
+        // Round-off grows along the chain: a few eps per link, times the arm length.
+        let arm = lengths[..n_frames * n_links].iter().sum::<f64>();
+        let tol = 4.0 * f64::EPSILON * n_links as f64 * arm;
+        for (p, q) in points.iter().zip(&again) {
+            prop_assert!((p - q).abs() <= tol, "{} vs {} (tol {})", p, q, tol);
+        }
+    }
+
+    /// The ZYX angles invert `euler_zyx` for |th_y| < pi / 2, and any matrix gives finite angles.
+    #[test]
+    fn euler_angles_invert_euler_zyx(
+        a in -0.9999 * PI..0.9999 * PI,
+        b in -0.9999 * FRAC_PI_2..0.9999 * FRAC_PI_2,
+        c in -0.9999 * PI..0.9999 * PI,
+        any_matrix in vec(wild(), 9),
+    ) {
+        // th_z and th_x come from entries that shrink with cos(th_y) (>= 1.6e-4
+        // here): their round-off is about eps / cos(th_y), up to 1.4e-12.
+        let got = euler_zyx_angles(euler_zyx(a, b, c).matrix());
+        let tol = 4.0 * f64::EPSILON / b.cos();
+        for (g, w) in got.iter().zip([a, b, c]) {
+            prop_assert!((g - w).abs() <= tol, "{:?} vs {:?}", got, [a, b, c]);
+        }
+        let mut out = [0.0; 3];
+        let r = euler_zyx_angles_all(&any_matrix, &mut out);
+        prop_assert_eq!(r.is_ok(), all_finite(&any_matrix));
+        if r.is_ok() {
+            prop_assert!(all_finite(&out));
         }
     }
 }

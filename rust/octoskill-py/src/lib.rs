@@ -16,6 +16,7 @@ use octoskill_core::attractor::{self as dynamics, Gains};
 use octoskill_core::em::Mixture;
 use octoskill_core::error::size;
 use octoskill_core::gmr::{Conditional, CovarianceMode};
+use octoskill_core::link_chain::Frames;
 use octoskill_core::rollout::{Limits, Problem};
 use octoskill_core::{constant_curvature, link_chain, Error};
 use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyTypeError, PyValueError};
@@ -442,6 +443,204 @@ fn cc_backbone<'py>(
         .into_pyarray(py))
 }
 
+/// The (n, 3) shape of module triples, or `ValueError`.
+fn triples<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<(usize, &'a [f64])> {
+    if a.shape()[1] != 3 {
+        return Err(shape_err(name, "(n, 3)", a.shape()));
+    }
+    Ok((a.shape()[0], slice(a, name)?))
+}
+
+/// Chains of modules (n, n_modules, 3), or `ValueError`.
+fn chains<'a>(a: &'a PyReadonlyArray3<'_, f64>) -> PyResult<(usize, usize, &'a [f64])> {
+    let s = a.shape();
+    if s[2] != 3 {
+        return Err(shape_err("params", "(n, n_modules, 3)", s));
+    }
+    Ok((s[0], s[1], slice(a, "params")?))
+}
+
+/// Module end frames (n, n_modules, 4, 4), cumulative, of chains params (n, n_modules, 3).
+#[pyfunction]
+fn cc_frames<'py>(
+    py: Python<'py>,
+    params: PyReadonlyArray3<'py, f64>,
+) -> PyResult<Bound<'py, PyArray4<f64>>> {
+    let (n, nm, ps) = chains(&params)?;
+    let mut out = zeros(out_size("params", &[n, nm, 16])?)?;
+    let out = run(py, move || {
+        constant_curvature::module_frames(ps, nm, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(Array4::from_shape_vec((n, nm, 4, 4), out)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// Tip positions (n, 3) of chains params (n, n_modules, 3).
+#[pyfunction]
+fn cc_tips<'py>(
+    py: Python<'py>,
+    params: PyReadonlyArray3<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (n, nm, ps) = chains(&params)?;
+    let mut out = zeros(out_size("params", &[n, 3])?)?;
+    let out = run(py, move || {
+        constant_curvature::tips(ps, nm, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(Array2::from_shape_vec((n, 3), out)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// Modules (n, 3) of [alpha, beta, L] clipped onto the limits, and whether each moved.
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn cc_clip<'py>(
+    py: Python<'py>,
+    params: PyReadonlyArray2<'py, f64>,
+    l0: f64,
+    max_stretch: f64,
+    max_beta: f64,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<bool>>)> {
+    let (n, ps) = triples(&params, "params")?;
+    let limits = Limits {
+        l0,
+        max_stretch,
+        max_beta,
+    };
+    let mut out = zeros(out_size("params", &[n, 3])?)?;
+    let mut moved = vec![false; n];
+    let (out, moved) = run(py, move || {
+        limits.clip_all(ps, &mut out, &mut moved)?;
+        Ok((out, moved))
+    })?;
+    let out = Array2::from_shape_vec((n, 3), out)
+        .expect("shape matches length")
+        .into_pyarray(py);
+    Ok((out, Array1::from_vec(moved).into_pyarray(py)))
+}
+
+/// Whether each module (n, 3) of [alpha, beta, L] is within the limits (relative slack rtol).
+#[pyfunction]
+fn cc_within_limits<'py>(
+    py: Python<'py>,
+    params: PyReadonlyArray2<'py, f64>,
+    l0: f64,
+    max_stretch: f64,
+    max_beta: f64,
+    rtol: f64,
+) -> PyResult<Bound<'py, PyArray1<bool>>> {
+    let (n, ps) = triples(&params, "params")?;
+    let limits = Limits {
+        l0,
+        max_stretch,
+        max_beta,
+    };
+    let mut ok = vec![false; n];
+    let ok = run(py, move || {
+        limits.contains_all(ps, rtol, &mut ok)?;
+        Ok(ok)
+    })?;
+    Ok(Array1::from_vec(ok).into_pyarray(py))
+}
+
+fn map_uve<'py>(
+    py: Python<'py>,
+    values: PyReadonlyArray2<'py, f64>,
+    l0: f64,
+    inverse: bool,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (n, vs) = triples(&values, if inverse { "uve" } else { "params" })?;
+    let mut out = zeros(out_size("params", &[n, 3])?)?;
+    let out = run(py, move || {
+        constant_curvature::map_uve(vs, l0, inverse, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(Array2::from_shape_vec((n, 3), out)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// [alpha, beta, L] (n, 3) -> [beta cos alpha, beta sin alpha, L / l0 - 1].
+#[pyfunction]
+fn cc_to_uve<'py>(
+    py: Python<'py>,
+    params: PyReadonlyArray2<'py, f64>,
+    l0: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    map_uve(py, params, l0, false)
+}
+
+/// [u, v, e] (n, 3) -> [atan2(v, u), hypot(u, v), l0 (1 + e)].
+#[pyfunction]
+fn cc_from_uve<'py>(
+    py: Python<'py>,
+    uve: PyReadonlyArray2<'py, f64>,
+    l0: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    map_uve(py, uve, l0, true)
+}
+
+/// ZYX Euler angles [th_z, th_y, th_x] (n, 3) of rotations r (n, 3, 3).
+#[pyfunction]
+fn euler_zyx_angles<'py>(
+    py: Python<'py>,
+    r: PyReadonlyArray3<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let s = r.shape();
+    if s[1..] != [3, 3] {
+        return Err(shape_err("r", "(n, 3, 3)", s));
+    }
+    let n = s[0];
+    let rs = slice(&r, "r")?;
+    let mut out = zeros(out_size("r", &[n, 3])?)?;
+    let out = run(py, move || {
+        link_chain::euler_zyx_angles_all(rs, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(Array2::from_shape_vec((n, 3), out)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
+/// Link variables x (n_t, n_s - 1, 4) of points (n_t, n_s, 3) from the base orientation (3, 3).
+#[pyfunction]
+fn chain_decompose<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray3<'py, f64>,
+    base: PyReadonlyArray2<'py, f64>,
+    frames: &str,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let frames = match frames {
+        "parallel" => Frames::Parallel,
+        "frenet" => Frames::Frenet,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "frames must be 'parallel' or 'frenet', got {other:?}"
+            )))
+        }
+    };
+    let s = points.shape();
+    let (nt, ns) = (s[0], s[1]);
+    if s[2] != 3 || ns < 2 {
+        return Err(shape_err("arm", "(n_t, n_s >= 2, 3)", s));
+    }
+    if base.shape() != [3, 3] {
+        return Err(shape_err("base_rotation", "(3, 3)", base.shape()));
+    }
+    let (ps, bs) = (slice(&points, "arm")?, slice(&base, "base_rotation")?);
+    let mut x = zeros(out_size("arm", &[nt, ns - 1, 4])?)?;
+    let x = run(py, move || {
+        link_chain::decompose(ps, ns, bs, frames, &mut x)?;
+        Ok(x)
+    })?;
+    Ok(Array3::from_shape_vec((nt, ns - 1, 4), x)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
 /// A rollout problem: everything but the policy vectors (see octoskill-core's `rollout`).
 #[pyclass(module = "octoskill._core", frozen)]
 struct RolloutProblem {
@@ -565,6 +764,14 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(chain_positions, m)?)?;
     m.add_function(wrap_pyfunction!(cc_transforms, m)?)?;
     m.add_function(wrap_pyfunction!(cc_backbone, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_frames, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_tips, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_clip, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_within_limits, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_to_uve, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_from_uve, m)?)?;
+    m.add_function(wrap_pyfunction!(euler_zyx_angles, m)?)?;
+    m.add_function(wrap_pyfunction!(chain_decompose, m)?)?;
     m.add_class::<RolloutProblem>()?;
     m.add("MAX_STEP", dynamics::MAX_STEP)?;
     m.add("MAX_SUBSTEPS", dynamics::MAX_SUBSTEPS)?;
