@@ -229,7 +229,7 @@ def main():
             rows.append((k, n, t_o, t_n))
 
     print("\nRollouts (K = 3, 50 x 50 grid, 2 modules)")
-    tr = default_transfer()
+    tr = o.transfer(o.decompose(o.smooth(o.synthetic_reach())))
     prob = tr.problem
     npr = NumpyRollouts(prob)
     pol = prob.policy0 + rng.normal(0, 0.05, (2000 if not args.quick else 500, prob.n_params)) * prob.scale

@@ -1,14 +1,13 @@
-"""Shared fixtures: the default pipeline on the embedded synthetic reach, built once."""
+"""Shared fixtures: the default pipeline (every setting at its default) on the embedded synthetic reach, built once."""
 
 import numpy as np
 import octoskill as o
 import pytest
-from octoskill.pipeline import DEFAULTS
 
 
 @pytest.fixture(scope="session")
 def arm():
-    return o.smooth(o.synthetic_reach(seed=0), DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"])
+    return o.smooth(o.synthetic_reach(seed=0))
 
 
 @pytest.fixture(scope="session")
@@ -18,14 +17,12 @@ def chain(arm):
 
 @pytest.fixture(scope="session")
 def model(chain):
-    return o.DSGMR(DEFAULTS["n_components"], kp=DEFAULTS["kp"], random_state=0).fit(chain)
+    return o.DSGMR(random_state=0).fit(chain)
 
 
 @pytest.fixture(scope="session")
 def transferred(chain):
-    return o.transfer(chain, o.StiffFlop(), method=DEFAULTS["transfer_method"],
-                      n_components=DEFAULTS["robot_components"], kp=DEFAULTS["robot_kp"],
-                      gamma=DEFAULTS["gamma"], random_state=0)
+    return o.transfer(chain, random_state=0)
 
 
 def pct_errors(a, b, length):

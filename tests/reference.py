@@ -8,6 +8,8 @@ Kept in ``tests/`` on purpose: it is not part of the installed package.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.special import logsumexp
 
@@ -138,18 +140,40 @@ def chain_positions_reference(x, base):
 # --------------------------------------------------------------------------
 
 
-def attractor_reference(x, dt, kp, kv):
-    """y = x + (kv v + a) / kp with v_0 = 0, v_j = (x_j - x_{j-1}) / dt,
-    a_j = (v_{j+1} - v_j) / dt and a = 0 at the last step."""
+def default_substeps(kp, kv, dt):
+    """Fewest Euler sub-steps with max(sqrt(kp), kv / 2) dt / n <= 0.5 (the documented rule)."""
+    return max(1, math.ceil(max(math.sqrt(kp), 0.5 * kv) * dt / 0.5 - 1e-12))
+
+
+def attractor_reference(x, dt, kp, kv, v0=None, substeps=1):
+    """The attractor that makes :func:`integrate_reference` land on every x_{j+1}.
+
+    Found by probing, not by algebra: one grid step of the integrator is
+    affine in the held y_j, so it is run from (x_j, v_j) with y = 0 and
+    y = 1, y_j solves the resulting line for x_{j+1}, and v_{j+1} is the
+    velocity the step with that y_j ends with. The last sample has no
+    successor: y = x + kv v / kp there (no acceleration). With one sub-step
+    this is y = x + (kv v + a) / kp with backward differences v, a.
+    """
     x = np.asarray(x, dtype=float)
     n = x.shape[0]
-    v = np.zeros_like(x)
-    for j in range(1, n):
-        v[j] = (x[j] - x[j - 1]) / dt
-    a = np.zeros_like(x)
+    h = dt / substeps
+    v = np.zeros(x.shape[1:]) if v0 is None else np.array(v0, dtype=float).reshape(x.shape[1:])
+
+    def step(xj, vj, yj):
+        for _ in range(substeps):
+            vj = vj + h * (kp * (yj - xj) - kv * vj)
+            xj = xj + h * vj
+        return xj, vj
+
+    y = np.empty_like(x)
     for j in range(n - 1):
-        a[j] = (v[j + 1] - v[j]) / dt
-    return x + (kv * v + a) / kp
+        x_at0, _ = step(x[j], v, 0.0)
+        x_at1, _ = step(x[j], v, 1.0)
+        y[j] = (x[j + 1] - x_at0) / (x_at1 - x_at0)
+        _, v = step(x[j], v, y[j])
+    y[n - 1] = x[n - 1] + kv * v / kp
+    return y
 
 
 def integrate_reference(y, dt, kp, kv, x0, v0, substeps):

@@ -1,11 +1,12 @@
 """Attractor and double integration (DESIGN steps 4 and 7): Rust against numpy.
 
-Tolerances: the reference performs the same finite differences and Euler
-updates as the scheme defines, so the two sides differ only by operation
-order (a few ulps per step, growing at most linearly over the ~100 steps);
-1e-12 norm-wise relative is well above that and far below any change of
-scheme (e.g. explicit instead of semi-implicit Euler changes results at
-O(dt)).
+Tolerances: the reference performs the Euler updates the scheme defines
+and finds the attractor by probing them (the core composes the sub-steps
+into one affine map), so the two sides differ only by operation order (a
+few ulps per step, growing at most linearly over the ~100 steps); 1e-12
+norm-wise relative is well above that and far below any change of scheme
+(e.g. explicit instead of semi-implicit Euler changes results at O(dt),
+and ignoring the sub-steps by 17 % here).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from octoskill.dynamics import attractor, critical_damping, integrate
-from reference import attractor_reference, integrate_reference
+from reference import attractor_reference, default_substeps, integrate_reference
 
 RTOL = 1e-12
 
@@ -54,14 +55,23 @@ def test_attractor_matches_reference(seed, shape):
     kv = float(rng.uniform(0, 80))
     got = attractor(x, dt, kp, kv)
     assert got.shape == x.shape
-    assert rel_err(got, attractor_reference(x, dt, kp, kv)) < RTOL
+    n = default_substeps(kp, kv, dt)
+    assert rel_err(got, attractor_reference(x, dt, kp, kv, substeps=n)) < RTOL
     # kv=None is critical damping 2 sqrt(kp).
-    assert rel_err(attractor(x, dt, kp), attractor_reference(x, dt, kp, 2 * np.sqrt(kp))) < RTOL
+    kc = 2 * np.sqrt(kp)
+    want = attractor_reference(x, dt, kp, kc, substeps=default_substeps(kp, kc, dt))
+    assert rel_err(attractor(x, dt, kp), want) < RTOL
+    # From a moving start, with an explicit sub-step count.
+    v0 = rng.normal(size=shape)
+    for sub in (1, 3):
+        assert rel_err(attractor(x, dt, kp, kv, v0=v0, substeps=sub),
+                       attractor_reference(x, dt, kp, kv, v0=v0, substeps=sub)) < RTOL
 
 
 def test_attractor_by_hand():
-    """x = [0, 1, 3], dt = 1, kp = 2, kv = 1: v = [0, 1, 2], a = [1, 1, 0], y = x + (v + a)/2."""
-    np.testing.assert_allclose(attractor([0.0, 1.0, 3.0], 1.0, 2.0, 1.0), [0.5, 2.0, 4.0],
+    """x = [0, 1, 3], dt = 1, kp = 2, kv = 1, one Euler step per grid step:
+    v = [0, 1, 2], a = [1, 1, 0], y = x + (v + a)/2."""
+    np.testing.assert_allclose(attractor([0.0, 1.0, 3.0], 1.0, 2.0, 1.0, substeps=1), [0.5, 2.0, 4.0],
                                rtol=1e-15)
 
 
@@ -107,14 +117,29 @@ def test_integrate_automatic_substeps_are_just_enough(kp, dt):
     assert rel_err(integrate(y, dt, kp), want) < RTOL
 
 
+@pytest.mark.parametrize("n_t", [20, 30, 40, 50, 100])
+@pytest.mark.parametrize("kp", [100.0, 600.0, 2000.0])
+def test_exact_attractor_round_trip_at_every_grid(n_t, kp):
+    """attractor -> integrate gives the motion back at any grid size and stiffness,
+    whatever the sub-steps (2-5 of them in this table), from a moving start.
+
+    Measured: at most 2.7e-16 relative; the 1e-12 bound is the file's round-off
+    budget. An attractor that ignores the sub-steps misses by 4.3 % relative here
+    at n_t = 40, kP = 600 (and by 1.4 % of the arm length on the synthetic reach).
+    """
+    x = smooth_motion(7, (49, 4), n_t=n_t)
+    dt = 1.0 / (n_t - 1)
+    v0 = (x[1] - x[0]) / dt
+    y = attractor(x, dt, kp, v0=v0)
+    back = integrate(y, dt, kp, x0=x[0], v0=v0)
+    assert rel_err(back, x) < RTOL
+
+
 @pytest.mark.parametrize("shape", SHAPES)
 @pytest.mark.parametrize("seed", range(5))
 def test_exact_attractor_reproduces_motion(seed, shape):
-    """attractor -> integrate(x0 = x[0], v0 = 0) gives the motion back to round-off.
-
-    Needs one Euler step per grid step (the attractor inverts exactly that
-    step), i.e. sqrt(kp) dt <= 0.5 so the default does not sub-step.
-    """
+    """attractor -> integrate(x0 = x[0], v0 = 0) gives the motion back to round-off
+    (here sqrt(kp) dt <= 0.45: one Euler step per grid step)."""
     rng = np.random.default_rng(seed)
     x = smooth_motion(200 + seed, shape, n_t=100)
     dt = 1.0 / 99

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from sklearn.exceptions import NotFittedError
 import octoskill as o
 import octoskill.primitives as prim
 import pytest
@@ -374,7 +375,7 @@ E = "DSGMR"
 for arg, bad, exc in [("n_components", 0, V), ("n_components", -3, V), ("n_components", 2.5, T),
                       ("n_components", True, T), ("n_components", "aic", V), ("n_components", None, T),
                       ("kp", 0.0, V), ("kp", -600.0, V), ("kp", NAN, V), ("kp", INF, V), ("kp", True, T),
-                      ("kp", "600", T), ("kp", None, T), ("kv", -1.0, V), ("kv", NAN, V), ("kv", "x", T),
+                      ("kp", "600", V), ("kp", None, T), ("kv", -1.0, V), ("kv", NAN, V), ("kv", "x", T),
                       ("initial", "x", V), ("initial", None, V), ("n_init", 0, V), ("n_init", True, T),
                       ("selection", "bic", V), ("max_components", 0, V), ("max_components", 1.5, T),
                       ("reg_covar", 0.0, V), ("reg_covar", -1e-6, V), ("reg_covar", NAN, V),
@@ -384,19 +385,29 @@ case(E, "K larger than the data", lambda c: o.DSGMR(10_000).fit(c.chain), V, "n_
 case(E, "kp=1e30 (sub-steps)", lambda c: o.DSGMR(3, kp=1e30, n_init=2).fit(c.chain), V, "kp", isolate=True)
 E = "DSGMR.fit"
 case(E, "chain None", lambda c: o.DSGMR(3).fit(None), T, "chain")
-case(E, "chain list", lambda c: o.DSGMR(3).fit(link_x().tolist()), T, "chain")
 case(E, "chain str", lambda c: o.DSGMR(3).fit("chain"), T, "chain")
-case(E, "chain complex", lambda c: o.DSGMR(3).fit(link_x() + 1j), T, "chain")
-case(E, "chain 2-D", lambda c: o.DSGMR(3).fit(np.zeros((10, 4))), V, "chain")
-case(E, "chain NaN", lambda c: o.DSGMR(3).fit(np.full((10, 5, 4), NAN)), V, "chain")
-case(E, "chain inf", lambda c: o.DSGMR(3).fit(np.full((10, 5, 4), INF)), V, "chain")
-case(E, "chain empty", lambda c: o.DSGMR(3).fit(np.zeros((0, 5, 4))), V, "chain")
-case(E, "chain single frame", lambda c: o.DSGMR(3).fit(np.zeros((1, 5, 4))), V, "chain")
-case(E, "chain 2 frames", lambda c: o.DSGMR(3).fit(np.zeros((2, 5, 4))), V, "chain")
-case(E, "K larger than the data", lambda c: o.DSGMR(200).fit(np.random.default_rng(0).random((5, 5, 2))), V,
+case(E, "surfaces for a link-chain model", lambda c: o.DSGMR(3).fit(link_x()), T, "LinkChain")
+case(E, "chains of different grids", lambda c: o.DSGMR(3).fit([c.chain, o.LinkChain(c.chain.x[:, :10], c.chain.base_rotation)]), V, "grid")
+case(E, "chains in different base frames", lambda c: o.DSGMR(3).fit(
+    [c.chain, o.LinkChain(c.chain.x, np.eye(3))]), V, "base frames")
+case(E, "context of the wrong length", lambda c: o.DSGMR(3).fit([c.chain, c.chain], context=np.zeros((3, 2))), V,
+     "context")
+case(E, "context 'tip'", lambda c: o.DSGMR(3).fit([c.chain, c.chain], context="tip"), V, "context")
+case(E, "context NaN", lambda c: o.DSGMR(3).fit([c.chain, c.chain], context=[[0.0], [NAN]]), V, "context")
+case(E, "empty list", lambda c: o.DSGMR(3).fit([]), V, "chain")
+E = "SurfaceDSGMR.fit"
+case(E, "chain list", lambda c: o.SurfaceDSGMR(3).fit(link_x().tolist()), T, "chain")
+case(E, "chain complex", lambda c: o.SurfaceDSGMR(3).fit(link_x() + 1j), T, "chain")
+case(E, "chain 2-D", lambda c: o.SurfaceDSGMR(3).fit(np.zeros((10, 4))), V, "chain")
+case(E, "chain NaN", lambda c: o.SurfaceDSGMR(3).fit(np.full((10, 5, 4), NAN)), V, "chain")
+case(E, "chain inf", lambda c: o.SurfaceDSGMR(3).fit(np.full((10, 5, 4), INF)), V, "chain")
+case(E, "chain empty", lambda c: o.SurfaceDSGMR(3).fit(np.zeros((0, 5, 4))), V, "chain")
+case(E, "chain single frame", lambda c: o.SurfaceDSGMR(3).fit(np.zeros((1, 5, 4))), V, "chain")
+case(E, "chain 2 frames", lambda c: o.SurfaceDSGMR(3).fit(np.zeros((2, 5, 4))), V, "chain")
+case(E, "K larger than the data", lambda c: o.SurfaceDSGMR(200).fit(np.random.default_rng(0).random((5, 5, 2))), V,
      "n_components")
 E = "DSGMR.attractor"
-case(E, "not fitted", lambda c: o.DSGMR().attractor(0.5, 0.5), (RuntimeError,), "fit")
+case(E, "not fitted", lambda c: o.DSGMR().attractor(0.5, 0.5), (NotFittedError,), "fit")
 case(E, "s and t do not broadcast", lambda c: c.model.attractor([0.1, 0.2], [0.1, 0.2, 0.3]), V, "s and t")
 case(E, "cov_mode 'x'", lambda c: c.model.attractor(0.5, 0.5, cov_mode="x"), V, "cov_mode")
 case(E, "s NaN", lambda c: c.model.attractor(NAN, 0.5), V, "s")
@@ -406,11 +417,18 @@ case(E, "s None", lambda c: c.model.attractor(None, 0.5), VT, "s")
 case(E, "s str", lambda c: c.model.attractor("a", 0.5), VT, "s must")
 case(E, "s complex", lambda c: c.model.attractor(0.5 + 1j, 0.5), T, "s")
 E = "DSGMR.reproduce"
-case(E, "not fitted", lambda c: o.DSGMR().reproduce(), (RuntimeError,), "fit")
+case(E, "not fitted", lambda c: o.DSGMR().reproduce(), (NotFittedError,), "fit")
+case(E, "context for a model without one", lambda c: c.model.reproduce(context=[0.1, 0.0, 0.1]), V, "context")
+case(E, "x0 of the wrong shape", lambda c: c.model.reproduce(x0=np.zeros((3, 4))), V, "x0")
+case(E, "x0 NaN", lambda c: c.model.reproduce(x0=np.full(c.model.x0_.shape, NAN)), V, "x0")
+case(E, "v0 without x0", lambda c: c.model.reproduce(v0=c.model.v0_), V, "v0")
+E = "reach_target"
+case(E, "an array", lambda c: o.reach_target(link_x()), T, "LinkChain")
+case(E, "None", lambda c: o.reach_target(None), T, "LinkChain")
 case(E, "initial 'x'", lambda c: c.model.reproduce(initial="x"), V, "initial")
 case(E, "initial 3", lambda c: c.model.reproduce(initial=3), V, "initial")
 E = "DSGMR.save"
-case(E, "not fitted", lambda c: o.DSGMR().save(c.path("unfitted.npz")), (RuntimeError,), "fit")
+case(E, "not fitted", lambda c: o.DSGMR().save(c.path("unfitted.npz")), (NotFittedError,), "fit")
 case(E, "suffix not .npz", lambda c: c.model.save(c.path("m.txt")), V, "path")
 case(E, "file exists", lambda c: c.model.save(c.existing), (FileExistsError,), "existing.npz")
 case(E, "missing directory", lambda c: c.model.save(c.path("nodir/m.npz")), (FileNotFoundError,), "nodir")
@@ -765,7 +783,15 @@ def test_bad_input(case, ctx):
     assert result == "ok", result
 
 
-ISOLATED_TIMEOUT = 8.0  # seconds for all isolated cases together; a fixed case takes about 1 s
+# What the isolated cases guard against is a call that never returns (sub-steps
+# or allocations without bound) or aborts the interpreter. The call itself is
+# timed in CPU seconds inside the child, which other load on the machine does
+# not inflate: a fixed case takes milliseconds, a hang would take minutes. The
+# wall-clock timeout only stops a child that is stuck; it covers the
+# interpreter's start, the imports and the fixtures of five children at once on
+# a loaded 2-core machine.
+ISOLATED_CALL_CPU = 2.0
+ISOLATED_TIMEOUT = 180.0
 
 
 @pytest.fixture(scope="module")
@@ -798,6 +824,8 @@ def test_bad_input_isolated(case, isolated_runs):
     rc, stdout, stderr = isolated_runs[case.id]
     assert rc is not None, f"still running after {ISOLATED_TIMEOUT} s"
     assert rc == 0, f"exit {rc}: {stdout} {stderr}"
+    cpu = float(stdout.split("cpu=")[-1])
+    assert cpu < ISOLATED_CALL_CPU, f"the call took {cpu:.2f} s of CPU time"
 
 
 def test_table_in_subprocess():
@@ -865,8 +893,10 @@ def main_one(case_id: str) -> int:
     tmp = tempfile.mkdtemp()
     try:
         c = next(c for c in CASES if c.id == case_id)
-        r = outcome(c, Ctx(tmp))
-        print(r)
+        ctx = Ctx(tmp)
+        start = time.process_time()
+        r = outcome(c, ctx)
+        print(f"{r} cpu={time.process_time() - start:.4f}")
         return 0 if r == "ok" else 1
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

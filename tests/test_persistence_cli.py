@@ -48,7 +48,7 @@ def assert_same_rollouts(a, b):
 
 def test_policy_roundtrip_is_bit_identical(tmp_path, transferred, refined):
     pol = o.RobotPolicy.from_transfer(transferred, refined)
-    assert pol.meta["method"] == "rwr" and pol.meta["n_iter"] == 5 and pol.meta["seed"] == refined.seed
+    assert pol.meta["method"] == "rwr" and pol.meta["n_iter"] == 5 and pol.meta["random_state"] == refined.random_state and pol.meta["run"] == refined.run
     assert pol.rollout()["error_pct"] == pol.meta["error_pct"] == refined.error_pct[-1]
     path = pol.save(tmp_path / "policy.npz")
     back = o.RobotPolicy.load(path)
@@ -131,7 +131,7 @@ def test_tampered_truncated_newer_and_foreign_files_are_refused(tmp_path, transf
 
 
 def test_fit_transfer_plot_end_to_end(tmp_path, recording):
-    r = cli("fit", str(recording), "--out", "m.npz", "--components", "5", "--kp", "400", cwd=tmp_path)
+    r = cli("fit", str(recording), "--out", "m.npz", "--components", "5", "--layout", "em", "--kp", "400", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "imitation RMS" in r.stderr
     model = o.DSGMR.load(tmp_path / "m.npz")

@@ -82,7 +82,7 @@ fn bench_dynamics(c: &mut Criterion) {
     let mut out = vec![0.0; x.len()];
     let zeros = vec![0.0; nc];
     c.bench_function("attractor_50x49x4", |b| {
-        b.iter(|| attractor(black_box(&x), n_t, nc, dt, g, &mut y).unwrap())
+        b.iter(|| attractor(black_box(&x), n_t, nc, dt, g, 1, &zeros, &mut y).unwrap())
     });
     c.bench_function("integrate_50x49x4", |b| {
         b.iter(|| integrate(black_box(&y), n_t, nc, dt, g, 1, &x[..nc], &zeros, &mut out).unwrap())

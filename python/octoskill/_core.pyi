@@ -20,8 +20,8 @@ def gmr_responsibilities(priors: F64, means: F64, covariances: F64, x: F64, in_d
                          out_dims: list[int]) -> F64:
     """Responsibilities (N, K); rows sum to one."""
 
-def attractor(x: F64, dt: float, kp: float, kv: float) -> F64:
-    """Attractor of x (n_steps, n_channels), same shape."""
+def attractor(x: F64, dt: float, kp: float, kv: float, v0: F64, substeps: int | None = None) -> F64:
+    """Attractor of x (n_steps, n_channels) for an integrator starting at velocity v0 (n_channels)."""
 
 def integrate(y: F64, dt: float, kp: float, kv: float, x0: F64, v0: F64,
               substeps: int | None = None) -> F64:

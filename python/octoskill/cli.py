@@ -14,6 +14,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from .defaults import EXPERIMENT, MODEL, REFINEMENT, TRANSFER
+
 __all__ = ["main"]
 
 
@@ -30,8 +32,10 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run the whole pipeline and write metrics, figures and a report")
     d.add_argument("--data", metavar="FILE", help="recording (.npz, .csv, .mat); default: the embedded synthetic reach")
     d.add_argument("--out", metavar="DIR", default="octoskill-out", help="output directory (default: octoskill-out)")
-    d.add_argument("--runs", type=int, default=30, metavar="N", help="refinement runs per method (default 30)")
-    d.add_argument("--iterations", type=int, default=40, metavar="N", help="iterations per run (default 40)")
+    d.add_argument("--runs", type=int, default=EXPERIMENT["n_runs"], metavar="N",
+                   help=f"refinement runs per method (default {EXPERIMENT['n_runs']})")
+    d.add_argument("--iterations", type=int, default=REFINEMENT["n_iter"], metavar="N",
+                   help=f"iterations per run (default {REFINEMENT['n_iter']})")
     d.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random step (default 0)")
     d.add_argument("--force", action="store_true", help="write into a non-empty output directory")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -44,9 +48,13 @@ def _parser() -> argparse.ArgumentParser:
     f = sub.add_parser("fit", help="fit the octopus DS-GMR model to a recording and save it")
     _data_arguments(f)
     f.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
-    f.add_argument("--components", type=_components, default=None, metavar="K",
-                   help="Gaussians K, or 'bic' (default 15)")
-    f.add_argument("--kp", type=float, default=None, metavar="KP", help="stiffness kP (default 600)")
+    f.add_argument("--components", type=_components, default=MODEL["n_components"], metavar="K",
+                   help=f"Gaussians K, 'auto' (chosen by reproduction error) or 'bic' "
+                        f"(default {MODEL['n_components']})")
+    f.add_argument("--kp", type=_kp, default=MODEL["kp"], metavar="KP",
+                   help=f"stiffness kP, or 'auto' (default {MODEL['kp']:g})")
+    f.add_argument("--layout", choices=("grid", "em"), default=MODEL["layout"],
+                   help=f"where the Gaussians sit: a regular (s, t) grid or EM (default {MODEL['layout']})")
     f.add_argument("--seed", type=int, default=0, metavar="N", help="seed of EM and of --synthetic (default 0)")
     f.add_argument("--force", action="store_true", help="replace MODEL.npz")
     f.add_argument("--quiet", action="store_true", help="no summary line")
@@ -54,11 +62,12 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("transfer", help="transfer a recording to the robot, refine it and save the policy")
     _data_arguments(t)
     t.add_argument("--out", required=True, metavar="POLICY.npz", help="policy file to write")
-    t.add_argument("--method", choices=("chord", "base", "journal"), default="chord",
-                   help="module extraction (default chord)")
-    t.add_argument("--refine", choices=("rwr", "power", "cmaes", "none"), default="rwr",
-                   help="refinement method, or none to keep the transferred policy (default rwr)")
-    t.add_argument("--iterations", type=int, default=40, metavar="N", help="refinement iterations (default 40)")
+    t.add_argument("--method", choices=("chord", "base", "journal"), default=TRANSFER["method"],
+                   help=f"module extraction (default {TRANSFER['method']})")
+    t.add_argument("--refine", choices=(*EXPERIMENT["methods"], "none"), default=REFINEMENT["method"],
+                   help=f"refinement method, or none to keep the transferred policy (default {REFINEMENT['method']})")
+    t.add_argument("--iterations", type=int, default=REFINEMENT["n_iter"], metavar="N",
+                   help=f"refinement iterations (default {REFINEMENT['n_iter']})")
     t.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random step (default 0)")
     t.add_argument("--force", action="store_true", help="replace POLICY.npz")
     t.add_argument("--quiet", action="store_true", help="no summary line")
@@ -85,24 +94,33 @@ def _data_arguments(p):
 
 
 def _components(text):
-    if text == "bic":
+    if text in ("auto", "bic"):
         return text
     try:
         return int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid K: {text!r} (a positive integer or 'bic')") from None
+        raise argparse.ArgumentTypeError(f"invalid K: {text!r} (a positive integer, 'auto' or 'bic')") from None
+
+
+def _kp(text):
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid kP: {text!r} (a positive number or 'auto')") from None
 
 
 def _chain(args):
     """The smoothed, decomposed recording of ``fit`` / ``transfer`` (demo's settings)."""
     from .data import load_demonstration, synthetic_reach
     from .link_chain import decompose
-    from .pipeline import default_smooth
+    from .smoothing import smooth
 
     if args.synthetic == (args.data is not None):
         raise ValueError("give a recording DATA or --synthetic (one of them)")
     demo = synthetic_reach(seed=args.seed) if args.synthetic else load_demonstration(args.data)
-    return decompose(default_smooth(demo))
+    return decompose(smooth(demo))
 
 
 def _out_file(path, force) -> Path:
@@ -121,30 +139,28 @@ def _out_file(path, force) -> Path:
 
 def _fit(args):
     from .dsgmr import DSGMR
-    from .pipeline import DEFAULTS, imitation_errors
+    from .pipeline import imitation_errors
 
     out = _out_file(args.out, args.force)
     chain = _chain(args)
-    k = DEFAULTS["n_components"] if args.components is None else args.components
-    kp = DEFAULTS["kp"] if args.kp is None else args.kp
-    model = DSGMR(k, kp=kp, random_state=args.seed).fit(chain)
+    model = DSGMR(args.components, kp=args.kp, layout=args.layout, random_state=args.seed).fit(chain)
     err = imitation_errors(chain, model.reproduce())
     model.save(out, overwrite=args.force)
     if not args.quiet:
         print(f"imitation RMS {err['rms_pct']:.2f} %, max {err['max_pct']:.2f} % of arm length "
-              f"(K = {model.n_components_}, kP = {model.kp:g}); model written to {out}", file=sys.stderr)
+              f"(K = {model.n_components_}, kP = {model.kp_:g}); model written to {out}", file=sys.stderr)
 
 
 def _transfer(args):
-    from .pipeline import default_robot_transfer
     from .refinement import refine
+    from .robot_transfer import transfer
     from .policy import RobotPolicy
 
     out = _out_file(args.out, args.force)
     if args.iterations < 0:
         raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
     chain = _chain(args)
-    tr = default_robot_transfer(chain, method=args.method, random_state=args.seed)
+    tr = transfer(chain, method=args.method, random_state=args.seed)
     result = None
     if args.refine != "none":
         result = refine(tr.problem, args.refine, n_iter=args.iterations, random_state=args.seed)

@@ -1,317 +1,902 @@
-"""DS-GMR: a continuum-arm motion as a GMM over [s, t, attractor] (DESIGN steps 4-7).
+"""DS-GMR: a continuum-arm motion as a GMM over [s, t, (context), attractor] (DESIGN steps 4-7, 12).
 
 The link variables ``x(s, t)`` of a demonstration are turned into attractor
-surfaces ``y = x + (kV x' + x'') / kP`` (time derivatives per arm index); a
-GMM of the joint density of ``[s, t, y]`` is fitted by EM (scikit-learn,
-k-means initialisation); GMR gives ``y(s, t)`` back, and double integration
-over t for every link reproduces the motion.
+surfaces ``y = x + (kV x' + x'') / kP`` (time derivatives per arm index, by
+the integrator's own differences, :func:`octoskill.dynamics.attractor`); a
+GMM of the joint density of ``[s, t, c, y]`` is learnt; GMR gives
+``y(s, t | c)`` back, and double integration over t for every link, from an
+initial state, reproduces the motion.
+
+Two layouts of the GMM:
+
+``"grid"``
+    Components on a regular ``n_s x n_t`` grid in (s, t), input
+    covariances fixed by the grid spacing, and each component's output mean
+    and input-output covariance from a weighted least-squares fit of ``y`` on
+    ``(s, t, c)``, the input responsibilities as weights: GMR with a fixed
+    partition of the input space, i.e. locally weighted regression written
+    as a GMM (so GMR, saving and the robot policy work unchanged). Every
+    component spans all demonstrations, linear in the context, so it
+    interpolates between them.
+``"em"``
+    EM (scikit-learn's initialisation; E and M steps in Rust,
+    :class:`octoskill.mixture.GaussianMixture`) on standardised data, with
+    restarts kept by how well they reproduce the demonstration.
+
+A reproduction is an initial-value problem, as a DMP's is: by default it
+starts from the demonstration's own first state (``x0_``, ``v0_``), or from
+any state given; starting on the attractor at t = 0 (``initial="attractor"``)
+or from the paper's integration along s (``"integrate-s"``) is correct only
+for an arm at rest and not accelerating.
 """
 
 from __future__ import annotations
 
 import numbers
+import time
+import warnings
+from dataclasses import dataclass
 
 import numpy as np
-from sklearn.mixture import GaussianMixture
+from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
 from ._validation import as_float_array, check_choice, check_float, check_int
+from .defaults import MODEL
 from .dynamics import attractor as attractor_of
-from .dynamics import critical_damping, integrate
-from .regression import gmr
-from .link_chain import LinkChain
+from .dynamics import critical_damping, initial_velocity, integrate
+from .link_chain import LinkChain, reach_target
+from .regression import gmr, responsibilities
 
-__all__ = ["DSGMR"]
+__all__ = ["DSGMR", "SurfaceDSGMR", "ExtrapolationWarning", "LAYOUTS", "INITIAL_STATES", "GRID_SIZES"]
+
+LAYOUTS = ("grid", "em")
+INITIAL_STATES = ("demonstration", "attractor", "integrate-s")
+
+#: Candidate ``(n_s, n_t)`` cell counts of ``layout="grid"``, smallest first,
+#: tried by ``n_components="auto"``.
+GRID_SIZES = ((4, 6), (6, 10), (8, 12), (10, 16), (12, 20), (14, 24), (16, 28))
+#: Candidate K of ``layout="em"`` tried by ``n_components="auto"``.
+EM_SIZES = (5, 10, 15, 20, 30, 40)
 
 
-class DSGMR:
-    """Dynamical system with a GMR attractor over arm index and time.
+class ExtrapolationWarning(UserWarning):
+    """A context outside the range of the demonstrated ones: the model extrapolates."""
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """One fitted GMM, compared with the others before any attribute is set."""
+
+    priors: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    n_components: int
+    cells: tuple | None
+    kp: float
+    rms_pct: float
+    max_pct: float
+    seconds: float
+
+
+class SurfaceDSGMR(BaseEstimator):
+    """DS-GMR of surfaces ``x(t, s)`` of any dimension over arm index and time.
+
+    :class:`DSGMR` is the same model for the link chains of an arm; this
+    class learns any surfaces, e.g. the robot's module parameters.
 
     Parameters
     ----------
-    n_components : int or "bic"
-        Number of Gaussians K; ``"bic"`` picks K in ``1..max_components`` by
-        the Bayesian information criterion.
-    kp : float
-        Stiffness of the spring pulling each link variable to its attractor,
-        in units of normalised time (t in [0, 1]).
+    n_components : "auto", int, (int, int) or "bic"
+        Size of the GMM. ``"auto"`` chooses it (and kP if ``kp="auto"``)
+        by the reproduction's error among a fixed list of candidates (see
+        :meth:`fit`; the list, not a clock, bounds the cost, so that the
+        same data always give the same model). An int is K; with
+        ``layout="grid"`` a pair ``(n_s, n_t)`` gives the cells (an int K
+        is laid out as about K cells with ``n_t ~ 1.7 n_s``, as the candidates).
+        ``"bic"`` (``layout="em"`` only) picks K in ``1..max_components``
+        by the Bayesian information criterion.
+    kp : float or "auto"
+        Stiffness of the spring pulling each variable to its attractor, in
+        units of normalised time (t in [0, 1]). ``"auto"`` tries 300, 600
+        and 1200 with ``n_components="auto"``.
     kv : float, optional
         Damping; ``None`` is critical damping ``2 sqrt(kp)``.
-    initial : {"attractor", "integrate-s"}
-        Initial pose of a reproduction: the attractor at t = 0 itself (an arm
-        at rest sits on its attractor), or the paper's spring-damper
-        integrated along s at t = 0.
+    layout : {"grid", "em"}
+        Where the components sit, see the module notes.
+    initial : {"demonstration", "attractor", "integrate-s"}
+        Initial state of a reproduction. ``"demonstration"``: the
+        demonstration's first pose and velocity (``x0_``, ``v0_``), and the
+        attractor is computed from that velocity. ``"attractor"``: at rest
+        on the attractor at t = 0, and ``"integrate-s"``: the paper's
+        spring-damper integrated along s at t = 0; both are right only for
+        an arm at rest and not accelerating at t = 0, and the attractor is
+        then computed from rest.
+    width : float
+        ``layout="grid"``: standard deviation of the input Gaussians in
+        units of the grid spacing.
     n_init : int
-        EM restarts, each from its own k-means initialisation.
+        ``layout="em"``: EM restarts, each from its own k-means initialisation.
     selection : {"reproduction", "likelihood"}
-        Which restart to keep: the one whose reproduction is closest to the
-        demonstration (3-D point error for a link chain, standardised
-        surface error otherwise), or the one of highest likelihood. EM's
-        optima differ little in likelihood but a lot in reproduction
-        (measured in the README), so the default selects by reproduction.
+        ``layout="em"``: which restart to keep. EM's optima differ little in
+        likelihood but a lot in reproduction, so the default keeps the one
+        that reproduces the demonstration best.
     max_components : int
         Largest K tried by ``n_components="bic"``.
     reg_covar : float
-        Added to the diagonal of every covariance, in standardised units.
-    random_state : int, optional
-        Seed of the k-means initialisation; the same seed gives the same model.
+        Added to the diagonal of every covariance (standardised units for
+        EM; the residual covariance of a grid cell, in data units).
+    em : {"octoskill", "sklearn"}
+        EM implementation for ``layout="em"``: octoskill's Rust E and M
+        steps or scikit-learn's (for comparison; the same initialisation).
+    random_state : int, RandomState or None
+        Seed of EM's initialisation (scikit-learn's meaning: ``None`` is
+        fresh entropy); the grid layout is deterministic.
 
     Attributes
     ----------
     priors_ : ndarray, shape (K,)
-    means_ : ndarray, shape (K, 6)
-        Over ``[s, t, y_th_z, y_th_y, y_th_x, y_dL]``, in data units.
-    covariances_ : ndarray, shape (K, 6, 6)
+    means_ : ndarray, shape (K, 2 + n_c + d)
+        Over ``[s, t, c..., y...]``, in data units.
+    covariances_ : ndarray, shape (K, 2 + n_c + d, 2 + n_c + d)
     n_components_ : int
         K actually used.
-    kv_ : float
-    base_rotation_ : ndarray, shape (3, 3)
-        Base frame of the training chain (a pose, not learnt).
+    grid_cells_ : tuple of int or None
+        ``(n_s, n_t)`` cells of the grid layout.
+    kp_, kv_ : float
+        Stiffness and damping used.
     grid_shape_ : tuple of int
-        ``(n_t, n_links)`` of the training chain; reproductions use it.
-    duration_ : float
+        ``(n_t, n_s)`` of the training surfaces; reproductions use it.
+    x0_, v0_ : ndarray, shape (n_s, d)
+        Initial state of the demonstration (at the mean context when there
+        is one): the first frame and its velocity by the integrator's own
+        differences, ``(x(dt) - x(0)) / dt``.
+    n_context_ : int
+        Number of context variables (0: none).
+    context_range_ : ndarray, shape (2, n_c)
+        Smallest and largest demonstrated context.
+    selection_ : list of dict
+        Every candidate fitted: size, kP, RMS and max error (%), seconds.
+    fit_seconds_ : float
+        Wall time of :meth:`fit`.
     bic_ : dict, only with ``n_components="bic"``
         BIC per K tried.
     """
 
-    def __init__(self, n_components=15, kp: float = 600.0, kv: float | None = None, *,
-                 initial: str = "attractor", n_init: int = 3, selection: str = "reproduction",
-                 max_components: int = 30,
-                 reg_covar: float = 1e-6, random_state=None):
+    def __init__(self, n_components=MODEL["n_components"], kp=MODEL["kp"], kv=None, *,
+                 layout=MODEL["layout"], initial=MODEL["initial"], width=1.0, n_init=3, selection="reproduction",
+                 max_components=30, reg_covar=1e-6, em="octoskill", random_state=None):
         self.n_components = n_components
         self.kp = kp
         self.kv = kv
+        self.layout = layout
         self.initial = initial
+        self.width = width
         self.n_init = n_init
         self.selection = selection
         self.max_components = max_components
         self.reg_covar = reg_covar
+        self.em = em
         self.random_state = random_state
 
-    # -- fitting -----------------------------------------------------------
+    # -- parameters ----------------------------------------------------------
     def _check_params(self):
-        if isinstance(self.n_components, str):
-            if self.n_components != "bic":
-                raise ValueError(f"n_components must be a positive integer or 'bic', got {self.n_components!r}")
+        check_choice(self.layout, "layout", LAYOUTS)
+        n = self.n_components
+        if isinstance(n, str):
+            allowed = ("auto", "bic") if self.layout == "em" else ("auto",)
+            if n not in allowed:
+                raise ValueError(f"n_components must be a positive integer or one of {allowed} with "
+                                 f"layout={self.layout!r}, got {n!r}")
+        elif isinstance(n, tuple):
+            if self.layout != "grid" or len(n) != 2:
+                raise ValueError(f"n_components as a pair (n_s, n_t) needs layout='grid', got {n!r}")
+            for v, name in zip(n, ("n_components[0]", "n_components[1]")):
+                check_int(v, name, minimum=1)
         else:
-            check_int(self.n_components, "n_components", minimum=1)
-        check_float(self.kp, "kp", positive=True)
+            check_int(n, "n_components", minimum=1)
+        if isinstance(self.kp, str):
+            check_choice(self.kp, "kp", ("auto",))
+        else:
+            check_float(self.kp, "kp", positive=True)
         if self.kv is not None:
             check_float(self.kv, "kv", nonnegative=True)
-        check_choice(self.initial, "initial", ("attractor", "integrate-s"))
+        check_choice(self.initial, "initial", INITIAL_STATES)
+        check_float(self.width, "width", positive=True)
         check_int(self.n_init, "n_init", minimum=1)
         check_choice(self.selection, "selection", ("reproduction", "likelihood"))
         check_int(self.max_components, "max_components", minimum=1)
         check_float(self.reg_covar, "reg_covar", positive=True)
-        if self.random_state is not None and not isinstance(self.random_state, (numbers.Integral, np.random.RandomState)):
-            raise TypeError(f"random_state must be an int or None, got {self.random_state!r}")
+        check_choice(self.em, "em", ("octoskill", "sklearn"))
+        rs = self.random_state
+        if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (numbers.Integral,
+                                                                          np.random.RandomState))):
+            raise TypeError(f"random_state must be an int, a numpy RandomState or None, got {rs!r}")
 
-    def training_data(self, x) -> np.ndarray:
-        """The joint data ``[s, t, y]`` of surfaces ``x`` (n_t, n_s, d), shape (n_t * n_s, 2 + d)."""
-        x = _surfaces(x)
-        n_t, n_s, d = x.shape
-        y = attractor_of(x, 1.0 / (n_t - 1), self.kp, self._damping())
-        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
-        return np.column_stack([ss.ravel(), tt.ravel(), y.reshape(-1, d)])
+    def _damping(self, kp) -> float:
+        return critical_damping(kp) if self.kv is None else float(self.kv)
 
-    def fit(self, chain) -> "DSGMR":
-        """Learn the attractor surfaces of a motion.
+    # -- the demonstrations ------------------------------------------------------
+    def _surfaces(self, demos):
+        """Check demonstrations; returns a list of (n_t, n_s, d) arrays."""
+        if isinstance(demos, np.ndarray) or not isinstance(demos, (list, tuple)):
+            demos = [demos]
+        if not demos:
+            raise ValueError("chain must hold at least one demonstration")
+        xs = [_surfaces(d) for d in demos]
+        if any(x.shape != xs[0].shape for x in xs):
+            raise ValueError(f"all demonstrations must share one grid (n_t, n_s, d); got shapes "
+                             f"{sorted({x.shape for x in xs})}")
+        return xs
+
+    def _contexts(self, context, demos, n):
+        if context is None:
+            return np.zeros((n, 0))
+        if isinstance(context, str):
+            check_choice(context, "context", ("target",))
+            if not all(isinstance(d, LinkChain) for d in demos):
+                raise TypeError("context='target' needs link chains (the reach target is the tip at the end)")
+            return np.stack([reach_target(d) for d in demos])
+        c = as_float_array(context, "context")
+        if c.ndim == 1 and n == 1:
+            c = c[None]
+        if c.ndim != 2 or c.shape[0] != n or c.shape[1] < 1:
+            raise ValueError(f"context must have shape (n_demos={n}, n_c >= 1), got {c.shape}")
+        return c
+
+    def _initial_states(self, xs, dt):
+        x0 = np.stack([x[0] for x in xs])
+        v0 = np.stack([initial_velocity(x, dt) for x in xs])
+        return x0, v0
+
+    def training_data(self, x, context=None, *, kp=None, v0=None) -> np.ndarray:
+        """The joint data ``[s, t, c, y]`` of surfaces, shape (n_demos * n_t * n_s, 2 + n_c + d).
 
         Parameters
         ----------
-        chain : LinkChain or ndarray, shape (n_t, n_s, d)
-            The demonstration: a link chain (``x`` of shape (n_t, n_links,
-            4)) or any surfaces over (t, s), e.g. robot module parameters.
+        x : ndarray, shape (n_t, n_s, d), LinkChain, or a list of them
+            Demonstrations on one grid.
+        context : ndarray, shape (n_demos, n_c), optional
+        kp : float, optional
+            Stiffness of the attractor; the estimator's ``kp`` by default.
+        v0 : ndarray, shape (n_demos, n_s, d), optional
+            Initial velocities; by default per ``initial``: the
+            demonstrations' own for ``"demonstration"``, else zero.
+        """
+        xs = self._surfaces(x)
+        c = self._contexts(context, x if isinstance(x, (list, tuple)) else [x], len(xs))
+        kp = (600.0 if isinstance(self.kp, str) else self.kp) if kp is None else kp
+        n_t, n_s, d = xs[0].shape
+        dt = 1.0 / (n_t - 1)
+        if v0 is None:
+            v0 = (self._initial_states(xs, dt)[1] if self.initial == "demonstration"
+                  else np.zeros((len(xs), n_s, d)))
+        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
+        rows = []
+        for x, ci, vi in zip(xs, c, v0):
+            y = attractor_of(x, dt, kp, self._damping(kp), v0=vi)
+            rows.append(np.column_stack([ss.ravel(), tt.ravel(), np.tile(ci, (n_t * n_s, 1)),
+                                         y.reshape(-1, d)]))
+        return np.concatenate(rows)
+
+    # -- fitting -------------------------------------------------------------------
+    def fit(self, chain, context=None):
+        """Learn the attractor surfaces of one or several demonstrations.
+
+        Parameters
+        ----------
+        chain : ndarray, shape (n_t, n_s, d), or a sequence of them
+            Demonstrations on one grid (:class:`DSGMR` takes link chains).
+        context : ndarray, shape (n_demos, n_c), optional
+            A context vector per demonstration (e.g. the reach target); the
+            GMM is then over ``[s, t, c, y]`` and every prediction is
+            conditioned on a context.
+
+        Returns
+        -------
+        self
+
+        Notes
+        -----
+        With ``n_components="auto"`` the candidates (:data:`GRID_SIZES` or
+        :data:`EM_SIZES`, times the kP candidates with ``kp="auto"``) are
+        fitted smallest first; each is scored by reproducing every
+        demonstration from its own initial state and measuring the 3-D
+        point error (link chains) or the standardised surface error. The
+        smallest candidate whose RMS error is within 10 % (and 0.05 % of
+        the arm length) of the best one found is kept: more components
+        then buy nothing but size.
         """
         self._check_params()
-        x = _surfaces(chain)
-        data = self.training_data(x)
-        n = len(data)
-        if isinstance(self.n_components, str):
-            ks = range(1, min(self.max_components, n // 7) + 1)
+        demos = chain if isinstance(chain, (list, tuple)) else [chain]
+        xs = self._surfaces(chain)
+        c = self._contexts(context, demos, len(xs))
+        self._check_demos(demos)
+        n_t, n_s, d = xs[0].shape
+        dt = 1.0 / (n_t - 1)
+        x0, v0 = self._initial_states(xs, dt)
+        if self.initial != "demonstration":
+            v0_att = np.zeros_like(v0)
         else:
-            if self.n_components > n:
-                raise ValueError(f"n_components={self.n_components} is larger than the {n} training points")
-            ks = [self.n_components]
-        # EM works in standardised units: angles (~0.01 rad), lengths
-        # (~mm) and s, t in [0, 1] would otherwise differ by orders of magnitude.
-        centre = data.mean(axis=0)
-        scale = data.std(axis=0)
-        scale[scale < 1e-12 * max(1.0, np.abs(centre).max())] = 1.0
-        z = (data - centre) / scale
-        best, self.bic_ = None, {}
+            v0_att = v0
+        targets = self._targets(demos, xs)
+        kps = (300.0, 600.0, 1200.0) if self.kp == "auto" else (float(self.kp),)
+        auto = self.n_components == "auto"
+        if self.layout == "grid":
+            sizes = list(GRID_SIZES) if auto else [self._grid_cells(self.n_components)]
+        elif auto:
+            sizes = list(EM_SIZES)
+        elif self.n_components == "bic":
+            sizes = ["bic"]
+        else:
+            sizes = [int(self.n_components)]
+        n_points = len(xs) * n_t * n_s
+        k_asked = None if auto or sizes[0] == "bic" else int(np.prod(sizes[0]))
+        if k_asked is not None and k_asked > n_points:
+            raise ValueError(f"n_components={self.n_components!r} is larger than the {n_points} training points")
+
+        rng = np.random.RandomState(self.random_state) if not isinstance(
+            self.random_state, np.random.RandomState) else self.random_state
+        start = time.perf_counter()
+        tried, bic = [], {}
         with threadpool_limits(1):
-            for k in ks:
-                gm = self._em(z, k, centre, scale, x, chain)
-                if isinstance(self.n_components, str):
-                    self.bic_[k] = float(gm.bic(z))
-                    if best is None or self.bic_[k] < self.bic_[best[0]]:
-                        best = (k, gm)
-                else:
-                    best = (k, gm)
-        if not isinstance(self.n_components, str):
-            del self.bic_
-        k, gm = best
-        self._set_gmm(gm, centre, scale)
-        self.n_components_ = k
-        is_chain = isinstance(chain, LinkChain)
-        self.base_rotation_ = chain.base_rotation.copy() if is_chain else None
-        self.grid_shape_ = x.shape[:2]
-        self.duration_ = chain.duration if is_chain else 1.0
+            for kp in kps:
+                data = self.training_data(xs, c if c.shape[1] else None, kp=kp, v0=v0_att)
+                for size in sizes:
+                    t0 = time.perf_counter()
+                    if self.layout == "grid":
+                        gmms = [self._fit_grid(data, size, c, d)]
+                    else:
+                        gmms = self._fit_em(data, size, rng, bic)
+                    for priors, means, covs, k, cells in gmms:
+                        rms, mx = self._score(priors, means, covs, kp, xs, x0, v0, c, targets, demos)
+                        tried.append(_Candidate(priors, means, covs, k, cells, kp, rms, mx,
+                                                time.perf_counter() - t0))
+        best = self._choose(tried, auto)
+        self._set_fitted(best, (n_t, n_s), x0, v0, c)
+        self.selection_ = [dict(n_components=t.n_components, cells=t.cells, kp=t.kp, rms_pct=t.rms_pct,
+                                max_pct=t.max_pct, seconds=t.seconds) for t in tried]
+        if bic:
+            self.bic_ = bic
+        self.fit_seconds_ = time.perf_counter() - start
         return self
 
-    def _set_gmm(self, gm, centre, scale):
-        self.priors_ = gm.weights_.copy()
-        self.means_ = gm.means_ * scale + centre
-        cov = gm.covariances_ * np.outer(scale, scale)
-        self.covariances_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        self.kv_ = self._damping()
+    def _check_demos(self, demos):
+        pass
 
-    def _damping(self) -> float:
-        """kV: the given one, or critical damping."""
-        return critical_damping(self.kp) if self.kv is None else float(self.kv)
+    def _targets(self, demos, xs):
+        return None
 
-    def _em(self, z, k, centre, scale, x, chain):
-        """EM restarts on standardised data ``z``; the kept one per ``selection``."""
-        def em(seed, n_init):
-            return GaussianMixture(k, covariance_type="full", init_params="kmeans", n_init=n_init,
-                                   reg_covar=self.reg_covar, max_iter=500, random_state=seed).fit(z)
+    def _grid_cells(self, n):
+        """``(n_s, n_t)`` cells: as given, or about K of them shaped like :data:`GRID_SIZES` (n_t ~ 1.7 n_s)."""
+        if isinstance(n, tuple):
+            return tuple(int(v) for v in n)
+        n_s = max(1, round(np.sqrt(n / 1.7)))
+        return n_s, max(1, round(n / n_s))
 
+    def _fit_grid(self, data, cells, c, d):
+        """Components on a (s, t) grid, local linear regression of y on (s, t, c)."""
+        n_cs, n_ct = cells
+        n_c = c.shape[1]
+        s_k, t_k = np.linspace(0, 1, n_cs), np.linspace(0, 1, n_ct)
+        sig_s = self.width / max(n_cs - 1, 1)
+        sig_t = self.width / max(n_ct - 1, 1)
+        centres = np.array([(a, b) for b in t_k for a in s_k])               # (K, 2), s inner
+        k = len(centres)
+        cov_st = np.diag([sig_s**2, sig_t**2])
+        h = responsibilities(np.full(k, 1.0 / k), centres, np.broadcast_to(cov_st, (k, 2, 2)),
+                             data[:, :2], [0, 1])                              # (N, K)
+        c_mean = c.mean(axis=0) if n_c else np.zeros(0)
+        # Every component shares the context's Gaussian, so it cancels in the
+        # responsibilities: each cell spans all contexts.
+        c_cov = (np.cov(c.T, bias=True).reshape(n_c, n_c) + 1e-12 * np.eye(n_c)) if n_c else np.zeros((0, 0))
+        if n_c:
+            c_cov += np.diag(np.maximum(np.diag(c_cov), 1e-12) * 1e-6)
+        q, y = data[:, :2 + n_c], data[:, 2 + n_c:]
+        p_in = 2 + n_c
+        dim = p_in + d
+        means = np.empty((k, dim))
+        covs = np.zeros((k, dim, dim))
+        s_in = np.zeros((p_in, p_in))
+        s_in[:2, :2] = cov_st
+        s_in[2:, 2:] = c_cov
+        for j in range(k):
+            w = h[:, j]
+            keep = w > 1e-12 * w.max()
+            wk = w[keep]
+            mu_in = np.concatenate([centres[j], c_mean])
+            X = np.column_stack([np.ones(keep.sum()), q[keep] - mu_in])
+            sw = np.sqrt(wk)[:, None]
+            # Least squares of minimum norm: a slope the data do not determine
+            # (a context that does not vary, a single demonstration) is 0
+            # instead of noise, and a determined one is not biased by a ridge.
+            beta = np.linalg.lstsq(X * sw, y[keep] * sw, rcond=1e-10)[0]      # (1 + p_in, d)
+            resid = y[keep] - X @ beta
+            r = (resid * wk[:, None]).T @ resid / wk.sum()
+            r = 0.5 * (r + r.T) + self.reg_covar * np.eye(d)
+            b = beta[1:].T                                                   # (d, p_in)
+            means[j, :p_in] = mu_in
+            means[j, p_in:] = beta[0]
+            covs[j, :p_in, :p_in] = s_in
+            covs[j, p_in:, :p_in] = b @ s_in
+            covs[j, :p_in, p_in:] = (b @ s_in).T
+            covs[j, p_in:, p_in:] = r + b @ s_in @ b.T
+        return np.full(k, 1.0 / k), means, covs, k, (n_cs, n_ct)
+
+    def _mixture(self, k, seed, n_init):
+        if self.em == "sklearn":
+            from sklearn.mixture import GaussianMixture
+        else:
+            from .mixture import GaussianMixture
+        return GaussianMixture(k, covariance_type="full", init_params="kmeans", n_init=n_init,
+                               reg_covar=self.reg_covar, max_iter=500, random_state=seed)
+
+    def _fit_em(self, data, k, rng, bic):
+        """EM fits on standardised data, back in data units: [(priors, means, covs, K, tag), ...]."""
+        centre = data.mean(axis=0)
+        scale = data.std(axis=0)
+        # EM works in standardised units: angles (~0.01 rad), lengths (~mm)
+        # and s, t in [0, 1] would otherwise differ by orders of magnitude.
+        scale[scale < 1e-12 * max(1.0, np.abs(centre).max())] = 1.0
+        z = (data - centre) / scale
+
+        def back(gm):
+            cov = gm.covariances_ * np.outer(scale, scale)
+            return gm.weights_.copy(), gm.means_ * scale + centre, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+        if k == "bic":
+            best = None
+            for kk in range(1, min(self.max_components, len(z) // 7) + 1):
+                gm = self._mixture(kk, rng.randint(2**31 - 1), self.n_init).fit(z)
+                bic[kk] = float(gm.bic(z))
+                if best is None or bic[kk] < bic[best[0]]:
+                    best = (kk, gm)
+            return [(*back(best[1]), best[0], None)]
         if self.selection == "likelihood" or self.n_init == 1:
-            return em(self.random_state, self.n_init)
-        seeds = np.random.RandomState(self.random_state).randint(2**31 - 1, size=self.n_init)
-        base = chain.base_rotation if isinstance(chain, LinkChain) else None
-        target = LinkChain(x, base).positions() if base is not None else None
-        best, best_err = None, np.inf
-        for seed in seeds:
-            gm = em(int(seed), 1)
-            self._set_gmm(gm, centre, scale)
-            self.grid_shape_ = x.shape[:2]
-            rep = self.integrate_attractor(self.attractor_surfaces(), self.initial)
-            if target is not None:
-                err = np.mean(np.sum((LinkChain(rep, base).positions() - target) ** 2, axis=-1))
-            else:
-                err = np.mean(((rep - x) / scale[2:]) ** 2)
-            if err < best_err:
-                best, best_err = gm, err
-        return best
+            return [(*back(self._mixture(k, rng, self.n_init).fit(z)), k, None)]
+        # Every restart is scored by reproduction; the caller keeps the best.
+        return [(*back(self._mixture(k, int(seed), 1).fit(z)), k, None)
+                for seed in rng.randint(2**31 - 1, size=self.n_init)]
 
-    # -- prediction --------------------------------------------------------
-    def _check_fitted(self):
-        if not hasattr(self, "means_"):
-            raise RuntimeError("this DSGMR is not fitted yet: call fit(chain) first")
+    def _reproduce_surfaces(self, priors, means, covs, kp, shape, x0, v0, c, initial):
+        """Integrate the GMR attractor of one model from one initial state."""
+        n_t, n_s = shape
+        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
+        q = np.column_stack([ss.ravel(), tt.ravel(), np.tile(c, (n_t * n_s, 1))])
+        dim = means.shape[1]
+        n_in = 2 + len(c)
+        y = gmr(priors, means, covs, q, list(range(n_in)), list(range(n_in, dim))).reshape(n_t, n_s, -1)
+        kv = self._damping(kp)
+        if initial == "demonstration":
+            start, vel = x0, v0
+        elif initial == "attractor":
+            start, vel = y[0], np.zeros_like(y[0])
+        else:  # the paper: a spring-damper along s at t = 0, from the base at rest
+            start, vel = integrate(y[0], 1.0 / (n_s - 1), kp, kv), np.zeros_like(y[0])
+        return integrate(y, 1.0 / (n_t - 1), kp, kv, x0=start, v0=vel)
 
-    def attractor(self, s, t, *, return_cov: bool = False, cov_mode: str = "moment"):
-        """Attractor ``y(s, t)`` by GMR.
+    def _score(self, priors, means, covs, kp, xs, x0, v0, c, targets, demos):
+        """RMS and max reproduction error over the demonstrations (% of arm length, or standardised)."""
+        sq, worst = [], 0.0
+        spread = np.concatenate(xs).reshape(-1, xs[0].shape[-1]).std(axis=0)
+        spread[spread < 1e-12] = 1.0
+        for i, x in enumerate(xs):
+            rep = self._reproduce_surfaces(priors, means, covs, kp, x.shape[:2], x0[i], v0[i], c[i],
+                                           self.initial)
+            e = self._errors(rep, x, i, targets, demos, spread)
+            sq.append(np.mean(e**2))
+            worst = max(worst, float(e.max()))
+        return float(np.sqrt(np.mean(sq))), worst
+
+    def _errors(self, rep, x, i, targets, demos, spread):
+        return np.sqrt(np.mean(((rep - x) / spread) ** 2, axis=-1)) * 100.0
+
+    @staticmethod
+    def _choose(tried, auto):
+        """The candidate to keep: the best, or with ``auto`` the smallest one close to the best."""
+        best = min(tried, key=lambda t: t.rms_pct)
+        if not auto:
+            return best
+        close = [t for t in tried if t.rms_pct <= max(1.1 * best.rms_pct, best.rms_pct + 0.05)]
+        return min(close, key=lambda t: (t.n_components, t.rms_pct))
+
+    def _set_fitted(self, best, shape, x0, v0, c):
+        self.priors_ = best.priors / best.priors.sum()
+        self.means_ = best.means
+        self.covariances_ = best.covariances
+        self.n_components_ = best.n_components
+        self.grid_cells_ = best.cells
+        self.kp_ = float(best.kp)
+        self.kv_ = self._damping(best.kp)
+        self.grid_shape_ = tuple(shape)
+        self.n_context_ = c.shape[1]
+        self._set_initial_states(x0, v0, c)
+
+    def _set_initial_states(self, x0, v0, c):
+        """Initial states as an affine function of the context (constant without one)."""
+        n = len(x0)
+        if c.shape[1] == 0:
+            self.x0_, self.v0_ = x0.mean(axis=0), v0.mean(axis=0)
+            self.x0_coef_ = self.v0_coef_ = np.zeros((0,) + x0.shape[1:])
+            self.context_mean_ = np.zeros(0)
+            self.context_range_ = np.zeros((2, 0))
+            return
+        mean = c.mean(axis=0)
+        a = c - mean
+        # Least squares of minimum norm: with fewer demonstrations than context
+        # dimensions (or contexts that do not vary) the unidentified slopes are 0.
+        coef = [np.linalg.lstsq(a, z.reshape(n, -1), rcond=1e-10)[0].reshape((-1,) + z.shape[1:])
+                for z in (x0, v0)]
+        self.x0_, self.v0_ = x0.mean(axis=0), v0.mean(axis=0)
+        self.x0_coef_, self.v0_coef_ = coef
+        self.context_mean_ = mean
+        self.context_range_ = np.stack([c.min(axis=0), c.max(axis=0)])
+
+    # -- construction from a given GMM -------------------------------------------------
+    @classmethod
+    def from_gmm(cls, priors, means, covariances, *, kp, grid_shape, kv=None, x0=None, v0=None,
+                 n_context=0, **params):
+        """A fitted model from a given GMM over ``[s, t, c, y]`` (as ``gmr.GMM`` offers).
+
+        Parameters
+        ----------
+        priors : array_like, shape (K,)
+        means : array_like, shape (K, 2 + n_context + d)
+        covariances : array_like, shape (K, D, D)
+        kp : float
+            Stiffness of the dynamical system.
+        grid_shape : (int, int)
+            ``(n_t, n_s)`` of reproductions.
+        kv : float, optional
+            Damping; critical by default.
+        x0, v0 : array_like, shape (n_s, d), optional
+            Initial state of reproductions; without ``x0`` they start at rest
+            on the attractor at t = 0 (``initial="attractor"``).
+        n_context : int
+            Number of context variables among the inputs.
+        **params
+            Other estimator parameters (``layout``, ...), kept for reference.
+        """
+        priors = as_float_array(priors, "priors", ndim=1)
+        if (priors < 0).any() or priors.sum() <= 0:
+            raise ValueError("priors must be non-negative with a positive sum")
+        k = len(priors)
+        means = as_float_array(means, "means", ndim=2)
+        if means.shape[0] != k:
+            raise ValueError(f"means must have shape (K={k}, D), got {means.shape}")
+        dim = means.shape[1]
+        covs = as_float_array(covariances, "covariances", shape=(k, dim, dim))
+        n_context = check_int(n_context, "n_context", minimum=0)
+        d = dim - 2 - n_context
+        if d < 1:
+            raise ValueError(f"means have {dim} dimensions: too few for [s, t], {n_context} context "
+                             "variables and at least one output")
+        n_t, n_s = (check_int(v, "grid_shape", minimum=2) for v in grid_shape)
+        params.setdefault("initial", "attractor" if x0 is None else "demonstration")
+        m = cls(n_components=k, kp=kp, kv=kv, **params)
+        m._check_params()
+        m.priors_ = priors / priors.sum()
+        m.means_, m.covariances_ = means, 0.5 * (covs + np.swapaxes(covs, 1, 2))
+        m.n_components_, m.grid_cells_ = k, None
+        m.kp_, m.kv_ = float(kp), m._damping(float(kp))
+        m.grid_shape_ = (n_t, n_s)
+        m.n_context_ = n_context
+        shape = (n_s, d)
+        z = np.zeros(shape)
+        x0 = z if x0 is None else as_float_array(x0, "x0", shape=shape)
+        v0 = z if v0 is None else as_float_array(v0, "v0", shape=shape)
+        m.x0_, m.v0_ = x0, v0
+        m.x0_coef_ = m.v0_coef_ = np.zeros((n_context,) + shape)
+        m.context_mean_ = np.zeros(n_context)
+        m.context_range_ = np.full((2, n_context), [[-np.inf], [np.inf]]) if n_context else np.zeros((2, 0))
+        return m
+
+    # -- prediction ------------------------------------------------------------------
+    def _check_context(self, context):
+        check_is_fitted(self, "means_")
+        if self.n_context_ == 0:
+            if context is not None:
+                raise ValueError("this model was fitted without a context; call without context=")
+            return np.zeros(0)
+        if context is None:
+            raise ValueError(f"this model is conditioned on a context of {self.n_context_} values: "
+                             "pass context=")
+        c = as_float_array(context, "context", shape=(self.n_context_,))
+        lo, hi = self.context_range_
+        if ((c < lo) | (c > hi)).any():
+            warnings.warn(f"context {np.round(c, 6).tolist()} lies outside the demonstrated range "
+                          f"[{np.round(lo, 6).tolist()}, {np.round(hi, 6).tolist()}]: the model extrapolates",
+                          ExtrapolationWarning, stacklevel=3)
+        return c
+
+    def attractor(self, s, t, context=None, *, return_cov: bool = False, cov_mode: str = "moment"):
+        """Attractor ``y(s, t | c)`` by GMR.
 
         Parameters
         ----------
         s, t : array_like
             Arm index and normalised time, broadcast against each other.
+        context : array_like, shape (n_context_,), optional
+            Required for a model fitted with a context.
         return_cov : bool
             Also return the GMR covariance.
+        cov_mode : {"moment", "weighted"}
+            See :func:`octoskill.gmr`.
 
         Returns
         -------
         mean : ndarray, shape broadcast(s, t).shape + (d,)
-            ``d = 4`` (the link variables) for a model of a link chain.
         cov : ndarray, shape broadcast(s, t).shape + (d, d)
             Only if ``return_cov``.
         """
-        self._check_fitted()
+        c = self._check_context(context)
         s = as_float_array(s, "s", min_size=0)
         t = as_float_array(t, "t", min_size=0)
         try:
             s, t = np.broadcast_arrays(s, t)
         except ValueError:
             raise ValueError(f"s and t must broadcast together, got shapes {np.shape(s)} and {np.shape(t)}") from None
-        q = np.column_stack([s.ravel(), t.ravel()])
-        d = self.means_.shape[1] - 2
-        out = gmr(self.priors_, self.means_, self.covariances_, q, [0, 1], list(range(2, 2 + d)),
+        q = np.column_stack([s.ravel(), t.ravel(), np.tile(c, (s.size, 1))])
+        n_in = 2 + len(c)
+        dim = self.means_.shape[1]
+        d = dim - n_in
+        out = gmr(self.priors_, self.means_, self.covariances_, q, list(range(n_in)), list(range(n_in, dim)),
                   return_cov=return_cov, cov_mode=cov_mode)
         if return_cov:
             return out[0].reshape(s.shape + (d,)), out[1].reshape(s.shape + (d, d))
         return out.reshape(s.shape + (d,))
 
-    def attractor_surfaces(self) -> np.ndarray:
+    def attractor_surfaces(self, context=None) -> np.ndarray:
         """The attractor on the training grid, shape (n_t, n_s, d)."""
-        self._check_fitted()
-        n_t, n_l = self.grid_shape_
-        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_l), indexing="ij")
-        return self.attractor(ss, tt)
+        check_is_fitted(self, "means_")
+        n_t, n_s = self.grid_shape_
+        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
+        return self.attractor(ss, tt, context)
 
-    def reproduce(self, initial: str | None = None) -> LinkChain:
+    def initial_state(self, context=None):
+        """The demonstrations' initial pose and velocity (for a context: their affine fit), (n_s, d) each."""
+        c = self._check_context(context)
+        dc = c - self.context_mean_
+        return (self.x0_ + np.tensordot(dc, self.x0_coef_, axes=1),
+                self.v0_ + np.tensordot(dc, self.v0_coef_, axes=1))
+
+    def _reproduce(self, context, x0, v0, initial):
+        check_is_fitted(self, "means_")
+        initial = check_choice(self.initial if initial is None else initial, "initial", INITIAL_STATES)
+        c = self._check_context(context)
+        shape = self.x0_.shape
+        if x0 is not None:
+            x0 = as_float_array(x0, "x0", shape=shape)
+            v0 = np.zeros(shape) if v0 is None else as_float_array(v0, "v0", shape=shape)
+            initial = "demonstration"
+        elif v0 is not None:
+            raise ValueError("v0 needs x0: give the initial pose with its velocity")
+        else:
+            x0, v0 = self.initial_state(context)
+        return self._reproduce_surfaces(self.priors_, self.means_, self.covariances_, self.kp_,
+                                        self.grid_shape_, x0, v0, c, initial)
+
+    def reproduce(self, context=None, x0=None, v0=None, *, initial=None) -> np.ndarray:
         """Reproduce the motion by double integration of the GMR attractor.
 
         Parameters
         ----------
-        initial : {"attractor", "integrate-s"}, optional
-            Overrides the estimator's ``initial``.
+        context : array_like, shape (n_context_,), optional
+            Required for a model fitted with a context.
+        x0, v0 : array_like, shape (n_s, d), optional
+            Initial state. By default the demonstration's (``x0_``,
+            ``v0_``; for a context, their affine fit over the
+            demonstrations); a given ``x0`` without ``v0`` starts at rest.
+        initial : {"demonstration", "attractor", "integrate-s"}, optional
+            Overrides the estimator's ``initial`` (ignored when ``x0`` is given).
 
         Returns
         -------
-        LinkChain or ndarray, shape (n_t, n_s, d)
-            On the training grid: a link chain with the training base frame
-            if the model was fitted on one, else the surfaces.
+        ndarray, shape (n_t, n_s, d)
         """
-        self._check_fitted()
-        initial = check_choice(self.initial if initial is None else initial, "initial",
-                               ("attractor", "integrate-s"))
-        x = self.integrate_attractor(self.attractor_surfaces(), initial)
-        if self.base_rotation_ is None:
-            return x
-        return LinkChain(x, self.base_rotation_, duration=self.duration_)
+        return self._reproduce(context, x0, v0, initial)
 
-    def integrate_attractor(self, y: np.ndarray, initial: str = "attractor") -> np.ndarray:
-        """Double integration of attractor surfaces ``y`` (n_t, n_s, d) over t."""
-        n_t, n_l = y.shape[:2]
-        if initial == "attractor":
-            x0 = y[0]
-        else:  # the paper: a spring-damper along s at t = 0, from the base at rest
-            x0 = integrate(y[0], 1.0 / (n_l - 1), self.kp, self.kv_)
-        return integrate(y, 1.0 / (n_t - 1), self.kp, self.kv_, x0=x0)
+    # -- persistence ---------------------------------------------------------------
+    def _arrays(self):
+        return dict(priors=self.priors_, means=self.means_, covariances=self.covariances_,
+                    grid_shape=np.asarray(self.grid_shape_), x0=self.x0_, v0=self.v0_,
+                    x0_coef=self.x0_coef_, v0_coef=self.v0_coef_, context_mean=self.context_mean_,
+                    context_range=self.context_range_)
 
-    # -- persistence -------------------------------------------------------
     def save(self, path, *, overwrite: bool = False):
         """Save the fitted model (format: :mod:`octoskill.persistence`, no pickle)."""
         from .persistence import save_arrays
 
-        self._check_fitted()
-        arrays = dict(priors=self.priors_, means=self.means_, covariances=self.covariances_,
-                      grid_shape=np.asarray(self.grid_shape_))
-        if self.base_rotation_ is not None:
-            arrays["base_rotation"] = self.base_rotation_
-        meta = dict(n_components=self.n_components, kp=self.kp, kv=self.kv, initial=self.initial,
-                    n_init=self.n_init, selection=self.selection, max_components=self.max_components,
-                    reg_covar=self.reg_covar, random_state=self.random_state
-                    if self.random_state is None or isinstance(self.random_state, numbers.Integral) else None,
-                    kv_=self.kv_, duration=self.duration_, n_components_=self.n_components_)
-        return save_arrays(path, "DSGMR", arrays, meta, overwrite=overwrite)
+        check_is_fitted(self, "means_")
+        params = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.get_params().items()}
+        if not isinstance(params["random_state"], (numbers.Integral, type(None))):
+            params["random_state"] = None
+        meta = dict(params=params, kp_=self.kp_, kv_=self.kv_, n_components_=self.n_components_,
+                    grid_cells_=None if self.grid_cells_ is None else list(self.grid_cells_),
+                    n_context_=self.n_context_, **self._meta())
+        return save_arrays(path, type(self).__name__, self._arrays(), meta, overwrite=overwrite)
+
+    def _meta(self):
+        return {}
 
     @classmethod
-    def load(cls, path) -> "DSGMR":
+    def load(cls, path):
         """Load a model saved by :meth:`save`; refuses corrupted, edited or newer files."""
         from .persistence import load_arrays
 
-        a, meta = load_arrays(path, "DSGMR")
+        a, meta = load_arrays(path, cls.__name__)
         try:
-            m = cls(meta["n_components"], kp=meta["kp"], kv=meta["kv"], initial=meta["initial"],
-                    n_init=meta["n_init"], selection=meta["selection"], max_components=meta["max_components"],
-                    reg_covar=meta["reg_covar"], random_state=meta["random_state"])
+            params = dict(meta["params"])
+            if isinstance(params.get("n_components"), list):
+                params["n_components"] = tuple(params["n_components"])
+            given = {k: params.pop(k) for k in ("n_components", "kp", "kv")}
+            m = cls.from_gmm(a["priors"], a["means"], a["covariances"], kp=meta["kp_"], kv=meta["kv_"],
+                             grid_shape=tuple(int(v) for v in a["grid_shape"]), x0=a["x0"], v0=a["v0"],
+                             n_context=meta["n_context_"], **cls._load_kwargs(meta, a), **params)
+            # The hyper-parameters as given ("auto" stays "auto"), the fitted values as fitted.
+            m.set_params(**given)
+            m.n_components_ = meta["n_components_"]
+            m.grid_cells_ = None if meta["grid_cells_"] is None else tuple(meta["grid_cells_"])
+            m.x0_coef_, m.v0_coef_ = a["x0_coef"], a["v0_coef"]
+            m.context_mean_, m.context_range_ = a["context_mean"], a["context_range"]
+            m._restore(meta, a)
             m._check_params()
-            m.priors_, m.means_, m.covariances_ = a["priors"], a["means"], a["covariances"]
-            m.grid_shape_ = tuple(int(v) for v in a["grid_shape"])
-            m.base_rotation_ = a.get("base_rotation")
-            m.kv_, m.duration_, m.n_components_ = meta["kv_"], meta["duration"], meta["n_components_"]
         except (KeyError, TypeError) as exc:
-            raise ValueError(f"{path} is not a valid DSGMR file ({exc})") from None
-        k, d = m.means_.shape
-        if m.priors_.shape != (k,) or m.covariances_.shape != (k, d, d) or len(m.grid_shape_) != 2:
-            raise ValueError(f"{path} is not a valid DSGMR file (inconsistent shapes)")
+            raise ValueError(f"{path} is not a valid {cls.__name__} file ({exc})") from None
         return m
 
-    def __repr__(self) -> str:
-        return f"DSGMR(n_components={self.n_components!r}, kp={self.kp!r}, kv={self.kv!r})"
+    @staticmethod
+    def _load_kwargs(meta, arrays):
+        """Extra keyword arguments of :meth:`from_gmm` from a saved file."""
+        return {}
+
+    def _restore(self, meta, arrays):
+        """Fitted attributes of a subclass from a saved file."""
+
+
+class DSGMR(SurfaceDSGMR):
+    """Dynamical system with a GMR attractor over arm index and time, for the link chains of an arm.
+
+    Learns one or several demonstrations of a skill (:class:`LinkChain`
+    objects on one grid and in one base frame), optionally with a context
+    per demonstration (``context="target"``: each reach's target,
+    :func:`octoskill.reach_target`), and reproduces the motion as a
+    :class:`LinkChain`. Parameters, attributes and methods are those of
+    :class:`SurfaceDSGMR` (which learns any surfaces, e.g. the robot's),
+    with the surfaces ``x = [th_z, th_y, th_x, dL]`` over (t, link):
+    ``n_s`` there is the number of links, ``d = 4``, and the errors that
+    choose and score models are 3-D point errors in % of the arm length.
+
+    Attributes
+    ----------
+    base_rotation_ : ndarray, shape (3, 3)
+        Base frame of the training chains (a pose, not learnt).
+    duration_ : float
+        Mean duration of the demonstrations, seconds.
+    arm_length_ : float
+        Mean arm length of the demonstrations at t = 0, metres (NaN for a
+        model built by :meth:`from_gmm`).
+
+    Examples
+    --------
+    >>> import octoskill as o
+    >>> chain = o.decompose(o.smooth(o.synthetic_reach(seed=0)))
+    >>> model = o.DSGMR().fit(chain)
+    >>> rep = model.reproduce()                  # a LinkChain on the training grid
+    >>> rep.positions().shape
+    (50, 50, 3)
+    """
+
+    def _check_demos(self, demos):
+        if not all(isinstance(d, LinkChain) for d in demos):
+            raise TypeError("chain must be a LinkChain (see octoskill.decompose) or a sequence of them, got "
+                            + ", ".join(sorted({type(d).__name__ for d in demos})))
+        base = demos[0].base_rotation
+        for i, d in enumerate(demos[1:], 1):
+            if np.abs(d.base_rotation - base).max() > 1e-9:
+                raise ValueError(
+                    f"chains 0 and {i} have different base frames: demonstrations of one skill must share "
+                    "the recording's frame; decompose every arm with the same base_rotation= (for example "
+                    "octoskill.link_chain.base_frame of all their points)")
+
+    def _targets(self, demos, xs):
+        base = demos[0].base_rotation
+        return [_chain_points(x, base) for x in xs]
+
+    def _errors(self, rep, x, i, targets, demos, spread):
+        pts = _chain_points(rep, demos[0].base_rotation)
+        return 100.0 * np.linalg.norm(pts - targets[i], axis=-1) / demos[i].arm_length
+
+    def fit(self, chain, context=None):
+        """Learn one or several demonstrations of a skill.
+
+        Parameters
+        ----------
+        chain : LinkChain or sequence of LinkChain
+            Demonstrations on one grid and in one base frame.
+        context : "target" or ndarray, shape (n_demos, n_c), optional
+            A context vector per demonstration; ``"target"`` is each
+            chain's reach target (:func:`octoskill.reach_target`).
+
+        Returns
+        -------
+        self
+        """
+        demos = chain if isinstance(chain, (list, tuple)) else [chain]
+        if not demos:
+            raise ValueError("chain must hold at least one demonstration")
+        self._check_demos(demos)
+        super().fit(chain, context)
+        self.base_rotation_ = demos[0].base_rotation.copy()
+        self.duration_ = float(np.mean([d.duration for d in demos]))
+        self.arm_length_ = float(np.mean([d.arm_length for d in demos]))
+        return self
+
+    @classmethod
+    def from_gmm(cls, priors, means, covariances, *, kp, grid_shape, kv=None, x0=None, v0=None,
+                 n_context=0, base_rotation=None, duration=1.0, **params):
+        """A fitted model from a given GMM over ``[s, t, c, th_z, th_y, th_x, dL]``.
+
+        As :meth:`SurfaceDSGMR.from_gmm`, plus ``base_rotation`` (3, 3), the
+        base frame of reproductions (identity by default), and ``duration``,
+        their duration in seconds.
+        """
+        m = super().from_gmm(priors, means, covariances, kp=kp, grid_shape=grid_shape, kv=kv, x0=x0,
+                             v0=v0, n_context=n_context, **params)
+        if m.means_.shape[1] - 2 - n_context != 4:
+            raise ValueError("a DSGMR models link chains: its GMM needs 4 outputs [th_z, th_y, th_x, dL]")
+        m.base_rotation_ = np.eye(3) if base_rotation is None else as_float_array(
+            base_rotation, "base_rotation", shape=(3, 3))
+        m.duration_ = check_float(duration, "duration", positive=True)
+        m.arm_length_ = float("nan")
+        return m
+
+    def reproduce(self, context=None, x0=None, v0=None, *, initial=None) -> LinkChain:
+        """Reproduce the motion by double integration of the GMR attractor.
+
+        Parameters
+        ----------
+        context : array_like, shape (n_context_,), optional
+            Required for a model fitted with a context (e.g. a reach target
+            in the base frame, metres).
+        x0, v0 : array_like, shape (n_links, 4), optional
+            Initial link state. By default the demonstration's (``x0_``,
+            ``v0_``; for a context, their affine fit over the
+            demonstrations); a given ``x0`` without ``v0`` starts at rest.
+        initial : {"demonstration", "attractor", "integrate-s"}, optional
+            Overrides the estimator's ``initial`` (ignored when ``x0`` is given).
+
+        Returns
+        -------
+        LinkChain
+            On the training grid, in the training base frame.
+        """
+        x = self._reproduce(context, x0, v0, initial)
+        if (x[..., 3] <= 0).any():
+            raise ValueError("the reproduction has links of zero or negative length: the model is used "
+                             "far from its demonstrations (a context or initial state outside their range?)")
+        return LinkChain(x, self.base_rotation_, duration=self.duration_)
+
+    def _arrays(self):
+        return {**super()._arrays(), "base_rotation": self.base_rotation_}
+
+    def _meta(self):
+        return dict(duration=self.duration_, arm_length=self.arm_length_)
+
+    @staticmethod
+    def _load_kwargs(meta, arrays):
+        return dict(base_rotation=arrays["base_rotation"], duration=meta["duration"])
+
+    def _restore(self, meta, arrays):
+        self.arm_length_ = meta["arm_length"]
+
+
+def _chain_points(x, base):
+    """Points of link surfaces ``x`` (n_t, n_links, 4), unchecked (a poor model may shorten a link)."""
+    from . import _core
+
+    return _core.chain_positions(np.ascontiguousarray(x), base, False)
 
 
 def _surfaces(x) -> np.ndarray:

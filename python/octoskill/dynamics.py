@@ -1,10 +1,10 @@
 """The dynamical system of DS-GMR (DESIGN steps 4 and 7), kernels in Rust.
 
 A spring-damper ``x'' = kP (y - x) - kV x'`` is pulled by an attractor
-``y``. :func:`attractor` computes ``y`` from a motion with exactly the finite
-differences that :func:`integrate` uses (semi-implicit Euler, starting at
-rest), so integrating the attractor of a motion returns the motion to
-round-off.
+``y``. :func:`attractor` computes ``y`` from a motion by inverting exactly
+the scheme :func:`integrate` uses (semi-implicit Euler, with its sub-steps,
+from a given initial velocity), so integrating the attractor of a motion
+from the motion's own first state returns the motion to round-off.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 from . import _core
 from ._validation import as_float_array, check_float, check_int
 
-__all__ = ["attractor", "integrate", "critical_damping"]
+__all__ = ["attractor", "integrate", "critical_damping", "initial_velocity"]
 
 
 def critical_damping(kp: float) -> float:
@@ -28,8 +28,14 @@ def _gains(kp, kv):
     return kp, kv
 
 
-def attractor(x, dt: float, kp: float, kv: float | None = None) -> np.ndarray:
-    """Attractor of a motion, ``y = x + (kV x' + x'') / kP``.
+def attractor(x, dt: float, kp: float, kv: float | None = None, *, v0=None,
+              substeps: int | None = None) -> np.ndarray:
+    """Attractor of a motion, ``y = x + (kV x' + x'') / kP``, exact for :func:`integrate`.
+
+    The derivatives are the integrator's own: ``y`` is the attractor with
+    which :func:`integrate`, started from ``x[0]`` with velocity ``v0`` and
+    the same sub-steps, returns ``x`` to round-off (see
+    ``octoskill-core``'s ``attractor`` module for the inversion).
 
     Parameters
     ----------
@@ -39,6 +45,14 @@ def attractor(x, dt: float, kp: float, kv: float | None = None) -> np.ndarray:
         Time step.
     kp, kv : float
         Stiffness and damping; ``kv=None`` is critical damping.
+    v0 : ndarray, shape x.shape[1:], optional
+        Velocity at ``x[0]``; zero (an arm at rest) by default. A motion
+        that is already moving at its first sample needs its own, e.g.
+        ``(x[1] - x[0]) / dt``; with zero the attractor at t = 0 must
+        absorb the whole start-up acceleration.
+    substeps : int, optional
+        Euler steps per grid step of the integrator to invert; by default
+        the count :func:`integrate` chooses.
 
     Returns
     -------
@@ -49,8 +63,23 @@ def attractor(x, dt: float, kp: float, kv: float | None = None) -> np.ndarray:
         raise ValueError(f"x needs at least 2 time steps along axis 0, got shape {x.shape}")
     dt = check_float(dt, "dt", positive=True)
     kp, kv = _gains(kp, kv)
+    v0 = np.zeros(x.shape[1:]) if v0 is None else as_float_array(v0, "v0", shape=x.shape[1:] or None)
+    if substeps is not None:
+        substeps = check_int(substeps, "substeps", minimum=1, maximum=_core.MAX_SUBSTEPS)
     flat = x.reshape(x.shape[0], -1)
-    return _core.attractor(flat, dt, kp, kv).reshape(x.shape)
+    return _core.attractor(flat, dt, kp, kv, np.ravel(v0), substeps).reshape(x.shape)
+
+
+def initial_velocity(x, dt: float) -> np.ndarray:
+    """Velocity of a motion at its first sample by the integrator's differences, ``(x[1] - x[0]) / dt``.
+
+    The attractor of ``x`` computed with this ``v0`` has no start-up spike:
+    its acceleration at the first step is zero.
+    """
+    x = as_float_array(x, "x")
+    if x.ndim < 1 or x.shape[0] < 2:
+        raise ValueError(f"x needs at least 2 time steps along axis 0, got shape {x.shape}")
+    return (x[1] - x[0]) / check_float(dt, "dt", positive=True)
 
 
 def integrate(y, dt: float, kp: float, kv: float | None = None, *, x0=None, v0=None,

@@ -17,7 +17,8 @@ from joblib import Parallel, delayed, effective_n_jobs
 from joblib.parallel import get_active_backend
 
 from ._validation import check_int
-from .refinement import METHODS, N_INIT, refine, run_seeds
+from .defaults import EXPERIMENT, REFINEMENT
+from .refinement import METHODS, refine, run_seeds
 
 __all__ = ["run_experiment", "ExperimentResult"]
 
@@ -92,8 +93,8 @@ def _scaled(progress, n):
     return lambda k: progress(k * n)
 
 
-def run_experiment(problem=None, n_runs: int = 30, n_init: int = N_INIT, n_iter: int = 40, *,
-                   methods=METHODS, random_state=0, n_jobs=None, batch_size=None,
+def run_experiment(problem=None, n_runs: int = EXPERIMENT["n_runs"], n_init: int = REFINEMENT["n_init"],
+                   n_iter: int = REFINEMENT["n_iter"], *, methods=EXPERIMENT["methods"], random_state=0, n_jobs=None, batch_size=None,
                    progress=None, **refine_kwargs) -> ExperimentResult:
     """Run ``n_runs`` independent refinements per method.
 
@@ -136,8 +137,11 @@ def run_experiment(problem=None, n_runs: int = 30, n_init: int = N_INIT, n_iter:
         if m not in METHODS:
             raise ValueError(f"methods must be among {METHODS}, got {m!r}")
     if problem is None:
-        from .pipeline import default_transfer
-        problem = default_transfer(random_state=random_state).problem
+        from .data import synthetic_reach
+        from .link_chain import decompose
+        from .robot_transfer import transfer
+        from .smoothing import smooth
+        problem = transfer(decompose(smooth(synthetic_reach())), random_state=random_state).problem
     seeds = run_seeds(random_state, n_runs)
     jobs = parallel_jobs(n_jobs)
     batches = _batches(n_runs, 1 if jobs is None else jobs,
@@ -154,6 +158,7 @@ def run_experiment(problem=None, n_runs: int = 30, n_init: int = N_INIT, n_iter:
             if progress:
                 progress(n_runs * (n_init + n_iter))
         runs[m] = [r for batch in out for r in batch]
-    return ExperimentResult(runs=runs, n_init=n_init, n_iter=n_iter,
-                            seed=0 if random_state is None else int(random_state))
+    # With random_state=None the runs' seed is fresh entropy: record it, so the
+    # experiment can be repeated.
+    return ExperimentResult(runs=runs, n_init=n_init, n_iter=n_iter, seed=int(seeds[0].entropy))
 

@@ -17,7 +17,7 @@ import numpy as np
 from . import _core
 from ._validation import as_float_array, check_choice, check_float
 
-__all__ = ["LinkChain", "decompose", "base_frame", "euler_zyx_angles"]
+__all__ = ["LinkChain", "decompose", "base_frame", "euler_zyx_angles", "reach_target"]
 
 
 class LinkChain:
@@ -191,3 +191,15 @@ def decompose(arm, frames: str = "parallel", base_rotation=None) -> LinkChain:
         raise ValueError(msg) from None
     return LinkChain(x, rb, duration=duration, frames=frames)
 
+
+def reach_target(chain: LinkChain) -> np.ndarray:
+    """The target of a reach: the tip at the end of the motion in the base frame, shape (3,), metres.
+
+    The default context of several demonstrations of one reaching skill
+    (``DSGMR.fit(chains, context="target")``): coordinates along the base
+    frame's axes, so that it does not depend on where the recording's
+    world axes point.
+    """
+    if not isinstance(chain, LinkChain):
+        raise TypeError(f"chain must be a LinkChain, got {type(chain).__name__}")
+    return chain.positions()[-1, -1] @ chain.base_rotation

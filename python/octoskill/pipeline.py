@@ -1,7 +1,7 @@
 """The whole paper in one call: imitation, transfer, refinement, report.
 
-:func:`run_demo` is what ``octoskill demo`` runs. Defaults are those
-measured in the README (``DEFAULTS``); every stage is timed. Besides the
+:func:`run_demo` is what ``octoskill demo`` runs, with every setting at
+its default (:mod:`octoskill.defaults`); every stage is timed. Besides the
 metrics, figures and report it saves the octopus model (``model.npz``,
 :meth:`DSGMR.save`) and the best refined RWR policy (``policy.npz``,
 :meth:`RobotPolicy.save`).
@@ -18,24 +18,18 @@ import numpy as np
 from ._files import atomic_write, check_out_dir, output_directory
 from ._validation import check_int
 from .data import Demonstration, load_demonstration, synthetic_reach
+from .defaults import EXPERIMENT, REFINEMENT
 from .dsgmr import DSGMR
 from .experiment import run_experiment
 from .link_chain import decompose
-from .refinement import METHODS, N_INIT
-from .robot import StiffFlop
-from .smoothing import smooth
 from .policy import RobotPolicy
 from .robot_transfer import transfer
+from .smoothing import smooth
 
-__all__ = ["run_demo", "imitation_errors", "default_transfer", "DEFAULTS", "MODEL_FILE", "POLICY_FILE"]
+__all__ = ["run_demo", "imitation_errors", "MODEL_FILE", "POLICY_FILE"]
 
 #: Names of the saved octopus model and robot policy in the output directory.
 MODEL_FILE, POLICY_FILE = "model.npz", "policy.npz"
-
-#: Pipeline defaults, chosen by measurement (README, "Choosing the defaults").
-DEFAULTS = dict(n_s=50, n_t=50, degree=7, n_components=15, kp=600.0, robot_components=3,
-                robot_kp=400.0, transfer_method="chord", gamma=30.0)
-
 
 def imitation_errors(chain, reproduction) -> dict:
     """RMS and max 3-D distance between two link chains' points, % of arm length."""
@@ -45,25 +39,8 @@ def imitation_errors(chain, reproduction) -> dict:
                 max_pct=float(100 * e.max() / length))
 
 
-def default_smooth(demo: Demonstration):
-    """:func:`smooth` with the pipeline's grid and degree."""
-    return smooth(demo, DEFAULTS["n_s"], DEFAULTS["n_t"], DEFAULTS["degree"])
-
-
-def default_robot_transfer(chain, *, method: str | None = None, random_state=0):
-    """:func:`transfer` onto a default :class:`StiffFlop` with the pipeline's settings."""
-    return transfer(chain, StiffFlop(), method=method or DEFAULTS["transfer_method"],
-                    n_components=DEFAULTS["robot_components"], kp=DEFAULTS["robot_kp"],
-                    gamma=DEFAULTS["gamma"], random_state=random_state)
-
-
-def default_transfer(demo: Demonstration | None = None, random_state=0):
-    """Smoothing, link chain and transfer with the defaults (for experiments)."""
-    demo = synthetic_reach() if demo is None else demo
-    return default_robot_transfer(decompose(default_smooth(demo)), random_state=random_state)
-
-
-def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int = 40, seed: int = 0,
+def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"],
+             iterations: int = REFINEMENT["n_iter"], seed: int = 0,
              force: bool = False, progress: bool = False, figures: bool = True) -> dict:
     """Run the whole pipeline; write ``metrics.json``, ``model.npz``, ``policy.npz``, figures, report.
 
@@ -122,23 +99,25 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
     else:
         demo = load_demonstration(data)
     lap("data")
-    arm = default_smooth(demo)
+    arm = smooth(demo)
     lap("smoothing")
     chain = decompose(arm)
     roundtrip = float(np.abs(chain.positions() - arm.positions).max())
     lap("link_chain")
-    model = DSGMR(DEFAULTS["n_components"], kp=DEFAULTS["kp"], random_state=seed).fit(chain)
+    model = DSGMR(random_state=seed).fit(chain)
     reproduction = model.reproduce()
     imitation = imitation_errors(chain, reproduction)
+    # The paper's starts, for comparison: at rest on the attractor, and integrated along s.
+    imitation["attractor"] = imitation_errors(chain, model.reproduce(initial="attractor"))
     imitation["integrate_s"] = imitation_errors(chain, model.reproduce(initial="integrate-s"))
     lap("dsgmr")
-    tr = default_robot_transfer(chain, random_state=seed)
+    tr = transfer(chain, random_state=seed)
     lap("transfer")
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=runs * (N_INIT + iterations) * len(METHODS), desc="refinement rollouts",
-                   unit="rollout", leave=False, position=1)
+        bar = tqdm(total=runs * (REFINEMENT["n_init"] + iterations) * len(EXPERIMENT["methods"]),
+                   desc="refinement rollouts", unit="rollout", leave=False, position=1)
     exp = run_experiment(tr.problem, n_runs=runs, n_iter=iterations, random_state=seed,
                          progress=bar.update if bar else None)
     if bar:
@@ -152,9 +131,10 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = 30, iterations: int 
                  "points_per_frame": [int(np.min(demo.n_points)), int(np.max(demo.n_points))],
                  "duration_s": float(demo.duration)},
         "smoothing": {"rms_pct": float(arm.residual_rms_pct), "max_pct": float(arm.residual_max_pct),
-                      "degree": DEFAULTS["degree"], "base": arm.base},
+                      "degree": arm.degree, "base": arm.base},
         "chain_roundtrip_max_m": roundtrip,
-        "imitation": {**imitation, "n_components": model.n_components_, "kp": model.kp},
+        "imitation": {**imitation, "n_components": model.n_components_, "kp": model.kp_,
+                      "layout": model.layout, "grid_cells": model.grid_cells_, "initial": model.initial},
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
                      "method": tr.method, "scale": tr.scale,

@@ -50,7 +50,8 @@ class RobotPolicy:
         The policy vector; defaults to ``problem.policy0`` (the transfer).
     meta : dict, optional
         Facts about how the policy was found, JSON scalars only
-        (:meth:`from_transfer` fills ``method``, ``seed``, ``error_pct``,
+        (:meth:`from_transfer` fills ``method``, ``random_state`` and ``run`` (which
+        repeat the refinement run), ``error_pct``,
         ``initial_error_pct``, ``n_iter``, ``transfer_method``, ...).
     octopus : LinkChain, optional
         The octopus motion at the robot's scale (``Transfer.octopus``), kept
@@ -105,11 +106,13 @@ class RobotPolicy:
         info = dict(transfer_method=tr.method, transfer_scale=tr.scale,
                     initial_error_pct=tr.initial_tip_error_pct,
                     extraction_error_pct=tr.extraction_error_pct,
-                    method=None, seed=None, n_iter=0, error_pct=tr.initial_tip_error_pct)
+                    method=None, random_state=None, run=None, n_iter=0,
+                    error_pct=tr.initial_tip_error_pct)
         policy = None
         if result is not None:
             policy = result.policy
-            info.update(method=result.method, seed=int(result.seed), n_iter=len(result.error_pct) - 1,
+            info.update(method=result.method, random_state=int(result.random_state), run=int(result.run),
+                        n_iter=len(result.error_pct) - 1,
                         error_pct=float(result.error_pct[-1]))
         info.update(meta)
         return cls(tr.problem, policy, info, tr.octopus, tr.params)

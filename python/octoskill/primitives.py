@@ -26,23 +26,14 @@ from __future__ import annotations
 import numpy as np
 
 from ._validation import check_float, check_int
-from .dynamics import critical_damping
 from .dsgmr import DSGMR
 
 __all__ = ["bend_propagation", "elongation", "combine"]
 
 
 def _model(priors, means, covs, kp, n_t, n_links):
-    m = DSGMR(len(priors), kp=kp)
-    m.priors_ = np.asarray(priors, float) / np.sum(priors)
-    m.means_ = np.asarray(means, float)
-    m.covariances_ = np.asarray(covs, float)
-    m.kv_ = critical_damping(kp)
-    m.n_components_ = len(priors)
-    m.base_rotation_ = np.eye(3)
-    m.grid_shape_ = (n_t, n_links)
-    m.duration_ = 1.0
-    return m
+    # A primitive starts at rest on its attractor at t = 0: it has no demonstration.
+    return DSGMR.from_gmm(priors, means, covs, kp=kp, grid_shape=(n_t, n_links))
 
 
 def _grid_and_gain(n_t, kp):
@@ -127,9 +118,9 @@ def combine(weights: dict) -> DSGMR:
             raise TypeError("weights must map fitted DSGMR models to numbers")
     w = [check_float(weights[m], "weights", positive=True) for m in models]
     first = models[0]
-    if any(m.grid_shape_ != first.grid_shape_ or m.kp != first.kp for m in models):
+    if any(m.grid_shape_ != first.grid_shape_ or m.kp_ != first.kp_ for m in models):
         raise ValueError("primitives to combine must share grid_shape_ and kp")
     priors = np.concatenate([wi * m.priors_ for wi, m in zip(w, models)])
     means = np.concatenate([m.means_ for m in models])
     covs = np.concatenate([m.covariances_ for m in models])
-    return _model(priors, means, covs, first.kp, *first.grid_shape_)
+    return _model(priors, means, covs, first.kp_, *first.grid_shape_)

@@ -32,16 +32,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ._validation import check_choice, check_float, check_int
+from .defaults import METHODS, REFINEMENT
 
-__all__ = ["refine", "RefinementResult", "METHODS", "DEFAULTS", "N_INIT", "run_seeds"]
-
-METHODS = ("rwr", "power", "cmaes")
-
-#: Initial random policies of a run (the paper's 20).
-N_INIT = 20
-
-#: Defaults chosen by measurement on ``synthetic_reach()`` (see the README).
-DEFAULTS = dict(n_best=20, sigma_init=0.05, sigma0=0.01, anneal=True)
+__all__ = ["refine", "RefinementResult", "METHODS", "run_seeds"]
 
 
 @dataclass
@@ -65,8 +58,13 @@ class RefinementResult:
         Rollouts whose policy asked for parameters outside the limits
         (projected onto them before execution).
     n_violations : int
-        Executed configurations outside the limits (0: counted, not assumed).
-    seed : int
+        Executed configurations outside the limits, as counted by the rollouts.
+    random_state : int
+        The seed of the run (drawn from fresh entropy when ``refine`` was
+        given ``None``): ``refine(problem, method, ..., random_state=r.random_state,
+        run=r.run)`` repeats it.
+    run : int
+        Index of the run under that seed (run ``r`` of an experiment).
     """
 
     method: str
@@ -77,13 +75,19 @@ class RefinementResult:
     tips: np.ndarray
     n_projected: int
     n_violations: int
-    seed: int = 0
+    random_state: int
+    run: int = 0
 
 
-def run_seeds(random_state, n_runs: int) -> list[np.random.SeedSequence]:
-    """Independent seed sequences for runs ``0..n_runs-1`` of one experiment seed."""
-    base = 0 if random_state is None else check_int(random_state, "random_state", minimum=0)
-    return [np.random.SeedSequence(base, spawn_key=(r,)) for r in range(n_runs)]
+def run_seeds(random_state, n_runs: int, first: int = 0) -> list[np.random.SeedSequence]:
+    """Independent seed sequences of runs ``first..first + n_runs - 1`` of one seed.
+
+    ``random_state=None`` draws fresh entropy (scikit-learn's meaning), which
+    the sequences keep, so every run can be repeated from its result.
+    """
+    base = (np.random.SeedSequence().entropy if random_state is None
+            else check_int(random_state, "random_state", minimum=0))
+    return [np.random.SeedSequence(base, spawn_key=(r,)) for r in range(first, first + n_runs)]
 
 
 class _Runs:
@@ -161,9 +165,11 @@ def _conditioned(y, z, w, target):
     return mu_z + ((target - mu_y)[:, None, :] @ coef)[:, 0], e
 
 
-def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40, random_state=None, *,
-           n_best: int | None = None, sigma_init: float | None = None, sigma0: float | None = None,
-           anneal: bool | None = None, seeds=None, progress=None):
+def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT["n_init"],
+           n_iter: int = REFINEMENT["n_iter"], random_state=None, *, run: int = 0,
+           n_best: int = REFINEMENT["n_best"], sigma_init: float = REFINEMENT["sigma_init"],
+           sigma0: float = REFINEMENT["sigma0"], anneal: bool = REFINEMENT["anneal"], seeds=None,
+           progress=None):
     """Refine a transferred policy by policy search.
 
     Parameters
@@ -177,7 +183,12 @@ def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40,
     n_iter : int
         Iterations, one rollout each (CMA-ES: the same number of rollouts).
     random_state : int, optional
-        Seed; the same seed gives the same numbers.
+        Seed; the same seed gives the same numbers, ``None`` fresh entropy
+        (recorded in the result).
+    run : int
+        Run index under that seed: run ``r`` of
+        :func:`octoskill.run_experiment` with the same seed is
+        ``refine(..., random_state=seed, run=r)``.
     n_best : int
         M, rollouts kept by RWR and PoWER (>= 20: the conditioning regresses
         the policy on 9 outcome numbers).
@@ -191,7 +202,8 @@ def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40,
         (RWR and PoWER): a fixed ``Sigma_0`` sets the error floor.
     seeds : list of SeedSequence, optional
         Run a batch of independent runs in lockstep (used by
-        :func:`octoskill.run_experiment`); overrides ``random_state``.
+        :func:`octoskill.run_experiment`; from :func:`run_seeds`); overrides
+        ``random_state`` and ``run``.
     progress : callable, optional
         Called with the number of rollouts done after each step.
 
@@ -202,20 +214,17 @@ def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40,
     check_choice(method, "method", METHODS)
     n_init = check_int(n_init, "n_init", minimum=2)
     n_iter = check_int(n_iter, "n_iter", minimum=0)
-    n_best = check_int(DEFAULTS["n_best"] if n_best is None else n_best, "n_best", minimum=2)
-    sigma_init = check_float(DEFAULTS["sigma_init"] if sigma_init is None else sigma_init,
-                             "sigma_init", positive=True)
-    sigma0 = check_float(DEFAULTS["sigma0"] if sigma0 is None else sigma0, "sigma0", nonnegative=True)
-    anneal = DEFAULTS["anneal"] if anneal is None else anneal
+    n_best = check_int(n_best, "n_best", minimum=2)
+    sigma_init = check_float(sigma_init, "sigma_init", positive=True)
+    sigma0 = check_float(sigma0, "sigma0", nonnegative=True)
     if not isinstance(anneal, bool):
         raise TypeError(f"anneal must be True or False, got {anneal!r}")
-    if random_state is not None:
-        random_state = check_int(random_state, "random_state", minimum=0)
+    run = check_int(run, "run", minimum=0)
     if not hasattr(problem, "rollouts") or not hasattr(problem, "policy0"):
         raise TypeError(f"problem must be a RefinementProblem (Transfer.problem), got {type(problem).__name__}")
     single = seeds is None
     if single:
-        seeds = run_seeds(random_state, 1)
+        seeds = run_seeds(random_state, 1, first=run)
     rngs = [np.random.default_rng(s) for s in seeds]
     n_runs, n_par, budget = len(seeds), problem.n_params, n_init + n_iter
     runs = _Runs(problem, n_runs, budget)
@@ -275,7 +284,7 @@ def refine(problem, method: str = "rwr", n_init: int = N_INIT, n_iter: int = 40,
             rewards=runs.reward[r].copy(), policy=problem.policy0 + runs.z[r, b] * problem.scale,
             tips=runs.tips[r, b].reshape(3, 3), n_projected=int(runs.projected[r]),
             n_violations=int(runs.violations[r]),
-            seed=int(seeds[r].generate_state(1)[0])))
+            random_state=int(seeds[r].entropy), run=int(seeds[r].spawn_key[0])))
     return results[0] if single else results
 
 
@@ -283,32 +292,25 @@ def _cmaes(runs, rngs, sigma_init, budget, progress):
     import cma
 
     n_par = runs.problem.n_params
-    # cma samples from NumPy's global generator: give every run its own
-    # state, swapped in around its ask(), so that runs sharing a batch do not
-    # change each other's numbers (and the caller's global state is kept).
-    saved = np.random.get_state()
-    strategies, states = [], []
-    try:
-        for g in rngs:
-            seed = int(g.integers(1, 2**31 - 1))
-            strategies.append(cma.CMAEvolutionStrategy(np.zeros(n_par), sigma_init,
-                                                       {"seed": seed, "verbose": -9}))
-            states.append(np.random.RandomState(seed).get_state())
-        while runs.count < budget:
-            pops = []
+    # Each run's strategy samples from the run's own generator (cma's
+    # ``randn`` option; ``seed=nan`` keeps cma from seeding NumPy's global
+    # one), so runs sharing a batch never change each other's numbers.
+    strategies = [cma.CMAEvolutionStrategy(
+        np.zeros(n_par), sigma_init,
+        {"randn": (lambda *shape, g=g: g.standard_normal(shape)), "seed": float("nan"), "verbose": -9})
+        for g in rngs]
+    while runs.count < budget:
+        pops = [np.asarray(es.ask()) for es in strategies]
+        lam = len(pops[0])
+        take = min(lam, budget - runs.count)
+        for j in range(take):
+            runs.evaluate(np.stack([p[j] for p in pops]))
+            if progress:
+                progress(1)
+        # The last generation may be cut short by the budget; it is still
+        # told (cma accepts at least mu of its lambda solutions), so that
+        # the strategy's state reflects every rollout it was given.
+        if take == lam or take >= strategies[0].sp.weights.mu:
+            start = runs.count - take
             for r, es in enumerate(strategies):
-                np.random.set_state(states[r])
-                pops.append(np.asarray(es.ask()))
-                states[r] = np.random.get_state()
-            lam = len(pops[0])
-            take = min(lam, budget - runs.count)
-            for j in range(take):
-                runs.evaluate(np.stack([p[j] for p in pops]))
-                if progress:
-                    progress(1)
-            if take == lam:
-                start = runs.count - lam
-                for r, es in enumerate(strategies):
-                    es.tell(list(pops[r]), list(runs.error[r, start:runs.count]))
-    finally:
-        np.random.set_state(saved)
+                es.tell(list(pops[r][:take]), list(runs.error[r, start:runs.count]))

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validation import check_choice, check_float, check_int
+from .defaults import TRANSFER
 from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
 from .link_chain import LinkChain
 from .problem import EVAL_TIMES, RefinementProblem, split_covariances
@@ -50,7 +51,7 @@ class Transfer:
         Time steps whose extracted parameters had to be projected onto the limits.
     link_surfaces : ndarray, shape (n_t, n_links, 4), or None
         ``params`` as piecewise-constant link surfaces (the paper's Fig. 5).
-    model : DSGMR or None
+    model : SurfaceDSGMR or None
         The robot DS-GMR model over ``[s, t, u, v, e]`` (``None`` for a
         transfer rebuilt from a saved policy).
     extraction_error_pct : float or None
@@ -75,9 +76,9 @@ class Transfer:
     initial_tip_error_pct: float
 
 
-def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = "chord",
-             scale="auto", n_components: int = 3, kp: float = 400.0, gamma: float = 30.0,
-             n_links: int | None = None, random_state=0) -> Transfer:
+def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = TRANSFER["method"],
+             scale="auto", n_components=TRANSFER["n_components"], kp: float = TRANSFER["kp"],
+             gamma: float = TRANSFER["gamma"], n_links: int | None = None, random_state=0) -> Transfer:
     """Move a learnt arm motion onto a robot of constant-curvature modules.
 
     Parameters
@@ -108,7 +109,7 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     -------
     Transfer
     """
-    from .dsgmr import DSGMR
+    from .dsgmr import SurfaceDSGMR
 
     if not isinstance(chain, LinkChain):
         raise TypeError(f"chain must be a LinkChain, got {type(chain).__name__}")
@@ -143,7 +144,8 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     # Robot model: piecewise-constant (u, v, e) surfaces over (t, s).
     mol = module_of_link(n_links, n_m)
     surfaces = to_uve(params, l0)[:, mol, :]
-    model = DSGMR(n_components, kp=kp, random_state=random_state).fit(surfaces)
+    model = SurfaceDSGMR(n_components, kp=kp, layout="em", initial="attractor", em="sklearn",
+                         random_state=random_state).fit(surfaces)
     w, residual = split_covariances(model.covariances_)
     data = model.training_data(surfaces)
     spread = data.std(axis=0)
@@ -151,7 +153,7 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     policy0 = np.concatenate([model.means_.ravel(), w.ravel()])
     scale_vec = np.concatenate([np.tile(spread, n_components), np.tile(spread, n_components)])
     problem = RefinementProblem(priors=model.priors_, residual_cov=residual, s=np.linspace(0, 1, n_links),
-                                module_of_link=mol, n_t=chain.n_t, kp=model.kp, kv=model.kv_,
+                                module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
                                 robot=robot, targets=targets, gamma=gamma, policy0=policy0,
                                 scale=scale_vec, arm_length=arm_length)
     tip_t = robot.tip(params)

@@ -5,14 +5,22 @@
 //! ```
 //!
 //! integrated with semi-implicit Euler on a uniform grid:
-//! `v_{j+1} = v_j + dt a_j`, `x_{j+1} = x_j + dt v_{j+1}`, with
-//! `a_j = kP (y_j - x_j) - kV v_j` and `y` held over each step.
-//! [`attractor`] inverts exactly that scheme: its velocities are the
-//! backward differences `v_j = (x_j - x_{j-1}) / dt` and its accelerations
-//! `a_j = (v_{j+1} - v_j) / dt`, starting at rest (`v_0 = 0`, as a reach
-//! does). Integrating the attractor of a motion therefore gives the motion
-//! back to round-off, and any remaining error of a learnt model is the
-//! model's own.
+//! `v_{j+1} = v_j + h a_j`, `x_{j+1} = x_j + h v_{j+1}`, with
+//! `a_j = kP (y_j - x_j) - kV v_j`, `y` held over each grid step of `dt`, and
+//! `dt / h` sub-steps per grid step when the gains are stiff for the grid
+//! ([`Gains::substeps`]). [`attractor`] inverts exactly that scheme: over one
+//! grid step the state moves by an affine map
+//! `[x, v]_{j+1} = A [x, v]_j + b y_j` (the sub-steps composed), so
+//! `y_j = (x_{j+1} - A_11 x_j - A_12 v_j) / b_1` makes the integrator land on
+//! `x_{j+1}`, and `v_{j+1}` follows from the map. With one sub-step this is
+//! `y = x + (kV v + a) / kP` with the backward differences
+//! `v_j = (x_j - x_{j-1}) / dt` and `a_j = (v_{j+1} - v_j) / dt`. The
+//! initial velocity `v_0` is given (zero for an arm at rest). Integrating the
+//! attractor of a motion from its own `x_0`, `v_0` with the same sub-steps
+//! therefore gives the motion back to round-off, and any remaining error of a
+//! learnt model is the model's own. (The recursion for `v` is stable: its
+//! factor `A_22 - b_2 A_12 / b_1` is 0 for one sub-step and below 0.2 in
+//! magnitude for the sub-step counts [`Gains::substeps`] chooses.)
 //!
 //! Data are laid out as (n_steps, n_channels), row major: every channel (an
 //! arm index and a link variable) is an independent scalar system, and the
@@ -108,37 +116,85 @@ fn check_grid(x_len: usize, n_steps: usize, n_channels: usize, dt: f64) -> Resul
     check_len("x", x_len, size("n_steps", &[n_steps, n_channels])?)
 }
 
-/// Attractor `y` of a motion `x`, both (n_steps, n_channels).
+/// The affine map of one grid step of `substeps` Euler sub-steps with the
+/// attractor held: `[x, v, y] -> [x', v']`, as rows `[[A11, A12, b1], [A21, A22, b2]]`.
+fn step_map(gains: Gains, dt: f64, substeps: usize) -> [[f64; 3]; 2] {
+    let h = dt / substeps as f64;
+    let (kp, kv) = (gains.kp, gains.kv);
+    // Coefficients of the initial [x, v, y] in the current x and v; y is held,
+    // so its own coefficient in y stays [0, 0, 1].
+    let (mut rx, mut rv) = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
+    let ry = [0.0, 0.0, 1.0];
+    for _ in 0..substeps {
+        for i in 0..3 {
+            rv[i] += h * (kp * (ry[i] - rx[i]) - kv * rv[i]);
+            rx[i] += h * rv[i];
+        }
+    }
+    [rx, rv]
+}
+
+/// Attractor `y` of a motion `x`, both (n_steps, n_channels), for an
+/// integrator taking `substeps` Euler steps per grid step and starting with
+/// velocity `v0` (n_channels).
+#[allow(clippy::too_many_arguments)]
 pub fn attractor(
     x: &[f64],
     n_steps: usize,
     n_channels: usize,
     dt: f64,
     gains: Gains,
+    substeps: usize,
+    v0: &[f64],
     y: &mut [f64],
 ) -> Result<()> {
     check_grid(x.len(), n_steps, n_channels, dt)?;
     check_len("y", y.len(), x.len())?;
+    check_len("v0", v0.len(), n_channels)?;
+    check_substeps(substeps)?;
     check_finite("x", x)?;
+    check_finite("v0", v0)?;
     let (kp, kv) = (gains.kp, gains.kv);
     let nc = n_channels;
-    for j in 0..n_steps {
-        let xj = &x[j * nc..(j + 1) * nc];
-        let yj = &mut y[j * nc..(j + 1) * nc];
-        for c in 0..nc {
-            let v = if j == 0 {
-                0.0
-            } else {
-                (xj[c] - x[(j - 1) * nc + c]) / dt
-            };
-            // The last sample has no successor: take it as the end of the motion.
-            let a = if j + 1 < n_steps {
-                ((x[(j + 1) * nc + c] - xj[c]) / dt - v) / dt
-            } else {
-                0.0
-            };
-            yj[c] = xj[c] + (kv * v + a) / kp;
+    let mut v = v0.to_vec();
+    if substeps == 1 {
+        // The closed form of the map below, with the backward differences.
+        for j in 0..n_steps {
+            let xj = &x[j * nc..(j + 1) * nc];
+            for c in 0..nc {
+                // The last sample has no successor: take it as the end of the motion.
+                let a = match j + 1 < n_steps {
+                    true => ((x[(j + 1) * nc + c] - xj[c]) / dt - v[c]) / dt,
+                    false => 0.0,
+                };
+                y[j * nc + c] = xj[c] + (kv * v[c] + a) / kp;
+                v[c] += dt * a;
+            }
         }
+        return Ok(());
+    }
+    let [[a11, a12, b1], [a21, a22, b2]] = step_map(gains, dt, substeps);
+    for j in 0..n_steps {
+        for c in 0..nc {
+            let (xj, vj) = (x[j * nc + c], v[c]);
+            if j + 1 == n_steps {
+                y[j * nc + c] = xj + kv * vj / kp;
+                continue;
+            }
+            let yj = (x[(j + 1) * nc + c] - a11 * xj - a12 * vj) / b1;
+            y[j * nc + c] = yj;
+            v[c] = a21 * xj + a22 * vj + b2 * yj;
+        }
+    }
+    Ok(())
+}
+
+fn check_substeps(substeps: usize) -> Result<()> {
+    if substeps == 0 || substeps > MAX_SUBSTEPS {
+        return Err(invalid(
+            "substeps",
+            format!("must be between 1 and {MAX_SUBSTEPS}, got {substeps}"),
+        ));
     }
     Ok(())
 }
@@ -164,12 +220,7 @@ pub fn integrate(
     check_len("x0", x0.len(), n_channels)?;
     check_len("v0", v0.len(), n_channels)?;
     check_len("out", x.len(), y.len())?;
-    if substeps == 0 || substeps > MAX_SUBSTEPS {
-        return Err(invalid(
-            "substeps",
-            format!("must be between 1 and {MAX_SUBSTEPS}, got {substeps}"),
-        ));
-    }
+    check_substeps(substeps)?;
     check_finite("y", y)?;
     check_finite("x0", x0)?;
     check_finite("v0", v0)?;
@@ -226,7 +277,7 @@ mod tests {
         let g = Gains::critical(200.0).unwrap();
         assert_eq!(g.substeps(dt).unwrap(), 1);
         let mut y = vec![0.0; x.len()];
-        attractor(&x, n, nc, dt, g, &mut y).unwrap();
+        attractor(&x, n, nc, dt, g, 1, &[0.0; 3], &mut y).unwrap();
         let mut back = vec![0.0; x.len()];
         integrate(&y, n, nc, dt, g, 1, &x[..nc], &[0.0; 3], &mut back).unwrap();
         let err = x
@@ -235,6 +286,44 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-12, "max error {err}");
+    }
+
+    #[test]
+    fn exact_attractor_with_substeps_and_initial_velocity() {
+        // Stiff gains on coarse grids (several sub-steps), a motion that is
+        // already moving at t = 0.
+        for (kp, n) in [
+            (600.0, 40),
+            (600.0, 20),
+            (2000.0, 30),
+            (1e4, 100),
+            (100.0, 20),
+        ] {
+            let (nc, dt) = (3, 1.0 / (n - 1) as f64);
+            let x: Vec<f64> = (0..n * nc)
+                .map(|i| {
+                    let (j, c) = ((i / nc) as f64 * dt, (i % nc) as f64);
+                    (3.0 * j + c).sin() * (1.0 + c) + j
+                })
+                .collect();
+            let g = Gains::critical(kp).unwrap();
+            let sub = g.substeps(dt).unwrap();
+            let v0: Vec<f64> = (0..nc).map(|c| (x[nc + c] - x[c]) / dt).collect();
+            let mut y = vec![0.0; x.len()];
+            attractor(&x, n, nc, dt, g, sub, &v0, &mut y).unwrap();
+            let mut back = vec![0.0; x.len()];
+            integrate(&y, n, nc, dt, g, sub, &x[..nc], &v0, &mut back).unwrap();
+            let err = x
+                .iter()
+                .zip(&back)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            // Measured 4e-15 at most; the values are of order 1.
+            assert!(
+                err < 1e-12,
+                "kp {kp}, n {n}, {sub} sub-steps: max error {err}"
+            );
+        }
     }
 
     #[test]
@@ -280,9 +369,11 @@ mod tests {
         assert!(Gains::new(1.0, f64::NAN).is_err());
         let g = Gains::critical(10.0).unwrap();
         let mut y = vec![0.0; 4];
-        assert!(attractor(&[0.0; 4], 1, 4, 0.1, g, &mut y).is_err());
-        assert!(attractor(&[0.0; 4], 2, 2, -0.1, g, &mut y).is_err());
-        assert!(attractor(&[0.0; 3], 2, 2, 0.1, g, &mut y).is_err());
+        assert!(attractor(&[0.0; 4], 1, 4, 0.1, g, 1, &[0.0; 4], &mut y).is_err());
+        assert!(attractor(&[0.0; 4], 2, 2, -0.1, g, 1, &[0.0; 2], &mut y).is_err());
+        assert!(attractor(&[0.0; 3], 2, 2, 0.1, g, 1, &[0.0; 2], &mut y).is_err());
+        assert!(attractor(&[0.0; 4], 2, 2, 0.1, g, 1, &[0.0; 3], &mut y).is_err());
+        assert!(attractor(&[0.0; 4], 2, 2, 0.1, g, 0, &[0.0; 2], &mut y).is_err());
         let mut x = vec![0.0; 4];
         assert!(integrate(&[0.0; 4], 2, 2, 0.1, g, 1, &[0.0], &[0.0; 2], &mut x).is_err());
     }

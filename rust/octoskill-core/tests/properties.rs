@@ -365,10 +365,13 @@ proptest! {
         let dt = step / kp.sqrt();
         let g = Gains::new(kp, 2.0 * zeta * kp.sqrt()).unwrap();
         let mut y = vec![0.0; x.len()];
-        attractor(&x, n_steps, nc, dt, g, &mut y).unwrap();
+        // Any initial velocity, and the sub-steps the integrator would choose.
+        let v0: Vec<f64> = x[..nc].iter().map(|v| -v / dt).collect();
+        let sub = g.substeps(dt).unwrap();
+        attractor(&x, n_steps, nc, dt, g, sub, &v0, &mut y).unwrap();
         prop_assert!(all_finite(&y));
         let mut back = vec![0.0; x.len()];
-        integrate(&y, n_steps, nc, dt, g, 1, &x[..nc], &vec![0.0; nc], &mut back).unwrap();
+        integrate(&y, n_steps, nc, dt, g, sub, &x[..nc], &v0, &mut back).unwrap();
         // Round-off grows with |y| ~ |x| / (kP dt^2) = |x| / step^2 and with the steps.
         let tol = 1e-13 * amp * n_steps as f64 / (step * step);
         for (a, b) in x.iter().zip(&back) {
@@ -419,8 +422,9 @@ proptest! {
         if let Ok(g) = Gains::new(kp, kv) {
             prop_assert!(kp.is_finite() && kp > 0.0 && kv.is_finite() && kv >= 0.0);
             let mut out = vec![0.0; out_len];
-            let r = attractor(&data, n_steps, nc, dt, g, &mut out);
-            if data.len() != n_steps * nc || out_len != data.len() || !all_finite(&data) || n_steps < 2 {
+            let r = attractor(&data, n_steps, nc, dt, g, substeps, &v0, &mut out);
+            if data.len() != n_steps * nc || out_len != data.len() || !all_finite(&data) || n_steps < 2
+                || v0.len() != nc || substeps == 0 || !all_finite(&v0) {
                 prop_assert!(r.is_err());
             }
             let r = integrate(&data, n_steps, nc, dt, g, substeps, &x0, &v0, &mut out);
@@ -928,7 +932,7 @@ fn backbone_size_overflow_is_error() {
 fn attractor_size_overflow_is_error() {
     let g = Gains::critical(10.0).unwrap();
     let mut y = vec![0.0; 4];
-    assert!(attractor(&[0.0; 4], usize::MAX, 2, 0.1, g, &mut y).is_err());
+    assert!(attractor(&[0.0; 4], usize::MAX, 2, 0.1, g, 1, &[0.0; 2], &mut y).is_err());
     let mut x = vec![0.0; 4];
     let r = integrate(
         &[0.0; 4],

@@ -291,21 +291,30 @@ fn gmm_log_prob<'py>(
     ))
 }
 
-/// Attractor of a motion x (n_steps, n_channels) on a uniform grid.
+/// Attractor of a motion x (n_steps, n_channels) on a uniform grid, for an
+/// integrator starting with velocity v0 and taking `substeps` Euler steps per
+/// grid step (default: the stable count `integrate` chooses).
 #[pyfunction]
+#[pyo3(signature = (x, dt, kp, kv, v0, substeps=None))]
 fn attractor<'py>(
     py: Python<'py>,
     x: PyReadonlyArray2<'py, f64>,
     dt: f64,
     kp: f64,
     kv: f64,
+    v0: PyReadonlyArray1<'py, f64>,
+    substeps: Option<usize>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (n, nc) = (x.shape()[0], x.shape()[1]);
-    let xs = slice(&x, "x")?;
+    let (xs, v0s) = (slice(&x, "x")?, slice(&v0, "v0")?);
     let mut y = zeros(xs.len())?;
     let y = run(py, move || {
         let g = Gains::new(kp, kv)?;
-        dynamics::attractor(xs, n, nc, dt, g, &mut y)?;
+        let sub = match substeps {
+            Some(n) => n,
+            None => g.substeps(dt)?,
+        };
+        dynamics::attractor(xs, n, nc, dt, g, sub, v0s, &mut y)?;
         Ok(y)
     })?;
     Ok(Array2::from_shape_vec((n, nc), y)

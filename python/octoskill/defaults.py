@@ -1,0 +1,38 @@
+"""Every default setting of the pipeline, in one place.
+
+The functions' signatures take their defaults from here, ``octoskill demo``
+runs with them, and the command line's help prints them; each was chosen by
+measurement across the shipped families of recordings (README, "Choosing
+the defaults", and the command that produced each table). This module
+imports nothing heavy, so that ``octoskill --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+__all__ = ["SMOOTHING", "MODEL", "ROBOT", "TRANSFER", "REFINEMENT", "EXPERIMENT", "METHODS"]
+
+#: :func:`octoskill.smooth`: the paper's 50 x 50 grid and degree-7 surface,
+#: with the base clamped (its tangent fixed, as on a robot).
+SMOOTHING = dict(n_s=50, n_t=50, degree=7, base="clamped")
+
+#: :class:`octoskill.DSGMR`: components on a regular (s, t) grid, their number
+#: chosen per demonstration, started from the demonstration's own first state.
+MODEL = dict(n_components="auto", kp=600.0, layout="grid", initial="demonstration")
+
+#: :class:`octoskill.StiffFlop`: two 5 cm modules (Bruno et al., ICRA 2014).
+ROBOT = dict(n_modules=2, module_length=0.05)
+
+#: :func:`octoskill.transfer`: chord extraction; the robot policy is a DS-GMR
+#: of K components with stiffness kP; reward bandwidth gamma (1/m).
+TRANSFER = dict(method="chord", n_components=3, kp=400.0, gamma=30.0)
+
+#: Refinement methods, in report order.
+METHODS = ("rwr", "power", "cmaes")
+
+#: :func:`octoskill.refine`: the paper's 20 initial rollouts and 40
+#: iterations; M best rollouts kept, initial spread and minimal exploration
+#: in normalised policy units, exploration annealed with the error.
+REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, sigma_init=0.05, sigma0=0.01, anneal=True)
+
+#: :func:`octoskill.run_experiment`: independent runs per method (the paper's 30).
+EXPERIMENT = dict(n_runs=30, methods=METHODS)
