@@ -9,7 +9,9 @@ directory, loads it, smooths it onto each ``--grid`` (n_s = n_t = G), and
 decomposes and fits a DS-GMR model (K = 15, kP = 600) on each ``--fit-grids``
 grid. Prints wall time and the process's peak resident memory after each
 stage (``resource.getrusage``: the peak never goes down, so a stage that
-does not raise it shows the same figure as the stage before).
+does not raise it shows the same figure as the stage before), and the
+process's CPU time for the smoothing (on a shared machine the wall time
+also counts the others' work).
 """
 
 from __future__ import annotations
@@ -59,9 +61,10 @@ def main(argv=None) -> None:
               f"peak {peak_mib():.0f} MiB")
     arms = {}
     for g in args.grid:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         arms[g] = arm = o.smooth(demo, n_s=g, n_t=g, degree=degree)
-        print(f"smooth {g} x {g} (degree {arm.degree}): {time.perf_counter() - t0:.2f} s, "
+        print(f"smooth {g} x {g} (degree {arm.degree}): {time.perf_counter() - t0:.2f} s "
+              f"(CPU {time.process_time() - c0:.2f} s), "
               f"residual RMS {arm.residual_rms_pct:.3f} %, peak {peak_mib():.0f} MiB")
     for g in args.fit_grids:
         arm = arms.get(g) or o.smooth(demo, n_s=g, n_t=g, degree=degree)

@@ -690,7 +690,8 @@ def _cv_scores(pts, s, full, base, degrees, folds, max_points):
     points: per fold, the centred normal equations and sum of squares are
     accumulated, and a held-out fold's residual is got from its own sums.
     Recordings of more than ``max_points`` points are judged on every m-th
-    frame (m the smallest that brings them under it).
+    frame (m the smallest that brings them under it; :func:`_smooth` has
+    already thinned a large recording so).
 
     Returns a dict ``degree -> score``. Degrees are tried upwards and the
     search stops once two degrees in a row have not improved the best score.
@@ -749,16 +750,27 @@ def _cv_scores(pts, s, full, base, degrees, folds, max_points):
 
 
 def _smooth(demo, n_s, n_t, degree, arm_length, base):
-    pts = _Points(demo)
     cv_scores = None
     if degree == "auto":
-        top = min(_AUTO_DEGREES[-1], int(demo.n_points.min()) - 1,
-                  demo.n_frames - -(-demo.n_frames // _CV_FOLDS) - 1)
+        # The pilot passes and the CV look at every m-th frame (and the last)
+        # of a recording of more than _CV_MAX_POINTS points, so that their
+        # cost stays that of a recording of that size.
+        step, counts = 1, demo.n_points
+        use = np.arange(demo.n_frames)
+        while counts[use].sum() > _CV_MAX_POINTS and len(use) > 6 * _CV_FOLDS:
+            step += 1
+            use = np.unique(np.r_[np.arange(0, demo.n_frames, step), demo.n_frames - 1])
+        sub = demo if step == 1 else Demonstration(demo.times[use], [demo.frames[i] for i in use],
+                                                   order="base-to-tip", check=False)
+        sub_pts = _Points(sub)
+        top = min(_AUTO_DEGREES[-1], int(sub.n_points.min()) - 1, sub.n_frames - -(-sub.n_frames // _CV_FOLDS) - 1)
         pilot = min(_AUTO_PILOT, top)
-        surface, s, model, short, full = _passes(pts, pilot, base, values=False)
+        _, s, _, _, full = _passes(sub_pts, pilot, base, values=False)
         degrees = [d for d in _AUTO_DEGREES if d <= top] or [pilot]
-        cv_scores = _cv_scores(pts, s, full, base, degrees, _CV_FOLDS, _CV_MAX_POINTS)
+        cv_scores = _cv_scores(sub_pts, s, full, base, degrees, _CV_FOLDS, _CV_MAX_POINTS)
         degree = min(cv_scores, key=cv_scores.get)
+        cv_ratio = float(np.median(full))
+    pts = _Points(demo)
     surface, s, model, short, full = _passes(pts, degree, base)
 
     s_grid = np.linspace(0.0, 1.0, n_s)
@@ -776,7 +788,7 @@ def _smooth(demo, n_s, n_t, degree, arm_length, base):
     worst = 100.0 * resid.max() / length0
     if cv_scores is not None:
         # In % of the arm length, as the residual (they were of the median frame length).
-        ratio = float(np.median(full)) / length0
+        ratio = cv_ratio / length0
         cv_scores = {d: v * ratio for d, v in cv_scores.items()}
     return ArmMotion(positions, demo.duration, residual_rms_pct=rms, residual_max_pct=worst,
                      scale=scale, degree=degree, base=base, base_tangents=tangents,
