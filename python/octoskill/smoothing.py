@@ -547,9 +547,15 @@ def smooth(demo, n_s: int = 50, n_t: int = 50, degree: int = 7, *, arm_length=No
         Number of grid points along the arm (>= 3).
     n_t : int
         Number of grid times (>= 3).
-    degree : int
+    degree : int or "auto"
         Polynomial degree in s and in t (>= 1); must be below the number of
-        frames and below the fewest points in a frame.
+        frames and below the fewest points in a frame. "auto" chooses it by
+        cross-validation on held-out frames (see the notes): the degrees
+        3, 4, ... are tried upwards until two in a row do not improve on
+        the best, after pilot passes at degree 11 that fix the points' s;
+        the chosen degree and every score are kept in
+        :attr:`ArmMotion.degree` and :attr:`ArmMotion.cv_scores`, and the
+        result is exactly ``smooth(demo, degree=chosen)``.
     arm_length : float, optional
         Rescale the whole motion (about the base) so that the smoothed arm's
         length at t = 0 is ``arm_length`` metres, e.g. to a robot's size.
@@ -585,6 +591,29 @@ def smooth(demo, n_s: int = 50, n_t: int = 50, degree: int = 7, *, arm_length=No
     "pinned" base tangent is fitted noise (without noise it is 0.7 deg), and
     "clamped" is closer to the true arm ("error vs truth": RMS distance of
     the grid from the noise-free arm at the same s). Hence the default.
+
+    ``degree="auto"`` against ``degree=7`` (``python benches/smoothing_degree.py``;
+    RMS distance from the noise-free arm at the same s, % of arm length,
+    median / worst member; each member smoothed on n_t = its frame count):
+
+    ================================= ============= ============= ===========
+    members                           degree 7      "auto"        auto chose
+    ================================= ============= ============= ===========
+    synthetic_reach, 1 mm, seeds 0-9  0.265 / 0.299 0.219 / 0.261 8-11
+    synthetic_reach, 3 mm, seeds 0-9  0.605 / 0.769 0.608 / 0.951 6-11
+    noise-free twins, seeds 0-9       0.176 / 0.176 0.002 / 0.002 15
+    datasets.reaches(tracked=True)    2.47 / 3.47   0.74 / 2.32   9-15
+    datasets.reaches() (clean)        2.44 / 3.85   0.70 / 3.12   8-15
+    ================================= ============= ============= ===========
+
+    On the physically simulated reaches (sharp bends, strong elongation)
+    degree 7 flattens the arm and "auto" is closer to the truth for all 16
+    tracked members; with 3 mm noise the two tie in the median and "auto"
+    has the worse worst member; "auto" costs 3-6 times the smoothing time
+    of degree 7 in the median (up to 18 times on noise-free data, where it
+    goes to degree 15). Hence degree 7 stays the default and "auto" is the
+    option. Not even degree 15 brings the simulated reaches to 0.5 % of the
+    truth: that needs a smoother other than one polynomial surface.
     Keeping ``c`` constant in magnitude instead of scaling it with the arm
     length gave 0.36 % against the truth; fitting without the per-frame
     translation raised the residual to 0.99 %.
