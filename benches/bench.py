@@ -121,7 +121,11 @@ class NumpyRollouts:
     """The rollout of octoskill's RefinementProblem, in numpy, vectorised over the grid."""
 
     def __init__(self, problem):
-        a = problem._args
+        a = dict(priors=problem.priors, residual_cov=problem.residual_cov, s=problem.s,
+                 module_of_link=problem.module_of_link, n_t=problem.n_t, kp=problem.kp, kv=problem.kv,
+                 l0=problem.robot.module_length, max_stretch=problem.robot.max_stretch,
+                 max_beta=problem.robot.max_bending, targets=problem.targets, gamma=problem.gamma,
+                 x0=problem.x0, v0=problem.v0)
         self.problem = problem
         self.a = a
         n_l = len(a["s"])
@@ -145,8 +149,8 @@ class NumpyRollouts:
         sub = o._core.substeps(kp, kv, dt)
         h = dt / sub
         x = np.empty_like(ym)
-        x[0] = ym[0]
-        v = np.zeros_like(ym[0])
+        x[0] = ym[0] if a["x0"] is None else a["x0"]
+        v = np.zeros_like(ym[0]) if a["v0"] is None else a["v0"].copy()
         for j in range(n_t - 1):
             xj = x[j].copy()
             for _ in range(sub):

@@ -352,3 +352,36 @@ def decompose_reference(points, base, frames="parallel"):
     q[:, 1:] = np.swapaxes(rot[:, :-1], -1, -2) @ rot[:, 1:]
     return np.concatenate([euler_zyx_reference(q), dl[..., None]], axis=-1)
 
+
+# --------------------------------------------------------------------------
+# Step 11: the module motion of one rollout
+# --------------------------------------------------------------------------
+
+
+def rollout_motion_reference(priors, residual_cov, s, module_of_link, n_t, kp, kv, substeps, l0,
+                             max_stretch, max_bending, policy, x0=None, v0=None):
+    """Module parameters [alpha, beta, L] (n_t, n_modules, 3) of a policy vector.
+
+    The policy's GMM (centres, then first eigencomponents w added to the
+    residual covariances as w w^T) is regressed on the (s, t) grid, averaged
+    over each module's links, integrated (``substeps`` Euler steps per grid
+    step) from x0 (default: the attractor at t = 0) with velocity v0
+    (default: 0), mapped to [alpha, beta, L] and clipped onto the limits.
+    """
+    k, d = len(priors), 5
+    policy = np.asarray(policy, dtype=float)
+    means = policy[:k * d].reshape(k, d)
+    w = policy[k * d:].reshape(k, d)
+    ridge = 1e-12 * (w * w).sum(axis=1)[:, None, None] * np.eye(d)   # as the core's rebuild
+    cov = np.asarray(residual_cov) + w[:, :, None] * w[:, None, :] + ridge
+    tt, ss = np.meshgrid(np.linspace(0, 1, n_t), s, indexing="ij")
+    q = np.column_stack([ss.ravel(), tt.ravel()])
+    y, _ = gmr_reference(priors, means, cov, q, [0, 1], [2, 3, 4])
+    y = y.reshape(n_t, len(s), 3)
+    mol = np.asarray(module_of_link)
+    n_m = mol.max() + 1
+    ym = np.stack([y[:, mol == m].mean(axis=1) for m in range(n_m)], axis=1)
+    dt = 1.0 / (n_t - 1)
+    x = integrate_reference(ym, dt, kp, kv, ym[0] if x0 is None else x0,
+                            np.zeros((n_m, 3)) if v0 is None else v0, substeps)
+    return clip_modules_reference(from_uve_reference(x, l0), l0, max_stretch, max_bending)[0]

@@ -1,11 +1,13 @@
 """Transfer to STIFF-FLOP and self-refinement."""
 
+import pickle
+
 import numpy as np
 import octoskill as o
 import pytest
 from octoskill.extraction import extract_modules, from_uve, to_uve
-from octoskill.problem import EVAL_TIMES
-from reference import from_uve_reference, to_uve_reference
+from octoskill.problem import EVAL_TIMES, RefinementProblem
+from reference import from_uve_reference, rollout_motion_reference, to_uve_reference
 
 
 def test_chord_extraction_puts_the_tip_on_the_arm(transferred):
@@ -57,6 +59,120 @@ def test_uve_maps_match_the_numpy_reference():
 def test_uve_bad_input(call, exc, name):
     with pytest.raises(exc, match=name):
         call()
+
+
+def _one_substep(prob):
+    """Whether the integrator takes one Euler step per grid step: max(sqrt(kP), kV / 2) dt <= 0.5
+    (the rule of octoskill.dynamics.integrate); so it does for the transferred policy (0.41)."""
+    return max(np.sqrt(prob.kp), prob.kv / 2) / (prob.n_t - 1) <= 0.5
+
+
+def _reference_motion(prob, policy, x0=None, v0=None):
+    r = prob.robot
+    assert _one_substep(prob)
+    return rollout_motion_reference(prob.priors, prob.residual_cov, prob.s, prob.module_of_link, prob.n_t,
+                                    prob.kp, prob.kv, 1, r.module_length, r.max_stretch, r.max_bending,
+                                    policy, x0, v0)
+
+
+def test_rollout_from_a_given_state_starts_exactly_there(transferred):
+    """An initial-value problem: the module parameters at t = 0 are x0 projected onto the limits,
+    and the whole motion is the reference integrator's from (x0, v0).
+
+    The reference regresses, averages and integrates in numpy: measured 4.4e-16 apart at most
+    (angles in rad, lengths in m); 1e-13 leaves room for round-off through 49 integration steps.
+    """
+    base = transferred.problem
+    l0 = base.robot.module_length
+    pol = base.policy0
+    x0 = np.array([[0.4, -0.3, 0.2], [2.5, 0.5, 0.9]])        # module 2 bends and stretches too far
+    v0 = np.array([[1.0, 0.5, -0.2], [-0.4, 0.0, 0.3]])
+    rest = base.motion(pol)
+    np.testing.assert_allclose(rest, _reference_motion(base, pol), rtol=0, atol=1e-13)
+    for x, v in [(x0, None), (x0, v0), (None, v0)]:
+        prob = base._replace(x0=x, v0=v)
+        motion = prob.motion(pol)
+        np.testing.assert_allclose(motion, _reference_motion(prob, pol, x, v), rtol=0, atol=1e-13)
+        if x is not None:
+            start, moved = base.robot.clip_modules(from_uve(x, l0))
+            np.testing.assert_array_equal(motion[0], start)
+            assert moved.tolist() == [False, True]
+        else:
+            np.testing.assert_array_equal(motion[0], rest[0])
+        # The start matters (measured: 2.2 rad with x0, 4.9e-3 rad with v0 alone).
+        assert np.abs(motion - rest).max() > 1e-3
+        out = prob.rollouts(pol)
+        assert out["violations"][0] == 0 and out["projected"][0] == (x is not None)
+    # v0 = 0 is the default, bit for bit.
+    np.testing.assert_array_equal(base._replace(v0=np.zeros((2, 3))).motion(pol), rest)
+    # v0 is the integrator's velocity: one Euler step per grid step here, so the motion's own
+    # first difference is (x1 - x0) / dt = v0 + dt (kP (y0 - x0) - kV v0), with y0 the attractor
+    # at t = 0, which is where the default rollout starts (inside the limits, so unprojected).
+    dt = 1 / (base.n_t - 1)
+    assert _one_substep(base)
+    y0 = to_uve(rest[0], l0)
+    inside = np.array([[0.4, -0.3, 0.2], [0.5, 0.2, 0.3]])
+    x = to_uve(base._replace(x0=inside, v0=v0).motion(pol), l0)
+    np.testing.assert_allclose(x[0], inside, rtol=0, atol=1e-15)
+    # Measured 8.8e-15 apart: round-off of (u, v, e) -> (alpha, beta, L) and back, over dt.
+    np.testing.assert_allclose((x[1] - x[0]) / dt, v0 + dt * (base.kp * (y0 - inside) - base.kv * v0),
+                               rtol=0, atol=1e-13)
+
+
+def test_initial_state_bad_input(transferred):
+    prob = transferred.problem
+    with pytest.raises(ValueError, match="x0"):
+        prob._replace(x0=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="v0"):
+        prob._replace(v0=np.full((2, 3), np.nan))
+    with pytest.raises(TypeError, match="x0"):
+        prob._replace(x0="start")
+
+
+def test_rollout_problem_exposes_and_pickles_what_it_holds(transferred):
+    """The native problem reads back every constructor argument, pickles, and rebuilds cleanly."""
+    prob = transferred.problem._replace(x0=np.full((2, 3), 0.1), v0=np.full((2, 3), -0.2))
+    assert not hasattr(prob, "_args")
+    core = prob._core
+    assert core.n_components == prob.n_components == 3 and core.n_modules == prob.n_modules == 2
+    assert core.limits == (0.05, 1.8, 2 * np.pi / 3) == (core.l0, core.max_stretch, core.max_beta)
+    assert core.eval_times == list(EVAL_TIMES) and core.gamma == prob.gamma
+    assert prob.residual_cov.shape == (3, 5, 5) and prob.targets.shape == (3, 3)
+    assert len(prob.module_of_link) == len(prob.s) == 49 and prob.n_t == 50
+    np.testing.assert_array_equal(prob.x0, np.full((2, 3), 0.1))
+    back = pickle.loads(pickle.dumps(core))
+    for name in ("priors", "residual_cov", "s", "module_of_link", "n_t", "kp", "kv", "limits",
+                 "eval_times", "targets", "gamma", "x0", "v0"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(core, name), err_msg=name)
+    policies = prob.policy0 + 0.05 * np.random.default_rng(0).normal(size=(20, prob.n_params)) * prob.scale
+    a, b = prob.rollouts(policies), pickle.loads(pickle.dumps(prob)).rollouts(policies)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert transferred.problem.x0 is None and pickle.loads(pickle.dumps(transferred.problem)).x0 is None
+    # with_gamma is a rebuild: only gamma (and so the reward) changes.
+    g = prob.with_gamma(10.0)
+    assert isinstance(g, RefinementProblem) and g.gamma == 10.0 and prob.gamma == transferred.problem.gamma
+    np.testing.assert_array_equal(g.x0, prob.x0)
+    r = g.rollouts(policies)
+    np.testing.assert_array_equal(r["error"], a["error"])
+    np.testing.assert_allclose(r["reward"], np.exp(-10.0 * np.linalg.norm(a["tips"] - prob.targets, axis=-1))
+                               .mean(axis=1), rtol=1e-12)
+
+
+def test_policy_saves_and_loads_its_initial_state(tmp_path, transferred):
+    prob = transferred.problem._replace(x0=np.array([[0.3, 0.1, 0.2], [0.0, -0.4, 0.5]]),
+                                        v0=np.array([[0.5, 0.0, 0.1], [0.2, 0.3, -0.1]]))
+    tr = o.robot_transfer.Transfer(**{**transferred.__dict__, "problem": prob})
+    pol = o.RobotPolicy.from_transfer(tr)
+    back = o.RobotPolicy.load(pol.save(tmp_path / "p.npz"))
+    np.testing.assert_array_equal(back.problem.x0, prob.x0)
+    np.testing.assert_array_equal(back.problem.v0, prob.v0)
+    np.testing.assert_array_equal(back.motion(), pol.motion())
+    assert back.rollout()["error"] == pol.rollout()["error"]
+    # A file without an initial state (as written before there was one) starts from the attractor.
+    old = o.RobotPolicy.load(o.RobotPolicy.from_transfer(transferred).save(tmp_path / "old.npz"))
+    assert old.problem.x0 is None and old.problem.v0 is None
+    np.testing.assert_array_equal(old.motion(), transferred.problem.motion(transferred.problem.policy0))
 
 
 def test_policy_rollout_matches_python_kinematics(transferred):

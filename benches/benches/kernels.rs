@@ -174,6 +174,8 @@ fn bench_rollouts(c: &mut Criterion) {
         eval_times: vec![0.2, 0.5, 1.0],
         targets: vec![0.02, 0.0, 0.1, 0.04, 0.0, 0.1, 0.06, 0.0, 0.08],
         gamma: 30.0,
+        x0: None,
+        v0: None,
     };
     let n_pol = 1000;
     let policies: Vec<f64> = noise(n_pol * prob.policy_len(), 7)

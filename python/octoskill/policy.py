@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _core
 from ._validation import as_float_array
 from .extraction import link_surfaces
 from .link_chain import LinkChain
@@ -64,7 +63,9 @@ class RobotPolicy:
     File format (:mod:`octoskill.persistence`, kind ``"RobotPolicy"``):
     arrays ``policy``, ``policy0``, ``scale``, ``priors``, ``residual_cov``,
     ``s``, ``module_of_link``, ``targets``, ``eval_times`` and, if present,
-    ``octopus_x``, ``octopus_base_rotation``, ``extracted_params``; the
+    ``x0``, ``v0`` (the rollouts' initial state; files without them start
+    from the attractor at rest), ``octopus_x``, ``octopus_base_rotation``,
+    ``extracted_params``; the
     metadata holds ``robot`` (the :class:`StiffFlop` settings), ``problem``
     (``n_t``, ``kp``, ``kv``, ``gamma``, ``arm_length``), ``octopus``
     (``duration``, ``frames``) and ``info`` (``meta``).
@@ -146,7 +147,7 @@ class RobotPolicy:
             robot=p.robot, problem=p, method=self.meta.get("transfer_method"),
             scale=self.meta.get("transfer_scale"), octopus=self.octopus, octopus_tips=tips,
             targets=p.targets, raw_params=self.params, params=self.params, n_projected=None,
-            link_surfaces=None if self.params is None else link_surfaces(self.params, len(p._args["s"])),
+            link_surfaces=None if self.params is None else link_surfaces(self.params, len(p.s)),
             model=None, extraction_error_pct=self.meta.get("extraction_error_pct"),
             initial_tip_error_pct=float(p.rollouts(p.policy0)["error_pct"][0]))
 
@@ -155,14 +156,17 @@ class RobotPolicy:
         """Save the policy and its problem (format: :mod:`octoskill.persistence`, no pickle)."""
         from .persistence import save_arrays
 
-        p, r, a = self.problem, self.problem.robot, self.problem._args
-        arrays = dict(policy=self.policy, policy0=p.policy0, scale=p.scale, priors=a["priors"],
-                      residual_cov=a["residual_cov"], s=a["s"],
-                      module_of_link=np.asarray(a["module_of_link"], dtype=np.int64),
-                      targets=a["targets"], eval_times=np.asarray(a["eval_times"], float))
+        p, r = self.problem, self.problem.robot
+        arrays = dict(policy=self.policy, policy0=p.policy0, scale=p.scale, priors=p.priors,
+                      residual_cov=p.residual_cov, s=p.s,
+                      module_of_link=np.asarray(p.module_of_link, dtype=np.int64),
+                      targets=p.targets, eval_times=np.asarray(p.eval_times, float))
+        for name in ("x0", "v0"):
+            if getattr(p, name) is not None:
+                arrays[name] = getattr(p, name)
         meta = dict(robot=dict(n_modules=r.n_modules, module_length=r.module_length,
                                max_stretch=r.max_stretch, max_bending=r.max_bending, diameter=r.diameter),
-                    problem=dict(n_t=a["n_t"], kp=a["kp"], kv=a["kv"], gamma=a["gamma"],
+                    problem=dict(n_t=p.n_t, kp=p.kp, kv=p.kv, gamma=p.gamma,
                                  arm_length=p.arm_length),
                     info=self.meta)
         if self.octopus is not None:
@@ -186,11 +190,8 @@ class RobotPolicy:
                 priors=a["priors"], residual_cov=a["residual_cov"], s=a["s"],
                 module_of_link=a["module_of_link"].tolist(), n_t=q["n_t"], kp=q["kp"], kv=q["kv"],
                 robot=robot, targets=a["targets"], gamma=q["gamma"], policy0=a["policy0"],
-                scale=a["scale"], arm_length=q["arm_length"])
-            eval_times = [float(v) for v in a["eval_times"]]
-            if eval_times != problem._args["eval_times"]:  # written with other evaluation times
-                problem._args["eval_times"] = eval_times
-                problem._core = _core.RolloutProblem(**problem._args)
+                scale=a["scale"], arm_length=q["arm_length"],
+                eval_times=[float(v) for v in a["eval_times"]], x0=a.get("x0"), v0=a.get("v0"))
             if problem.policy0.shape != (problem.n_params,) or problem.scale.shape != (problem.n_params,):
                 raise ValueError("inconsistent shapes")
             octopus = None

@@ -25,7 +25,45 @@ class RefinementProblem:
     A policy vector holds the K centres of the robot GMM over
     ``[s, t, u, v, e]`` followed by the K first eigencomponents
     ``sqrt(lambda_1) v_1`` of their covariances (``2 K 5`` numbers); the rest
-    of each covariance stays as transferred.
+    of each covariance stays as transferred. Everything a rollout needs is
+    held once, by the native rollout problem; the attributes below read it.
+
+    Parameters
+    ----------
+    priors : array_like, shape (K,)
+        Priors of the policy GMM (fixed).
+    residual_cov : array_like, shape (K, 5, 5)
+        Covariances minus their first eigencomponent (fixed).
+    s : array_like, shape (n_links,)
+        Arm index of every link of the grid.
+    module_of_link : sequence of int, shape (n_links,)
+        Module of every link, contiguous runs from 0 at the base.
+    n_t : int
+        Time steps of the grid over t in [0, 1].
+    kp, kv : float
+        Stiffness and damping of the robot's dynamical system (normalised time).
+    robot : StiffFlop
+        The robot; its limits hold on every rollout.
+    targets : array_like, shape (n_eval, 3)
+        Octopus tips at the evaluation times, robot base frame, metres.
+    gamma : float
+        Reward bandwidth, 1/m.
+    policy0 : array_like, shape (n_params,)
+        Policy of the initial transfer.
+    scale : array_like, shape (n_params,)
+        Natural scale of each policy entry.
+    arm_length : float
+        Arm length the tip errors are expressed in, metres.
+    eval_times : sequence of float
+        Times in [0, 1] at which tips are compared (:data:`EVAL_TIMES`).
+    x0 : array_like, shape (n_modules, 3), optional
+        Initial module state ``[u, v, e]`` of every rollout; by default the
+        attractor at t = 0, which is the pose only for an arm at rest. A
+        reproduction is an initial-value problem: a robot starts where it is.
+    v0 : array_like, shape (n_modules, 3), optional
+        Initial velocity of ``[u, v, e]`` per unit of normalised time, as the
+        integrator's differences ``(x[1] - x[0]) / dt`` measure it
+        (:func:`octoskill.dynamics.initial_velocity`); by default at rest.
 
     Attributes
     ----------
@@ -34,47 +72,67 @@ class RefinementProblem:
     scale : ndarray, shape (n_params,)
         Natural scale of each policy entry (the spread of its dimension in
         the training data); exploration covariances are expressed in it.
-    targets : ndarray, shape (3, 3)
-        Octopus tips at t = 0.2, 0.5, 1 in the robot base frame.
+    robot : StiffFlop
     arm_length : float
         Arm length the tip errors are expressed in, metres.
-    gamma : float
-        Reward bandwidth, 1/m.
+    n_params : int
+        Length of a policy vector.
+
+    The constructor arguments ``priors``, ``residual_cov``, ``s``,
+    ``module_of_link``, ``n_t``, ``kp``, ``kv``, ``targets``, ``gamma``,
+    ``eval_times``, ``x0`` and ``v0`` read back as properties (copies), and
+    ``n_components``, ``n_modules``.
     """
 
     def __init__(self, *, priors, residual_cov, s, module_of_link, n_t, kp, kv, robot,
-                 targets, gamma, policy0, scale, arm_length):
-        self._args = dict(priors=np.asarray(priors, float), residual_cov=np.asarray(residual_cov, float),
-                          s=np.asarray(s, float), module_of_link=[int(m) for m in module_of_link],
-                          n_t=int(n_t), kp=float(kp), kv=float(kv), l0=robot.module_length,
-                          max_stretch=robot.max_stretch, max_beta=robot.max_bending,
-                          eval_times=list(EVAL_TIMES), targets=np.asarray(targets, float),
-                          gamma=float(gamma))
-        self._core = _core.RolloutProblem(**self._args)
+                 targets, gamma, policy0, scale, arm_length, eval_times=EVAL_TIMES, x0=None, v0=None):
+        n_m = robot.n_modules
+        x0, v0 = (None if v is None else as_float_array(v, name, shape=(n_m, 3))
+                  for v, name in ((x0, "x0"), (v0, "v0")))
+        c = np.ascontiguousarray
+        self._core = _core.RolloutProblem(
+            c(priors, dtype=float), c(residual_cov, dtype=float), c(s, dtype=float),
+            [int(m) for m in module_of_link], int(n_t), float(kp), float(kv), robot.module_length,
+            robot.max_stretch, robot.max_bending, [float(t) for t in eval_times],
+            c(targets, dtype=float), float(gamma), x0=x0, v0=v0)
         self.robot = robot
-        self.targets = self._args["targets"]
-        self.gamma = self._args["gamma"]
         self.policy0 = np.asarray(policy0, float)
         self.scale = np.asarray(scale, float)
         self.arm_length = float(arm_length)
         self.n_params = self._core.policy_len
 
-    # Picklable (for joblib backends): rebuild the native problem on load.
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        del state["_core"]
-        return state
+    # Read-only views of what the native problem holds.
+    priors = property(lambda self: self._core.priors, doc="Priors of the policy GMM, (K,).")
+    residual_cov = property(lambda self: self._core.residual_cov,
+                            doc="Covariances minus their first eigencomponent, (K, 5, 5).")
+    s = property(lambda self: self._core.s, doc="Arm index of every link, (n_links,).")
+    module_of_link = property(lambda self: self._core.module_of_link, doc="Module of every link.")
+    n_t = property(lambda self: self._core.n_t, doc="Time steps of the grid.")
+    kp = property(lambda self: self._core.kp, doc="Stiffness of the robot's dynamical system.")
+    kv = property(lambda self: self._core.kv, doc="Damping of the robot's dynamical system.")
+    targets = property(lambda self: self._core.targets,
+                       doc="Octopus tips at the evaluation times, (n_eval, 3), robot base frame.")
+    gamma = property(lambda self: self._core.gamma, doc="Reward bandwidth, 1/m.")
+    eval_times = property(lambda self: self._core.eval_times, doc="Evaluation times in [0, 1].")
+    x0 = property(lambda self: self._core.x0,
+                  doc="Initial module state [u, v, e], (n_modules, 3), or None (the attractor at t = 0).")
+    v0 = property(lambda self: self._core.v0,
+                  doc="Initial velocity of [u, v, e], (n_modules, 3), or None (at rest).")
+    n_components = property(lambda self: self._core.n_components, doc="K of the policy GMM.")
+    n_modules = property(lambda self: self._core.n_modules, doc="Number of modules.")
 
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self._core = _core.RolloutProblem(**self._args)
+    def _replace(self, **changes) -> "RefinementProblem":
+        """The same problem rebuilt with some constructor arguments changed."""
+        args = dict(priors=self.priors, residual_cov=self.residual_cov, s=self.s,
+                    module_of_link=self.module_of_link, n_t=self.n_t, kp=self.kp, kv=self.kv,
+                    robot=self.robot, targets=self.targets, gamma=self.gamma, policy0=self.policy0,
+                    scale=self.scale, arm_length=self.arm_length, eval_times=self.eval_times,
+                    x0=self.x0, v0=self.v0)
+        return type(self)(**{**args, **changes})
 
     def with_gamma(self, gamma: float) -> "RefinementProblem":
         """The same problem with another reward bandwidth."""
-        new = self.__class__.__new__(self.__class__)
-        new.__setstate__({**self.__getstate__(), "_args": {**self._args, "gamma": check_float(gamma, "gamma", positive=True)},
-                          "gamma": float(gamma)})
-        return new
+        return self._replace(gamma=check_float(gamma, "gamma", positive=True))
 
     def rollouts(self, policies) -> dict:
         """Evaluate policies (n, n_params) in one call (Rust, parallel over policies).
@@ -97,7 +155,6 @@ class RefinementProblem:
         """Module parameters ``[alpha, beta, L]`` of a policy over the grid, (n_t, n_modules, 3)."""
         p = as_float_array(policy, "policy", shape=(self.n_params,))
         return self._core.motion(p)[0]
-
 
 
 def split_covariances(cov: np.ndarray):

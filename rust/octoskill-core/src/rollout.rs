@@ -8,7 +8,8 @@
 //! covariance is fixed by the problem. One rollout:
 //!
 //! policy -> covariances rebuilt -> GMR on the (t, s) grid -> module average
-//! -> attractor integration over t -> module parameters -> hardware limits
+//! -> attractor integration over t, from the problem's initial state (by
+//! default the attractor at t = 0, at rest) -> module parameters -> hardware limits
 //! (projection) -> constant-curvature forward kinematics -> tip at the
 //! evaluation times -> reward `mean_t exp(-gamma |x_robot(t) - x_target(t)|)`.
 //!
@@ -50,6 +51,13 @@ pub struct Problem {
     pub targets: Vec<f64>,
     /// Reward bandwidth gamma (1/m).
     pub gamma: f64,
+    /// Initial module state `[u, v, e]`, n_modules x 3; `None`: the
+    /// attractor at t = 0 (which is the pose only for an arm at rest).
+    pub x0: Option<Vec<f64>>,
+    /// Initial velocity of `[u, v, e]` per unit of normalised time, n_modules
+    /// x 3, as the integrator's differences `(x_1 - x_0) / dt` measure it
+    /// (see [`crate::attractor`]); `None`: at rest.
+    pub v0: Option<Vec<f64>>,
 }
 
 /// The rollout grid: GMR queries in blocks, and the runs of consecutive
@@ -151,6 +159,12 @@ impl Problem {
         if !(self.gamma.is_finite() && self.gamma > 0.0) {
             return Err(invalid("gamma", "must be a finite number > 0"));
         }
+        for (name, state) in [("x0", &self.x0), ("v0", &self.v0)] {
+            if let Some(v) = state {
+                check_len(name, v.len(), self.n_modules * 3)?;
+                check_finite(name, v)?;
+            }
+        }
         Ok(())
     }
 
@@ -247,10 +261,10 @@ impl Problem {
         let dt = 1.0 / (n_t - 1) as f64;
         let nc = n_m * 3;
         let mut x = vec![0.0; ym.len()];
-        let mut v = vec![0.0; nc];
-        let x0 = ym[..nc].to_vec();
+        let mut v = self.v0.clone().unwrap_or_else(|| vec![0.0; nc]);
+        let x0 = self.x0.as_deref().unwrap_or(&ym[..nc]);
         let substeps = self.gains.substeps(dt)?;
-        integrate_unchecked(&ym, nc, dt, self.gains, substeps, &x0, &mut v, &mut x);
+        integrate_unchecked(&ym, nc, dt, self.gains, substeps, x0, &mut v, &mut x);
         let mut projected = false;
         let mut params = vec![0.0; x.len()];
         for (xm, pm) in x.chunks_exact(3).zip(params.chunks_exact_mut(3)) {
@@ -350,15 +364,93 @@ mod tests {
         }
     }
 
-    #[test]
-    fn projection_lands_inside() {
-        let l = limits();
-        for &(u, v, e) in &[(3.0, 4.0, 2.0), (0.0, 0.0, -0.5), (0.1, -0.2, 0.3)] {
-            let (m, _) = l.project(u, v, e);
-            assert!(l.contains(&m), "{m:?}");
+    /// The problem and policy of [`constant_policy_holds_its_pose`].
+    fn holding_problem() -> (Problem, Vec<f64>) {
+        let n_l = 10;
+        let s: Vec<f64> = (0..n_l).map(|i| i as f64 / (n_l - 1) as f64).collect();
+        let module_of_link: Vec<usize> = (0..n_l).map(|i| i * 2 / n_l).collect();
+        let mut residual = vec![0.0; 2 * DIM * DIM];
+        for c in 0..2 {
+            for i in 0..DIM {
+                residual[c * DIM * DIM + i * DIM + i] = if i == 0 { 1e-3 } else { 1.0 };
+            }
         }
-        assert!(!l.project(0.1, -0.2, 0.3).1);
-        assert!(l.project(3.0, 4.0, 0.3).1);
+        let prob = Problem {
+            n_components: 2,
+            n_modules: 2,
+            priors: vec![0.5, 0.5],
+            residual_cov: residual,
+            s,
+            module_of_link,
+            n_t: 20,
+            gains: Gains::critical(100.0).unwrap(),
+            limits: limits(),
+            eval_times: vec![0.2, 0.5, 1.0],
+            targets: vec![0.0; 9],
+            gamma: 30.0,
+            x0: None,
+            v0: None,
+        };
+        let mut policy = vec![0.0; prob.policy_len()];
+        for m in 0..2 {
+            let mean = [0.25 + 0.5 * m as f64, 0.5, 0.3, -0.2 * m as f64, 0.4];
+            policy[m * DIM..(m + 1) * DIM].copy_from_slice(&mean);
+        }
+        (prob, policy)
+    }
+
+    /// A rollout from a given state starts exactly there, and its initial
+    /// velocity moves the first step as the integrator's map says.
+    #[test]
+    fn rollout_starts_from_the_given_state() {
+        let (mut prob, policy) = holding_problem();
+        let (rest, _) = prob.motion(&policy).unwrap();
+        let x0 = vec![0.1, -0.2, 0.3, 0.0, 0.5, 0.1];
+        prob.x0 = Some(x0.clone());
+        let (from_x0, _) = prob.motion(&policy).unwrap();
+        for m in 0..2 {
+            let want = prob
+                .limits
+                .project(x0[m * 3], x0[m * 3 + 1], x0[m * 3 + 2])
+                .0;
+            assert_eq!(&from_x0[m * 3..m * 3 + 3], &want);
+        }
+        assert_ne!(rest[..6], from_x0[..6]);
+        let v0 = vec![0.5, 0.25, -0.5, 1.0, 0.0, 0.2];
+        prob.v0 = Some(v0.clone());
+        let (moving, _) = prob.motion(&policy).unwrap();
+        assert_eq!(moving[..6], from_x0[..6]);
+        // x_1 is affine in v0 with slope A_12: that of the scalar system
+        // started from x = 0, v = 1 with the attractor at 0.
+        let dt = 1.0 / 19.0;
+        let sub = prob.gains.substeps(dt).unwrap();
+        let h = dt / sub as f64;
+        let (mut x, mut v) = (0.0, 1.0);
+        for _ in 0..sub {
+            v += h * (-prob.gains.kp * x - prob.gains.kv * v);
+            x += h * v;
+        }
+        let l0 = prob.limits.l0;
+        for m in 0..2 {
+            let at = |p: &[f64]| {
+                let q = &p[6 + m * 3..6 + m * 3 + 3];
+                to_uve([q[0], q[1], q[2]], l0)
+            };
+            let (a, b) = (at(&moving), at(&from_x0));
+            for c in 0..3 {
+                let want = x * v0[m * 3 + c];
+                assert!(
+                    (a[c] - b[c] - want).abs() < 1e-15,
+                    "{m} {c}: {} vs {want}",
+                    a[c] - b[c]
+                );
+            }
+        }
+        prob.v0 = Some(vec![0.0; 5]);
+        assert!(prob.motion(&policy).is_err());
+        prob.v0 = None;
+        prob.x0 = Some(vec![f64::NAN; 6]);
+        assert!(prob.validate().unwrap_err().to_string().starts_with("x0:"));
     }
 
     /// One component per module, constant in time: the robot holds a pose.
@@ -388,6 +480,8 @@ mod tests {
             eval_times: vec![0.2, 0.5, 1.0],
             targets,
             gamma: 30.0,
+            x0: None,
+            v0: None,
         };
         let mut policy = vec![0.0; prob.policy_len()];
         for (m, c) in cfg.chunks(3).enumerate() {

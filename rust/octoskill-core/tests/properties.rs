@@ -719,6 +719,8 @@ fn problem() -> impl Strategy<Value = Problem> {
                     eval_times: vec![0.2, 0.5, 1.0],
                     targets,
                     gamma,
+                    x0: None,
+                    v0: None,
                 }
             },
         )

@@ -17,10 +17,11 @@ use octoskill_core::em::Mixture;
 use octoskill_core::error::size;
 use octoskill_core::gmr::{Conditional, CovarianceMode};
 use octoskill_core::link_chain::Frames;
-use octoskill_core::rollout::{Limits, Problem};
+use octoskill_core::rollout::{Limits, Problem, DIM};
 use octoskill_core::{constant_curvature, link_chain, Error};
 use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::{PyTuple, PyType};
 
 fn to_py(err: Error) -> PyErr {
     PyValueError::new_err(err.to_string())
@@ -656,10 +657,25 @@ struct RolloutProblem {
     inner: Problem,
 }
 
+impl RolloutProblem {
+    /// An initial state as an (n_modules, 3) array.
+    fn state<'py>(
+        &self,
+        py: Python<'py>,
+        v: &Option<Vec<f64>>,
+    ) -> Option<Bound<'py, PyArray2<f64>>> {
+        v.as_ref().map(|v| {
+            Array2::from_shape_vec((self.inner.n_modules, 3), v.clone())
+                .expect("validated length")
+                .into_pyarray(py)
+        })
+    }
+}
+
 #[pymethods]
 impl RolloutProblem {
     #[new]
-    #[pyo3(signature = (priors, residual_cov, s, module_of_link, n_t, kp, kv, l0, max_stretch, max_beta, eval_times, targets, gamma))]
+    #[pyo3(signature = (priors, residual_cov, s, module_of_link, n_t, kp, kv, l0, max_stretch, max_beta, eval_times, targets, gamma, x0=None, v0=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         priors: PyReadonlyArray1<'_, f64>,
@@ -675,8 +691,20 @@ impl RolloutProblem {
         eval_times: Vec<f64>,
         targets: PyReadonlyArray2<'_, f64>,
         gamma: f64,
+        x0: Option<PyReadonlyArray2<'_, f64>>,
+        v0: Option<PyReadonlyArray2<'_, f64>>,
     ) -> PyResult<Self> {
         let n_modules = module_of_link.iter().max().map_or(0, |m| m + 1);
+        let state =
+            |a: &Option<PyReadonlyArray2<'_, f64>>, name: &str| -> PyResult<Option<Vec<f64>>> {
+                match a {
+                    None => Ok(None),
+                    Some(a) if a.shape() != [n_modules, 3] => {
+                        Err(shape_err(name, &format!("({n_modules}, 3)"), a.shape()))
+                    }
+                    Some(a) => Ok(Some(slice(a, name)?.to_vec())),
+                }
+            };
         let inner = Problem {
             n_components: priors.len(),
             n_modules,
@@ -694,9 +722,151 @@ impl RolloutProblem {
             eval_times,
             targets: slice(&targets, "targets")?.to_vec(),
             gamma,
+            x0: state(&x0, "x0")?,
+            v0: state(&v0, "v0")?,
         };
         inner.validate().map_err(to_py)?;
         Ok(RolloutProblem { inner })
+    }
+
+    /// Pickled as its constructor arguments (every one is a getter).
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let p = slf.get();
+        let args: Vec<Bound<'py, PyAny>> = vec![
+            p.priors(py).into_any(),
+            p.residual_cov(py).into_any(),
+            p.s(py).into_any(),
+            p.module_of_link().into_pyobject(py)?.into_any(),
+            p.n_t().into_pyobject(py)?.into_any(),
+            p.kp().into_pyobject(py)?.into_any(),
+            p.kv().into_pyobject(py)?.into_any(),
+            p.l0().into_pyobject(py)?.into_any(),
+            p.max_stretch().into_pyobject(py)?.into_any(),
+            p.max_beta().into_pyobject(py)?.into_any(),
+            p.eval_times().into_pyobject(py)?.into_any(),
+            p.targets(py).into_any(),
+            p.gamma().into_pyobject(py)?.into_any(),
+            p.x0(py).into_pyobject(py)?.into_any(),
+            p.v0(py).into_pyobject(py)?.into_any(),
+        ];
+        Ok((slf.get_type(), PyTuple::new(py, args)?))
+    }
+
+    /// Priors of the policy GMM, (K,).
+    #[getter]
+    fn priors<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.priors)
+    }
+
+    /// Covariances minus their first eigencomponent, (K, 5, 5).
+    #[getter]
+    fn residual_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        let k = self.inner.n_components;
+        Array3::from_shape_vec((k, DIM, DIM), self.inner.residual_cov.clone())
+            .expect("validated length")
+            .into_pyarray(py)
+    }
+
+    /// Arm index of every link of the grid, (n_links,).
+    #[getter]
+    fn s<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.s)
+    }
+
+    /// Module of every link.
+    #[getter]
+    fn module_of_link(&self) -> Vec<usize> {
+        self.inner.module_of_link.clone()
+    }
+
+    /// Time steps of the grid.
+    #[getter]
+    fn n_t(&self) -> usize {
+        self.inner.n_t
+    }
+
+    /// Stiffness kP (normalised time).
+    #[getter]
+    fn kp(&self) -> f64 {
+        self.inner.gains.kp
+    }
+
+    /// Damping kV (normalised time).
+    #[getter]
+    fn kv(&self) -> f64 {
+        self.inner.gains.kv
+    }
+
+    /// Rest (minimum) module length L0.
+    #[getter]
+    fn l0(&self) -> f64 {
+        self.inner.limits.l0
+    }
+
+    /// Maximum module length as a multiple of L0.
+    #[getter]
+    fn max_stretch(&self) -> f64 {
+        self.inner.limits.max_stretch
+    }
+
+    /// Maximum bending angle.
+    #[getter]
+    fn max_beta(&self) -> f64 {
+        self.inner.limits.max_beta
+    }
+
+    /// The limits as (l0, max_stretch, max_beta).
+    #[getter]
+    fn limits(&self) -> (f64, f64, f64) {
+        let l = self.inner.limits;
+        (l.l0, l.max_stretch, l.max_beta)
+    }
+
+    /// Evaluation times.
+    #[getter]
+    fn eval_times(&self) -> Vec<f64> {
+        self.inner.eval_times.clone()
+    }
+
+    /// Target tips at the evaluation times, (n_eval, 3).
+    #[getter]
+    fn targets<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        Array2::from_shape_vec((self.inner.eval_times.len(), 3), self.inner.targets.clone())
+            .expect("validated length")
+            .into_pyarray(py)
+    }
+
+    /// Reward bandwidth gamma (1/m).
+    #[getter]
+    fn gamma(&self) -> f64 {
+        self.inner.gamma
+    }
+
+    /// Number of GMM components K.
+    #[getter]
+    fn n_components(&self) -> usize {
+        self.inner.n_components
+    }
+
+    /// Number of modules.
+    #[getter]
+    fn n_modules(&self) -> usize {
+        self.inner.n_modules
+    }
+
+    /// Initial module state [u, v, e], (n_modules, 3), or None (the attractor at t = 0).
+    #[getter]
+    fn x0<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        self.state(py, &self.inner.x0)
+    }
+
+    /// Initial velocity of [u, v, e], (n_modules, 3), or None (at rest).
+    #[getter]
+    fn v0<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        self.state(py, &self.inner.v0)
     }
 
     /// Length of a policy vector.
