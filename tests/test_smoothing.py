@@ -377,18 +377,20 @@ def test_auto_degree_records_its_choice(reach):
 
 
 def test_auto_degree_follows_the_noise():
-    """No noise: the highest degree tried, far closer to the truth; 6 mm noise: a lower degree than 1 mm."""
-    clean = smooth(synthetic_reach(seed=0, noise=0.0, dropout=False), degree="auto")
-    seven_clean = smooth(synthetic_reach(seed=0, noise=0.0, dropout=False), degree=7)
+    """No noise: the highest degree tried, far closer to the truth; more noise, a lower degree."""
+    kw = dict(n_frames=40, n_points=50)  # small: each "auto" tries up to 13 degrees
+    clean = smooth(synthetic_reach(seed=0, noise=0.0, dropout=False, **kw), degree="auto")
+    seven_clean = smooth(synthetic_reach(seed=0, noise=0.0, dropout=False, **kw), degree=7)
     # Measured: degree 15, 0.002 % from the truth against 0.18 % for degree 7.
     assert clean.degree == 15
     assert _truth_rms_pct(clean) < 0.1 * _truth_rms_pct(seven_clean)
-    tracked = smooth(synthetic_reach(seed=0), degree="auto")
-    noisy = smooth(synthetic_reach(seed=0, noise=0.006), degree="auto")
-    # Measured on seed 0: 1 mm noise -> degree 11 (pilot passes at 11), 6 mm -> 7.
-    assert noisy.degree < tracked.degree
-    seven_noisy = smooth(synthetic_reach(seed=0, noise=0.006), degree=7)
-    assert _truth_rms_pct(noisy) <= 1.05 * _truth_rms_pct(seven_noisy)
+    tracked = smooth(synthetic_reach(seed=0, **kw), degree="auto")
+    noisy = smooth(synthetic_reach(seed=0, noise=0.006, **kw), degree="auto")
+    # Measured: 1 mm noise -> degree 6, 6 mm -> 5, and at 6 mm 1.64 % from the
+    # truth against 1.93 % for degree 7 (which fits part of the noise).
+    assert noisy.degree < tracked.degree < 7
+    seven_noisy = smooth(synthetic_reach(seed=0, noise=0.006, **kw), degree=7)
+    assert _truth_rms_pct(noisy) < 0.95 * _truth_rms_pct(seven_noisy)
 
 
 def test_auto_degree_bad_input():
