@@ -349,6 +349,13 @@ def test_large_grid(small_reach):
     chain = o.decompose(m)
     assert chain.x.shape == (80, 119, 4)
     np.testing.assert_allclose(chain.positions(), m.positions, atol=1e-12)
+    rep = o.DSGMR(n_components=6, random_state=0).fit(chain).reproduce()
+    assert rep.x.shape == (80, 119, 4)
+    np.testing.assert_array_equal(rep.positions()[0], chain.positions()[0])  # starts where the arm starts
+    tr = o.transfer(chain, o.StiffFlop(), random_state=0)
+    assert tr.problem.n_t == 80
+    # The chord extraction puts the robot's tip on the arm's: round-off (4e-15 % measured).
+    assert tr.extraction_error_pct < 1e-9
 
 
 def _truth_rms_pct(m, arm_length=0.2):
