@@ -66,17 +66,20 @@ def main(argv=None) -> None:
         print(f"smooth {g} x {g} (degree {arm.degree}): {time.perf_counter() - t0:.2f} s "
               f"(CPU {time.process_time() - c0:.2f} s), "
               f"residual RMS {arm.residual_rms_pct:.3f} %, peak {peak_mib():.0f} MiB")
+    if args.fit_grids:
+        # One fit first, so that the timings below leave out imports and first-call set-up.
+        o.DSGMR(n_components=15, kp=600.0, random_state=0).fit(o.decompose(o.smooth(o.synthetic_reach(), 20, 20)))
     for g in args.fit_grids:
         arm = arms.get(g) or o.smooth(demo, n_s=g, n_t=g, degree=degree)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         chain = o.decompose(arm)
         model = o.DSGMR(n_components=15, kp=600.0, random_state=0).fit(chain)
-        t_fit = time.perf_counter() - t0
+        t_fit, c_fit = time.perf_counter() - t0, time.process_time() - c0
         t0 = time.perf_counter()
         rep = model.reproduce()
         err = np.linalg.norm(rep.positions() - chain.positions(), axis=-1)
         t_rep = time.perf_counter() - t0
-        print(f"DS-GMR fit on {g} x {g}: {t_fit:.2f} s (reproduce {t_rep:.2f} s), imitation RMS "
+        print(f"DS-GMR fit on {g} x {g}: {t_fit:.2f} s (CPU {c_fit:.2f} s; reproduce {t_rep:.2f} s), imitation RMS "
               f"{100 * np.sqrt((err**2).mean()) / chain.arm_length:.2f} %, peak {peak_mib():.0f} MiB")
         t0 = time.perf_counter()
         tr = o.transfer(chain, o.StiffFlop(), random_state=0)
