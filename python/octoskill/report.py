@@ -23,7 +23,7 @@ import numpy as np
 from . import plots
 from ._files import atomic_savefig, atomic_write
 
-__all__ = ["FIGURES", "VIEW_CAPTION", "write_report"]
+__all__ = ["FIGURES", "VIEW_CAPTION", "start_workers", "write_report"]
 
 #: File name -> caption of every figure, in report order.
 FIGURES = {
@@ -385,17 +385,66 @@ def _jobs(*, demo, arm, chain, reproduction, transfer, experiment, primitives, p
     return sorted(jobs, key=lambda j: _LONGEST_FIRST.index(j[0]))
 
 
+def _n_jobs(n_jobs, n_items: int) -> int:
+    import joblib
+
+    return min(n_items, joblib.cpu_count()) if n_jobs is None else n_jobs
+
+
+def _worker_config():
+    """joblib settings of the figure workers.
+
+    The figures are files in a local directory: always local worker processes
+    (loky), whatever backend a caller chose for other work. Workers ignore
+    SIGINT (a Ctrl-C reaches the whole process group): the parent stops them
+    instead, so a Ctrl-C prints one line, not one traceback per worker.
+    """
+    import joblib
+
+    return joblib.parallel_config(backend="loky", initializer=_ignore_sigint, idle_worker_timeout=30)
+
+
+def start_workers(n_jobs: int | None = None) -> None:
+    """Start :func:`write_report`'s worker processes now, in the background.
+
+    A worker spends about a second starting Python and importing what it
+    draws with; started while the pipeline still computes (the DS-GMR fit
+    keeps one core busy), they are ready when the figures are due, and
+    :func:`write_report` with the same ``n_jobs`` reuses them.
+    """
+    import threading
+
+    import joblib
+
+    n = _n_jobs(n_jobs, len(_LONGEST_FIRST))
+    if n < 2:
+        return
+
+    def warm():
+        try:
+            with _worker_config():
+                joblib.Parallel(n_jobs=n)(joblib.delayed(_warm)() for _ in range(n))
+        except BaseException:  # an interrupt stopped them: write_report starts its own
+            pass
+
+    threading.Thread(target=warm, name="octoskill figure workers", daemon=True).start()
+
+
+def _warm():
+    """In a worker: import what the figures need (the modules of the objects they receive)."""
+    import octoskill
+
+    for name in ("Demonstration", "ArmMotion", "LinkChain", "DSGMR", "Transfer", "ExperimentResult"):
+        getattr(octoskill, name)
+    return os.getpid()
+
+
 def _run_jobs(jobs, out: Path, dpi, n_jobs, progress) -> dict:
     """Run ``jobs`` on joblib workers; file name -> result (the view's HTML)."""
     import joblib
 
-    if n_jobs is None:
-        n_jobs = min(len(jobs), joblib.cpu_count())
-    # The figures are files in ``out``: always local worker processes (loky),
-    # whatever backend a caller chose for other work. Workers ignore SIGINT (a
-    # Ctrl-C reaches the whole process group): the parent stops them instead,
-    # so a Ctrl-C prints one line, not one traceback per worker.
-    with joblib.parallel_config(backend="loky", initializer=_ignore_sigint, idle_worker_timeout=30):
+    n_jobs = _n_jobs(n_jobs, len(jobs))
+    with _worker_config():
         results = joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
             joblib.delayed(_draw)(name, function, args, str(out), dpi) for name, function, args in jobs)
         done = {}
