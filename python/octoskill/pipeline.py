@@ -80,6 +80,9 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     iterations = check_int(iterations, "iterations", minimum=0)
     seed = check_int(seed, "seed", minimum=0)
     out = check_out_dir(out, force)
+    if figures:
+        from .report import start_workers
+        start_workers()  # they start Python and import while the pipeline computes
 
     seconds = {}
     clock = time.perf_counter()
