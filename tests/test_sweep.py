@@ -234,3 +234,16 @@ def test_experiment_and_sweep_on_dask(cluster, recording, local):
         np.testing.assert_equal({k: v for k, v in a.items() if k != "seconds"},
                                 {k: v for k, v in b.items() if k != "seconds"})
     print(f"\nrun_experiment {kw}: sequential {t_seq:.2f} s, dask (2 workers) {t_dask:.2f} s")
+
+
+def test_parquet(tmp_path, recording):
+    """With pyarrow installed, sweep.parquet holds the same table as sweep.csv (NaN as null)."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    r = sweep({**SMALL, "dsgmr.kp": [300.0, 600.0]}, recordings=[recording], out=tmp_path)
+    assert r.files["parquet"] == str(tmp_path / "sweep.parquet")
+    table = pq.read_table(tmp_path / "sweep.parquet")
+    assert table.column_names == r.columns
+    rows = table.to_pylist()
+    assert [row["dsgmr.kp"] for row in rows] == [300.0, 600.0]
+    assert [row["imitation.rms_pct"] for row in rows] == [row["imitation.rms_pct"] for row in r.rows]
+    assert rows[0]["refine.tip_error_pct"] is None  # a stage that did not run
