@@ -65,8 +65,8 @@ pub struct Mixture {
     log_norm: Vec<f64>,
     /// `mu_k`, (K, D).
     means: Vec<f64>,
-    /// `P_k`, (K, D, D) row major.
-    prec_chol: Vec<f64>,
+    /// `P_k^T`, (K, D, D) row major: row `j` holds column `j` of `P_k`.
+    prec_t: Vec<f64>,
     /// `P_k^T mu_k`, (K, D): the E-step takes `P^T (x - mu)` as
     /// `P^T x - P^T mu`, as scikit-learn does, without storing `x - mu`.
     shift: Vec<f64>,
@@ -153,7 +153,10 @@ impl Mixture {
             log_norm,
             shift,
             means: means.to_vec(),
-            prec_chol: precisions_cholesky.to_vec(),
+            prec_t: precisions_cholesky
+                .chunks_exact(dd)
+                .flat_map(|p| (0..dd).map(move |a| p[(a % d) * d + a / d]))
+                .collect(),
             upper,
         })
     }
@@ -393,6 +396,9 @@ struct Scratch {
     lw: Vec<[f64; BLOCK]>,
     /// Log-sum-exp of the log weights, per point.
     lse: [f64; BLOCK],
+    /// Per component, whether any point of the block has a responsibility
+    /// that is not negligible.
+    active: Vec<bool>,
     /// The chunk's M-step sums so far, [`LANES`] partial sums each, K x stride.
     lanes: Vec<[f64; LANES]>,
 }
@@ -405,6 +411,7 @@ impl Scratch {
             diff: vec![[0.0; BLOCK]; m.d],
             lw: vec![[0.0; BLOCK]; m.k],
             lse: [0.0; BLOCK],
+            active: vec![true; m.k],
             lanes: vec![[0.0; LANES]; if sums { m.k * m.stride() } else { 0 }],
         }
     }
@@ -469,34 +476,42 @@ fn centre(x: &[[f64; BLOCK]], mu: &[f64], out: &mut [[f64; BLOCK]]) {
     }
 }
 
+/// Lanes the E-step works on at a time: its rows of `z` and `|z|^2` fit in
+/// registers (four AVX-512 ones each). Over whole rows of [`BLOCK`] LLVM
+/// kept `z` in memory, a load and a store per product; eight lanes at a
+/// time, loop control cost more than the products.
+const GROUP: usize = 32;
+
 /// `ln w_k N(x | mu_k, S_k)` for every component and lane, into `s.lw`.
 #[inline(always)]
 fn log_weights<const FMA: bool>(m: &Mixture, s: &mut Scratch) {
     let d = m.d;
     for comp in 0..m.k {
-        let p = &m.prec_chol[comp * d * d..(comp + 1) * d * d];
-        let mut sq = [0.0f64; BLOCK];
-        for j in 0..d {
-            // z_j = sum_i x_i P_ij - (P^T mu)_j: rows i <= j when P is upper triangular.
-            let end = if m.upper { j + 1 } else { d };
-            let mut z = [-m.shift[comp * d + j]; BLOCK];
-            for (i, xi) in s.x[..end].iter().enumerate() {
-                let pij = p[i * d + j];
-                for b in 0..BLOCK {
-                    z[b] = madd::<FMA>(pij, xi[b], z[b]);
+        let pt = &m.prec_t[comp * d * d..(comp + 1) * d * d];
+        let shift = &m.shift[comp * d..(comp + 1) * d];
+        let ln = m.log_norm[comp];
+        let out = &mut s.lw[comp];
+        for g in (0..BLOCK).step_by(GROUP) {
+            let mut sq = [0.0f64; GROUP];
+            for (j, (&c, column)) in shift.iter().zip(pt.chunks_exact(d)).enumerate() {
+                // z_j = sum_i x_i P_ij - (P^T mu)_j: rows i <= j when P is upper triangular.
+                let end = if m.upper { j + 1 } else { d };
+                let mut z = [-c; GROUP];
+                for (&pij, xi) in column[..end].iter().zip(&s.x) {
+                    let xg = &xi[g..g + GROUP];
+                    for l in 0..GROUP {
+                        z[l] = madd::<FMA>(pij, xg[l], z[l]);
+                    }
+                }
+                for l in 0..GROUP {
+                    sq[l] = madd::<FMA>(z[l], z[l], sq[l]);
                 }
             }
-            for b in 0..BLOCK {
-                sq[b] = madd::<FMA>(z[b], z[b], sq[b]);
+            for (o, v) in out[g..g + GROUP].iter_mut().zip(sq) {
+                // Capped so that absurdly far points stay finite.
+                *o = madd::<FMA>(-0.5, v.min(1e300), ln);
             }
         }
-        let ln = m.log_norm[comp];
-        let mut h = [0.0f64; BLOCK];
-        for b in 0..BLOCK {
-            // Capped so that absurdly far points stay finite.
-            h[b] = madd::<FMA>(-0.5, sq[b].min(1e300), ln);
-        }
-        s.lw[comp] = h;
     }
 }
 
@@ -512,8 +527,24 @@ fn normalise<const FMA: bool, const RESP: bool>(s: &mut Scratch, nb: usize) -> f
         }
     }
     let mut sum = [0.0f64; BLOCK];
-    for row in s.lw.iter_mut() {
+    for (row, active) in s.lw.iter_mut().zip(s.active.iter_mut()) {
         let mut h = *row;
+        // A component negligible at every point of the block (a third to a
+        // half of them in DS-GMR fits with K = 15 to 30) needs no exponential.
+        let mut top = [f64::NEG_INFINITY; LANES];
+        for (hg, mg) in h.chunks_exact(LANES).zip(max.chunks_exact(LANES)) {
+            for l in 0..LANES {
+                let t = hg[l] - mg[l];
+                top[l] = if t > top[l] { t } else { top[l] };
+            }
+        }
+        *active = top.iter().any(|&t| t > NEGLIGIBLE);
+        if !*active {
+            if RESP {
+                *row = [0.0; BLOCK];
+            }
+            continue;
+        }
         for b in 0..BLOCK {
             let t = h[b] - max[b];
             let e = exp_nonpositive::<FMA>(t);
@@ -535,7 +566,7 @@ fn normalise<const FMA: bool, const RESP: bool>(s: &mut Scratch, nb: usize) -> f
         for b in 0..nb {
             inv[b] = 1.0 / sum[b];
         }
-        for row in s.lw.iter_mut() {
+        for (row, _) in s.lw.iter_mut().zip(&s.active).filter(|(_, a)| **a) {
             let mut h = *row;
             for b in 0..BLOCK {
                 h[b] *= inv[b];
@@ -559,11 +590,11 @@ fn moments<const FMA: bool>(m: &Mixture, s: &mut Scratch) {
     let d = m.d;
     let stride = m.stride();
     for comp in 0..m.k {
-        let r = s.lw[comp];
         // Nothing to add (see NEGLIGIBLE): far components cost only their E-step.
-        if r.iter().all(|&v| v == 0.0) {
+        if !s.active[comp] {
             continue;
         }
+        let r = s.lw[comp];
         centre(&s.x, &m.means[comp * d..(comp + 1) * d], &mut s.diff);
         let lanes = &mut s.lanes[comp * stride..(comp + 1) * stride];
         add(&mut lanes[0], halve(&r));
@@ -587,6 +618,7 @@ fn moments<const FMA: bool>(m: &Mixture, s: &mut Scratch) {
 /// folded to one value per chunk.
 const LANES: usize = 8;
 const _: () = assert!(BLOCK == 64, "the halving below is written for 64 lanes");
+const _: () = assert!(BLOCK % GROUP == 0);
 
 /// Lanes `l, l + 8, l + 16, ...` of `a` summed into lane `l`, as a tree.
 #[inline(always)]
@@ -598,14 +630,25 @@ fn halve(a: &[f64; BLOCK]) -> [f64; LANES] {
     quarter(h)
 }
 
-/// [`halve`] of the lane-wise products `a_b c_b`.
+/// [`halve`] of the lane-wise products `a_b c_b`: two chains of
+/// multiply-adds over alternate groups of [`LANES`], then their sum.
 #[inline(always)]
 fn halve_products<const FMA: bool>(a: &[f64; BLOCK], c: &[f64; BLOCK]) -> [f64; LANES] {
-    let mut h = [0.0f64; 32];
-    for b in 0..32 {
-        h[b] = madd::<FMA>(a[b + 32], c[b + 32], a[b] * c[b]);
+    let (mut u, mut v) = ([0.0f64; LANES], [0.0f64; LANES]);
+    for l in 0..LANES {
+        u[l] = a[l] * c[l];
+        v[l] = a[LANES + l] * c[LANES + l];
     }
-    quarter(h)
+    for g in (2 * LANES..BLOCK).step_by(2 * LANES) {
+        for l in 0..LANES {
+            u[l] = madd::<FMA>(a[g + l], c[g + l], u[l]);
+            v[l] = madd::<FMA>(a[g + LANES + l], c[g + LANES + l], v[l]);
+        }
+    }
+    for l in 0..LANES {
+        u[l] += v[l];
+    }
+    u
 }
 
 #[inline(always)]
@@ -690,7 +733,7 @@ mod tests {
                 for j in 0..d {
                     let z: f64 = (0..d)
                         .map(|i| {
-                            (x[p * d + i] - m.means[c * d + i]) * m.prec_chol[c * d * d + i * d + j]
+                            (x[p * d + i] - m.means[c * d + i]) * m.prec_t[c * d * d + j * d + i]
                         })
                         .sum();
                     sq += z * z;
@@ -798,6 +841,27 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn components_far_from_whole_blocks_match_the_plain_formulas() {
+        // Points ordered by cluster, clusters 30 apart: in most blocks all but
+        // one component is negligible and skipped; blocks 1 and 3 straddle two
+        // clusters.
+        let (n, d) = (4 * BLOCK + 10, 2);
+        let e = noise(n * d, 6);
+        let x: Vec<f64> = (0..n * d)
+            .map(|i| 30.0 * ((i / d) * 3 / n) as f64 + e[i])
+            .collect();
+        let means = [0.5, 0.0, 29.0, 31.0, 61.0, 60.0];
+        let pc = [1.0, 0.2, 0.0, 1.1].repeat(3);
+        let m = Mixture::new(&[0.3, 0.3, 0.4], &means, &pc).unwrap();
+        let step = m.em_step(&x, 1e-6).unwrap();
+        let (_, want) = reference(&m, &x, 1e-6);
+        assert!((step.lower_bound - want.lower_bound).abs() < 1e-13 * want.lower_bound.abs());
+        assert!(worst(&step.weights, &want.weights) < 1e-12);
+        assert!(worst(&step.means, &want.means) < 1e-12);
+        assert!(worst(&step.covariances, &want.covariances) < 1e-12);
     }
 
     #[test]
