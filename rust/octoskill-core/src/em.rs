@@ -618,7 +618,7 @@ fn moments<const FMA: bool>(m: &Mixture, s: &mut Scratch) {
 /// folded to one value per chunk.
 const LANES: usize = 8;
 const _: () = assert!(BLOCK == 64, "the halving below is written for 64 lanes");
-const _: () = assert!(BLOCK % GROUP == 0);
+const _: () = assert!(BLOCK.is_multiple_of(GROUP));
 
 /// Lanes `l, l + 8, l + 16, ...` of `a` summed into lane `l`, as a tree.
 #[inline(always)]
