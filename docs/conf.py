@@ -9,6 +9,7 @@ runs every example and embeds its figures and output.
 
 import importlib
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -133,6 +134,9 @@ def write_api(app=None):
         path.write_text(text)
 
 
+# Stub pages of names no longer exported would stay behind (and fail the
+# build, as pages in no table of contents): autosummary writes them anew.
+shutil.rmtree(HERE / "generated", ignore_errors=True)
 write_api()  # before Sphinx reads the sources (autosummary scans them first)
 
 
