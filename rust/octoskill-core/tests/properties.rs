@@ -978,3 +978,130 @@ fn absurd_gains_are_error() {
         assert!(g.substeps(dt).is_err(), "kp={kp} kv={kv} dt={dt}");
     }
 }
+
+// ---------------------------------------------------------------------------
+// EM
+
+/// A valid full-covariance mixture and data: K <= 5 components (some of zero
+/// weight), D <= 4, upper-triangular precision factors whose diagonals span
+/// five orders of magnitude, up to 200 points.
+#[derive(Debug, Clone)]
+struct EmCase {
+    weights: Vec<f64>,
+    means: Vec<f64>,
+    prec_chol: Vec<f64>,
+    x: Vec<f64>,
+    k: usize,
+    d: usize,
+}
+
+fn em_case() -> impl Strategy<Value = EmCase> {
+    (1usize..6, 1usize..5, 1usize..200)
+        .prop_flat_map(|(k, d, n)| {
+            (
+                vec(prop_oneof![3 => 0.01..1.0f64, 1 => Just(0.0)], k),
+                vec(-5.0..5.0f64, k * d),
+                vec(-1.0..1.0f64, k * d * d),
+                vec(-3.0..2.0f64, k * d),
+                vec(-6.0..6.0f64, n * d),
+                Just((k, d)),
+            )
+        })
+        .prop_map(|(mut weights, means, off, log_diag, x, (k, d))| {
+            weights[0] += 0.1; // at least one component with weight
+            let mut prec_chol = vec![0.0; k * d * d];
+            for c in 0..k {
+                for i in 0..d {
+                    let diag = 10f64.powf(log_diag[c * d + i]);
+                    prec_chol[c * d * d + i * d + i] = diag;
+                    for j in i + 1..d {
+                        prec_chol[c * d * d + i * d + j] = diag * off[c * d * d + i * d + j];
+                    }
+                }
+            }
+            EmCase {
+                weights,
+                means,
+                prec_chol,
+                x,
+                k,
+                d,
+            }
+        })
+}
+
+proptest! {
+    /// One EM step from any valid mixture gives a valid mixture: weights
+    /// summing to one, finite means, symmetric covariances whose precision
+    /// factors are upper triangular and invert them; the log-probabilities
+    /// are finite where the weight is and their log-sum-exp is the norm.
+    #[test]
+    fn em_step_gives_a_valid_mixture(case in em_case(), log_reg in -9.0..-3.0f64) {
+        use octoskill_core::em::Mixture;
+        let (k, d) = (case.k, case.d);
+        let m = Mixture::new(&case.weights, &case.means, &case.prec_chol).unwrap();
+        let step = m.em_step(&case.x, 10f64.powf(log_reg)).unwrap();
+        prop_assert!(step.lower_bound.is_finite());
+        prop_assert!((step.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        prop_assert!(step.weights.iter().all(|&w| w > 0.0));
+        prop_assert!(all_finite(&step.means));
+        for c in 0..k {
+            let s = &step.covariances[c * d * d..(c + 1) * d * d];
+            let p = &step.precisions_cholesky[c * d * d..(c + 1) * d * d];
+            // Round-off grows with the condition number (a component left with
+            // a few points has reg_covar, down to 1e-9, as its smallest variance).
+            let eig = sym_eigenvalues(s, d);
+            let cond = eig.iter().cloned().fold(0.0, f64::max) / eig.iter().cloned().fold(f64::INFINITY, f64::min);
+            for i in 0..d {
+                for j in 0..d {
+                    prop_assert_eq!(s[i * d + j], s[j * d + i]);
+                    if j < i {
+                        prop_assert_eq!(p[i * d + j], 0.0);
+                    }
+                    // P^T S P = I: P = L^-T for S = L L^T.
+                    let v: f64 = (0..d)
+                        .map(|a| (0..d).map(|b| p[a * d + i] * s[a * d + b] * p[b * d + j]).sum::<f64>())
+                        .sum();
+                    let err = (v - if i == j { 1.0 } else { 0.0 }).abs();
+                    prop_assert!(err < 1e-13 * cond.max(1.0), "{} at {},{} (cond {:e})", v, i, j, cond);
+                }
+            }
+        }
+        let n = case.x.len() / d;
+        let (mut weighted, mut norm) = (vec![0.0; n * k], vec![0.0; n]);
+        m.log_prob(&case.x, &mut weighted, &mut norm).unwrap();
+        for (row, &lse) in weighted.chunks(k).zip(&norm) {
+            prop_assert!(lse.is_finite());
+            let top = row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let direct = top + row.iter().map(|w| (w - top).exp()).sum::<f64>().ln();
+            prop_assert!((lse - direct).abs() <= 1e-12 * direct.abs().max(1.0));
+            for (w, &pi) in row.iter().zip(&case.weights) {
+                // Zero weight: ln 0 = -inf, as in scikit-learn.
+                let expected = if pi == 0.0 { *w == f64::NEG_INFINITY } else { w.is_finite() };
+                prop_assert!(expected, "log weight {} for weight {}", w, pi);
+            }
+        }
+    }
+
+    /// Any input, of any length, gives Ok or Err, never a panic; a
+    /// non-finite value anywhere is an Err.
+    #[test]
+    fn em_never_panics(
+        weights in vec(wild(), 0..5),
+        means in vec(wild(), 0..14),
+        prec_chol in vec(wild(), 0..40),
+        x in vec(wild(), 0..40),
+        reg in wild(),
+    ) {
+        use octoskill_core::em::Mixture;
+        let r = Mixture::new(&weights, &means, &prec_chol).and_then(|m| m.em_step(&x, reg));
+        let finite = [&weights, &means, &prec_chol, &x].iter().all(|v| all_finite(v)) && reg.is_finite();
+        if !finite {
+            prop_assert!(r.is_err());
+        }
+        if let Ok(m) = Mixture::new(&weights, &means, &prec_chol) {
+            let (mut w, mut nn) = (vec![0.0; x.len() * weights.len()], vec![0.0; x.len()]);
+            let _ = m.log_prob(&x, &mut w, &mut nn);
+        }
+    }
+}
