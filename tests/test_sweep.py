@@ -230,9 +230,13 @@ def test_experiment_and_sweep_on_dask(cluster, recording, local):
     assert sum(after[w] - before.get(w, 0) for w in after) >= 2
     assert len(on_cluster.rows) == 2
     for a, b in zip(on_cluster.rows, [r for r in local.rows if r["seed"] == 1]):
-        # assert_equal: NaN (stages not run) equals NaN.
-        np.testing.assert_equal({k: v for k, v in a.items() if k != "seconds"},
-                                {k: v for k, v in b.items() if k != "seconds"})
+        assert {k: a[k] for k in ("recording", "seed", *GRID)} == {k: b[k] for k in ("recording", "seed", *GRID)}
+        # dask's workers run BLAS on one thread (it sets OMP_NUM_THREADS=1),
+        # this process perhaps on two, which reorders sums inside a matrix
+        # product: the last bit may differ (seen: 6.490639916426394 against
+        # ...392). NaN (a stage not run) equals NaN.
+        np.testing.assert_allclose([a[m] for m in METRICS if m != "seconds"],
+                                   [b[m] for m in METRICS if m != "seconds"], rtol=1e-12, atol=0)
     print(f"\nrun_experiment {kw}: sequential {t_seq:.2f} s, dask (2 workers) {t_dask:.2f} s")
 
 
