@@ -26,7 +26,7 @@ def test_demo_writes_metrics(tmp_path):
                 "n_iterations", "seed"):
         assert key in m
     assert m["smoothing"]["rms_pct"] < 1.0 and m["imitation"]["rms_pct"] <= 1.0
-    assert m["chain_roundtrip_max_m"] <= 1e-9 * m["arm_length_m"]
+    assert m["chain_roundtrip_max_m"] <= 1e-13 * m["arm_length_m"]  # measured 1.1e-15 of it
     assert m["constraint_violations"] == 0
     for meth in ("rwr", "power", "cmaes"):
         r_ = m["refinement"][meth]

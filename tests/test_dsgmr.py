@@ -15,8 +15,8 @@ from sklearn.mixture import GaussianMixture
 
 def test_chain_roundtrip(arm, chain):
     # Forward kinematics of the decomposition gives the smoothed points back
-    # (measured 3e-16 m; 1e-12 of the arm length leaves four digits of margin).
-    assert np.abs(chain.positions() - arm.positions).max() <= 1e-12 * arm.arm_length
+    # (measured 1.1e-15 of the arm length at most; 1e-13 leaves a margin of 100).
+    assert np.abs(chain.positions() - arm.positions).max() <= 1e-13 * arm.arm_length
 
 
 @pytest.mark.parametrize("kp", [100.0, 600.0, 2000.0])

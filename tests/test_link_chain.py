@@ -22,6 +22,11 @@ from reference import (
 )
 from scipy.spatial.transform import Rotation
 
+# Decomposition then forward kinematics gives the points back to round-off:
+# measured 1.1e-15 of the arm length at most (synthetic and simulated reaches,
+# both frame options); 1e-13 leaves a margin of about 100.
+ROUND_TRIP = 1e-13
+
 
 def random_chain(seed, n_t=6, n_l=25, max_angle=0.5):
     rng = np.random.default_rng(seed)
@@ -132,7 +137,7 @@ def test_decompose_round_trip(seed, frames):
     assert chain.x.shape == (pts.shape[0], pts.shape[1] - 1, 4)
     assert np.isfinite(chain.x).all()
     back = chain.positions()
-    np.testing.assert_allclose(back, pts, rtol=0, atol=1e-9 * arm_length(pts))
+    np.testing.assert_allclose(back, pts, rtol=0, atol=ROUND_TRIP * arm_length(pts))
     # dL are the segment lengths.
     np.testing.assert_allclose(chain.x[..., 3], np.linalg.norm(np.diff(pts, axis=1), axis=2),
                                rtol=1e-12)
@@ -144,7 +149,7 @@ def test_decompose_round_trip_of_random_chain(seed):
     x, base = random_chain(seed, max_angle=0.3)
     pts = chain_positions_reference(x, base)
     back = decompose(pts).positions()
-    np.testing.assert_allclose(back, pts, rtol=0, atol=1e-9 * arm_length(pts))
+    np.testing.assert_allclose(back, pts, rtol=0, atol=ROUND_TRIP * arm_length(pts))
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -173,7 +178,7 @@ def test_parallel_planar_curve_bends_about_x(seed):
     assert np.abs(x[..., 1]).max() < 1e-9      # th_y
     assert np.abs(x[..., 2]).max() > 1e-2      # th_x carries the bend
     np.testing.assert_allclose(decompose(pts).positions(), pts, rtol=0,
-                               atol=1e-9 * arm_length(pts))
+                               atol=ROUND_TRIP * arm_length(pts))
 
 
 @pytest.mark.parametrize("frames", ["parallel", "frenet"])
@@ -190,7 +195,7 @@ def test_straight_arm(frames):
     np.testing.assert_allclose(chain.x[..., :3], 0.0, atol=1e-9)
     np.testing.assert_allclose(chain.x[..., 3], (lengths / (n_s - 1))[:, None] * np.ones(n_s - 1),
                                rtol=1e-12)
-    np.testing.assert_allclose(chain.positions(), pts, rtol=0, atol=1e-9 * lengths.max())
+    np.testing.assert_allclose(chain.positions(), pts, rtol=0, atol=ROUND_TRIP * lengths.max())
 
 
 @pytest.mark.parametrize("frames", ["parallel", "frenet"])
@@ -200,7 +205,7 @@ def test_static_arm(frames):
     chain = decompose(pts, frames=frames)
     assert np.isfinite(chain.x).all()
     np.testing.assert_allclose(chain.x, np.broadcast_to(chain.x[0], chain.x.shape), atol=1e-12)
-    np.testing.assert_allclose(chain.positions(), pts, rtol=0, atol=1e-9 * arm_length(pts))
+    np.testing.assert_allclose(chain.positions(), pts, rtol=0, atol=ROUND_TRIP * arm_length(pts))
 
 
 def test_decompose_accepts_given_base_rotation():
@@ -208,7 +213,7 @@ def test_decompose_accepts_given_base_rotation():
     rb = Rotation.random(random_state=9).as_matrix()
     chain = decompose(pts, base_rotation=rb)
     np.testing.assert_array_equal(chain.base_rotation, rb)
-    np.testing.assert_allclose(chain.positions(), pts, rtol=0, atol=1e-9 * arm_length(pts))
+    np.testing.assert_allclose(chain.positions(), pts, rtol=0, atol=ROUND_TRIP * arm_length(pts))
 
 
 @pytest.mark.parametrize("frames", ["parallel", "frenet"])

@@ -141,7 +141,7 @@ def test_fit_transfer_plot_end_to_end(tmp_path, recording):
     assert r.returncode == 0, r.stderr
     assert "tip error" in r.stderr and "after 5 iterations of rwr" in r.stderr
     pol = o.RobotPolicy.load(tmp_path / "p.npz")
-    assert pol.meta["method"] == "rwr" and pol.meta["n_iter"] == 5 and pol.meta["transfer_method"] == "chord"
+    assert pol.meta["method"] == "rwr" and pol.meta["n_iter"] == 5 and pol.meta["transfer_method"] == "tip"
     assert pol.rollout()["error_pct"] == pol.meta["error_pct"] <= pol.meta["initial_error_pct"]
 
     r = cli("plot", "m.npz", "--out", "model-figs", cwd=tmp_path)

@@ -21,7 +21,7 @@ def run():
     chain = o.decompose(arm)
     model = o.DSGMR(random_state=0).fit(chain)
     rep = model.reproduce()
-    tr = o.transfer(chain, o.StiffFlop(), n_components=3, kp=400.0)
+    tr = o.transfer(chain, o.StiffFlop())
     exp = o.run_experiment(tr.problem, n_runs=2, n_iter=5, random_state=0)
     summary = exp.summary()
     metrics = {

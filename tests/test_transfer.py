@@ -10,8 +10,8 @@ from octoskill.problem import EVAL_TIMES, RefinementProblem
 from reference import from_uve_reference, rollout_motion_reference, to_uve_reference
 
 
-def test_chord_extraction_puts_the_tip_on_the_arm(transferred):
-    tr = transferred
+def test_chord_extraction_puts_the_tip_on_the_arm(chain):
+    tr = o.transfer(chain, method="chord")
     assert tr.n_projected == 0
     tips = tr.robot.tip(tr.params)
     # The chord method makes every module end on the arm: only round-off remains.
@@ -82,7 +82,9 @@ def test_rollout_from_a_given_state_starts_exactly_there(transferred):
     The reference regresses, averages and integrates in numpy: measured 4.4e-16 apart at most
     (angles in rad, lengths in m); 1e-13 leaves room for round-off through 49 integration steps.
     """
-    base = transferred.problem
+    # The mechanism, from the attractor at rest as the base case (the transfer
+    # itself starts from the demonstration: test_transfer_starts_where_the_demonstration_starts).
+    base = transferred.problem._replace(x0=None, v0=None)
     l0 = base.robot.module_length
     pol = base.policy0
     x0 = np.array([[0.4, -0.3, 0.2], [2.5, 0.5, 0.9]])        # module 2 bends and stretches too far
@@ -119,6 +121,34 @@ def test_rollout_from_a_given_state_starts_exactly_there(transferred):
                                rtol=0, atol=1e-13)
 
 
+def test_transfer_starts_where_the_demonstration_starts(transferred):
+    """The transferred policy's rollouts start at the extracted modules' first state, moving as they do."""
+    prob, params = transferred.problem, transferred.params
+    l0 = prob.robot.module_length
+    uve = to_uve(params, l0)
+    np.testing.assert_allclose(prob.x0, uve[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(prob.v0, (uve[1] - uve[0]) * (prob.n_t - 1), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(prob.motion(prob.policy0)[0], params[0], rtol=0, atol=1e-12)
+
+
+def test_tip_extraction_puts_the_tip_on_the_octopus_where_it_can(transferred, chain):
+    """The "tip" extraction (the default) within the limits: the tip lands on the octopus tip at every
+    time step of the synthetic reach (measured 2e-9 m at most: the solver's tolerance), where the
+    chord extraction, module by module, reaches it too on this reach but not beyond the limits."""
+    tr = transferred
+    assert tr.method == "tip" and tr.n_projected == 0
+    err = np.linalg.norm(tr.robot.tip(tr.params) - tr.octopus_tips, axis=1)
+    assert err.max() < 1e-6 * tr.octopus.arm_length
+    assert tr.robot.within_limits(tr.params).all()
+    # A reach whose arm bends further than two modules may: the chord clips module by module and
+    # misses the tip by more than "tip", which spends the limits where the tip needs them.
+    bent = o.LinkChain(tr.octopus.x * np.array([1, 1, 2.2, 1]), tr.octopus.base_rotation)
+    robot = tr.robot
+    tip_err = {m: np.linalg.norm(robot.tip(extract_modules(bent, 2, m, robot)) - bent.tip() @ bent.base_rotation,
+                                 axis=1).mean() for m in ("chord", "tip")}
+    assert tip_err["tip"] < 0.5 * tip_err["chord"], tip_err
+
+
 def test_initial_state_bad_input(transferred):
     prob = transferred.problem
     with pytest.raises(ValueError, match="x0"):
@@ -134,10 +164,10 @@ def test_rollout_problem_exposes_and_pickles_what_it_holds(transferred):
     prob = transferred.problem._replace(x0=np.full((2, 3), 0.1), v0=np.full((2, 3), -0.2))
     assert not hasattr(prob, "_args")
     core = prob._core
-    assert core.n_components == prob.n_components == 3 and core.n_modules == prob.n_modules == 2
+    assert core.n_components == prob.n_components == 6 and core.n_modules == prob.n_modules == 2
     assert core.limits == (0.05, 1.8, 2 * np.pi / 3) == (core.l0, core.max_stretch, core.max_beta)
     assert core.eval_times == list(EVAL_TIMES) and core.gamma == prob.gamma
-    assert prob.residual_cov.shape == (3, 5, 5) and prob.targets.shape == (3, 3)
+    assert prob.residual_cov.shape == (6, 5, 5) and prob.targets.shape == (3, 3)
     assert len(prob.module_of_link) == len(prob.s) == 49 and prob.n_t == 50
     np.testing.assert_array_equal(prob.x0, np.full((2, 3), 0.1))
     back = pickle.loads(pickle.dumps(core))
@@ -148,7 +178,9 @@ def test_rollout_problem_exposes_and_pickles_what_it_holds(transferred):
     a, b = prob.rollouts(policies), pickle.loads(pickle.dumps(prob)).rollouts(policies)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
-    assert transferred.problem.x0 is None and pickle.loads(pickle.dumps(transferred.problem)).x0 is None
+    plain = transferred.problem._replace(x0=None, v0=None)
+    assert plain.x0 is None and pickle.loads(pickle.dumps(plain)).x0 is None
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(transferred.problem)).x0, transferred.problem.x0)
     # with_gamma is a rebuild: only gamma (and so the reward) changes.
     g = prob.with_gamma(10.0)
     assert isinstance(g, RefinementProblem) and g.gamma == 10.0 and prob.gamma == transferred.problem.gamma
@@ -170,9 +202,11 @@ def test_policy_saves_and_loads_its_initial_state(tmp_path, transferred):
     np.testing.assert_array_equal(back.motion(), pol.motion())
     assert back.rollout()["error"] == pol.rollout()["error"]
     # A file without an initial state (as written before there was one) starts from the attractor.
-    old = o.RobotPolicy.load(o.RobotPolicy.from_transfer(transferred).save(tmp_path / "old.npz"))
+    plain = o.robot_transfer.Transfer(**{**transferred.__dict__,
+                                         "problem": transferred.problem._replace(x0=None, v0=None)})
+    old = o.RobotPolicy.load(o.RobotPolicy.from_transfer(plain).save(tmp_path / "old.npz"))
     assert old.problem.x0 is None and old.problem.v0 is None
-    np.testing.assert_array_equal(old.motion(), transferred.problem.motion(transferred.problem.policy0))
+    np.testing.assert_array_equal(old.motion(), plain.problem.motion(plain.problem.policy0))
 
 
 def test_policy_rollout_matches_python_kinematics(transferred):
@@ -230,14 +264,25 @@ def test_rwr_step_is_the_conditional_gaussian():
         np.testing.assert_allclose(e[k].T @ e[k], want_c, rtol=0, atol=1e-10 * np.abs(want_c).max())
 
 
-def test_rwr_beats_cmaes_and_reaches_two_percent(transferred):
-    exp = o.run_experiment(transferred.problem, n_runs=8, n_iter=40, random_state=0)
+def test_rwr_improves_and_beats_cmaes(transferred):
+    prob = transferred.problem
+    exp = o.run_experiment(prob, n_runs=8, n_iter=40, random_state=0)
+    start = {m: exp.errors(m)[:, 0].mean() for m in exp.runs}
     final = {m: exp.errors(m)[:, -1].mean() for m in exp.runs}
-    assert final["rwr"] <= 2.0
-    assert final["rwr"] < final["cmaes"]
-    for e in (exp.errors(m) for m in exp.runs):
-        assert (np.diff(e, axis=1) <= 0).all()  # best so far never gets worse
-    assert all(s["violations"] == 0 for s in exp.summary().values())
+    # Measured: RWR 1.76 % after the initial rollouts -> 0.009 % after 40 iterations; CMA-ES
+    # 1.83 -> 1.13 %, PoWER 1.76 -> 1.28 %. The bound asks for a 20-fold improvement.
+    assert final["rwr"] <= start["rwr"] / 20, (start, final)
+    assert final["rwr"] < final["cmaes"] and final["rwr"] < final["power"]
+    for runs in exp.runs.values():
+        for r in runs:
+            # The policy a run reports is the one that achieved its final error...
+            np.testing.assert_allclose(prob.rollouts(r.policy)["error_pct"][0], r.error_pct[-1], rtol=1e-12)
+            # ...and what it executes stays within the limits, checked here in numpy, not by the
+            # rollout's own count (which reads the projection it has just applied).
+            m = prob.motion(r.policy)
+            assert (m[..., 1] >= 0).all() and (m[..., 1] <= prob.robot.max_bending * (1 + 1e-12)).all()
+            assert (m[..., 2] >= prob.robot.module_length * (1 - 1e-12)).all()
+            assert (m[..., 2] <= prob.robot.max_stretch * prob.robot.module_length * (1 + 1e-12)).all()
 
 
 def test_same_seed_same_numbers_sequential_or_parallel(transferred):

@@ -14,7 +14,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .defaults import EXPERIMENT, MODEL, REFINEMENT, TRANSFER
+from .defaults import EXPERIMENT, EXTRACTIONS, MODEL, REFINEMENT, TRANSFER
 
 __all__ = ["main"]
 
@@ -62,7 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("transfer", help="transfer a recording to the robot, refine it and save the policy")
     _data_arguments(t)
     t.add_argument("--out", required=True, metavar="POLICY.npz", help="policy file to write")
-    t.add_argument("--method", choices=("chord", "base", "journal"), default=TRANSFER["method"],
+    t.add_argument("--method", choices=EXTRACTIONS, default=TRANSFER["method"],
                    help=f"module extraction (default {TRANSFER['method']})")
     t.add_argument("--refine", choices=(*EXPERIMENT["methods"], "none"), default=REFINEMENT["method"],
                    help=f"refinement method, or none to keep the transferred policy (default {REFINEMENT['method']})")

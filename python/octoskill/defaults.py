@@ -9,7 +9,7 @@ imports nothing heavy, so that ``octoskill --help`` stays fast.
 
 from __future__ import annotations
 
-__all__ = ["SMOOTHING", "MODEL", "ROBOT", "TRANSFER", "REFINEMENT", "EXPERIMENT", "METHODS"]
+__all__ = ["SMOOTHING", "MODEL", "ROBOT", "TRANSFER", "EXTRACTIONS", "ROBOT_MODEL", "REFINEMENT", "EXPERIMENT", "METHODS"]
 
 #: :func:`octoskill.smooth`: the paper's 50 x 50 grid and degree-7 surface,
 #: with the base clamped (its tangent fixed, as on a robot).
@@ -22,9 +22,16 @@ MODEL = dict(n_components="auto", kp=600.0, layout="grid", initial="demonstratio
 #: :class:`octoskill.StiffFlop`: two 5 cm modules (Bruno et al., ICRA 2014).
 ROBOT = dict(n_modules=2, module_length=0.05)
 
-#: :func:`octoskill.transfer`: chord extraction; the robot policy is a DS-GMR
-#: of K components with stiffness kP; reward bandwidth gamma (1/m).
-TRANSFER = dict(method="chord", n_components=3, kp=400.0, gamma=30.0)
+#: :func:`octoskill.transfer`: module extraction (the tip first, within the
+#: limits); reward bandwidth gamma (1/m).
+TRANSFER = dict(method="tip", gamma=30.0)
+
+#: Module extraction methods of :func:`octoskill.extraction.extract_modules`.
+EXTRACTIONS = ("tip", "chord", "base", "journal")
+
+#: The robot's DS-GMR model (:class:`octoskill.SurfaceDSGMR`), whose GMM is the
+#: policy that refinement changes: K components by EM, stiffness kP.
+ROBOT_MODEL = dict(n_components=6, layout="em", kp=400.0)
 
 #: Refinement methods, in report order.
 METHODS = ("rwr", "power", "cmaes")

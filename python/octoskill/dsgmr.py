@@ -113,9 +113,9 @@ class SurfaceDSGMR(BaseEstimator):
         spring-damper integrated along s at t = 0; both are right only for
         an arm at rest and not accelerating at t = 0, and the attractor is
         then computed from rest.
-    width : float
+    width : float or (float, float)
         ``layout="grid"``: standard deviation of the input Gaussians in
-        units of the grid spacing.
+        units of the grid spacing, in s and t (one number for both).
     n_init : int
         ``layout="em"``: EM restarts, each from its own k-means initialisation.
     selection : {"reproduction", "likelihood"}
@@ -203,7 +203,13 @@ class SurfaceDSGMR(BaseEstimator):
         if self.kv is not None:
             check_float(self.kv, "kv", nonnegative=True)
         check_choice(self.initial, "initial", INITIAL_STATES)
-        check_float(self.width, "width", positive=True)
+        if isinstance(self.width, (tuple, list)):
+            if len(self.width) != 2:
+                raise ValueError(f"width must be a number or a pair (s, t), got {self.width!r}")
+            for v in self.width:
+                check_float(v, "width", positive=True)
+        else:
+            check_float(self.width, "width", positive=True)
         check_int(self.n_init, "n_init", minimum=1)
         check_choice(self.selection, "selection", ("reproduction", "likelihood"))
         check_int(self.max_components, "max_components", minimum=1)
@@ -213,6 +219,10 @@ class SurfaceDSGMR(BaseEstimator):
         if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (numbers.Integral,
                                                                           np.random.RandomState))):
             raise TypeError(f"random_state must be an int, a numpy RandomState or None, got {rs!r}")
+
+    def _widths(self):
+        w = self.width
+        return (float(w), float(w)) if np.ndim(w) == 0 else (float(w[0]), float(w[1]))
 
     def _damping(self, kp) -> float:
         return critical_damping(kp) if self.kv is None else float(self.kv)
@@ -379,9 +389,13 @@ class SurfaceDSGMR(BaseEstimator):
         """Components on a (s, t) grid, local linear regression of y on (s, t, c)."""
         n_cs, n_ct = cells
         n_c = c.shape[1]
-        s_k, t_k = np.linspace(0, 1, n_cs), np.linspace(0, 1, n_ct)
-        sig_s = self.width / max(n_cs - 1, 1)
-        sig_t = self.width / max(n_ct - 1, 1)
+        # Cells of equal width in s (centres at their middles, so that with one
+        # cell per module they are the robot's modules) and centres from the
+        # first to the last frame in t.
+        s_k, t_k = (np.arange(n_cs) + 0.5) / n_cs, np.linspace(0, 1, n_ct)
+        w_s, w_t = self._widths()
+        sig_s = w_s / n_cs
+        sig_t = w_t / max(n_ct - 1, 1)
         centres = np.array([(a, b) for b in t_k for a in s_k])               # (K, 2), s inner
         k = len(centres)
         cov_st = np.diag([sig_s**2, sig_t**2])

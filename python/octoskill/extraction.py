@@ -17,13 +17,18 @@ import numpy as np
 
 from . import _core
 from ._validation import as_float_array, check_choice, check_float
+from .defaults import EXTRACTIONS
 from .link_chain import LinkChain, euler_zyx_angles
 from .robot import StiffFlop, cc_transform
 
 __all__ = ["EXTRACTIONS", "module_of_link", "extract_modules", "to_uve", "from_uve", "link_surfaces"]
 
-#: Extraction methods of :func:`extract_modules`.
-EXTRACTIONS = ("journal", "base", "chord")
+
+# Weight of the module-boundary points against the tip in the "tip"
+# extraction: small, so that the tip lands on the octopus tip wherever the
+# robot can reach it, large enough to choose among the robot's redundant
+# solutions (six numbers for three coordinates) the one shaped like the arm.
+_SHAPE_WEIGHT = 0.02
 
 def module_of_link(n_links: int, n_modules: int) -> np.ndarray:
     """Module index of every link: equal shares of the arm, base to tip."""
@@ -39,7 +44,7 @@ def extract_modules(chain: LinkChain, n_modules: int, method: str = "chord",
     chain : LinkChain
         The arm (already at the robot's scale), in its base frame.
     n_modules : int
-    method : {"journal", "base", "chord"}
+    method : {"chord", "tip", "base", "journal"}
         ``"journal"``: frames at both ends of every module's sub-surface, the
         first module measured from the arm's own first link (which swings
         with the smoothed base). ``"base"``: the same, but the first module
@@ -47,12 +52,24 @@ def extract_modules(chain: LinkChain, n_modules: int, method: str = "chord",
         ``"chord"``: each module is the arc that starts from the robot's own
         end frame of the previous module (tangent continuous) and ends on the
         arm's point at the module boundary, so the robot's module ends,
-        and its tip, lie on the arm.
+        and its tip, lie on the arm (when no limit is in the way).
+        ``"tip"``: per time step, the configuration within the robot's
+        limits whose tip is closest to the arm's tip, and among those the
+        one whose module ends are closest to the arm's points at the module
+        boundaries (bounded least squares, started from the previous time
+        step's solution and from the chord's). Where the arm bends further
+        than the limits allow, the chord's modules are clipped one by one
+        and the tip error accumulates; this one spends the limits where the
+        tip needs them.
     robot : StiffFlop, optional
-        Only for ``"chord"`` when a module's solution must be projected onto
-        the limits before the next module starts from it.
+        For ``"chord"``, the limits each module's solution is projected onto
+        before the next module starts from it; required by ``"tip"``.
     """
     method = check_choice(method, "method", EXTRACTIONS)
+    if method == "tip":
+        if not isinstance(robot, StiffFlop):
+            raise TypeError("method='tip' needs the robot (its limits): pass robot=StiffFlop(...)")
+        return _tip_first(chain, n_modules, robot)
     pts, frames = chain.positions(return_frames=True)
     rb = chain.base_rotation
     # Everything in the base frame: the robot's z is the arm's base direction.
@@ -88,6 +105,35 @@ def extract_modules(chain: LinkChain, n_modules: int, method: str = "chord",
         if robot is not None:
             out[:, m] = robot.clip_modules(out[:, m])[0]
     return out
+
+
+def _tip_first(chain: LinkChain, n_modules: int, robot: StiffFlop) -> np.ndarray:
+    """The ``"tip"`` extraction of :func:`extract_modules`."""
+    from scipy.optimize import least_squares
+
+    pts = chain.positions() @ chain.base_rotation
+    mol = module_of_link(chain.n_links, n_modules)
+    ends = np.array([np.flatnonzero(mol == m)[-1] + 1 for m in range(n_modules - 1)], dtype=int)
+    chord = extract_modules(chain, n_modules, "chord", robot)
+    # Bounds in [alpha, beta, L] (alpha free); starts nudged off the bounds.
+    lo = np.tile([-np.inf, 0.0, robot.module_length], n_modules)
+    hi = np.tile([np.inf, robot.max_bending, robot.max_stretch * robot.module_length], n_modules)
+    inside = (lo + 1e-9, hi - 1e-9)
+    out = np.empty_like(chord)
+    prev = None
+    for j in range(chain.n_t):
+        target, boundary = pts[j, -1], pts[j, ends]
+
+        def residuals(p, target=target, boundary=boundary):
+            frames = robot.module_frames(p.reshape(n_modules, 3))[:, :3, 3]
+            return np.concatenate([frames[-1] - target, _SHAPE_WEIGHT * (frames[:-1] - boundary).ravel()])
+
+        starts = [np.clip(chord[j].ravel(), *inside)] + ([] if prev is None else [prev])
+        best = min((least_squares(residuals, x, bounds=(lo, hi), xtol=1e-12, ftol=1e-12, gtol=1e-12)
+                    for x in starts), key=lambda r: r.cost)
+        prev = np.clip(best.x, *inside)
+        out[j] = best.x.reshape(n_modules, 3)
+    return robot.clip_modules(out)[0]
 
 
 def _triples(values, name: str) -> np.ndarray:

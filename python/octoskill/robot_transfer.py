@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validation import check_choice, check_float, check_int
-from .defaults import TRANSFER
+from .defaults import ROBOT_MODEL, TRANSFER
+from .dynamics import initial_velocity
 from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
 from .link_chain import LinkChain
 from .problem import EVAL_TIMES, RefinementProblem, split_covariances
@@ -77,8 +78,8 @@ class Transfer:
 
 
 def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = TRANSFER["method"],
-             scale="auto", n_components=TRANSFER["n_components"], kp: float = TRANSFER["kp"],
-             gamma: float = TRANSFER["gamma"], n_links: int | None = None, random_state=0) -> Transfer:
+             scale="auto", model=None, gamma: float = TRANSFER["gamma"], n_links: int | None = None,
+             random_state=0) -> Transfer:
     """Move a learnt arm motion onto a robot of constant-curvature modules.
 
     Parameters
@@ -92,12 +93,11 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     scale : "auto" or float
         Global rescale of the arm; ``"auto"`` centres the module lengths of
         the whole motion (geometrically) within ``[L0, max_stretch L0]``.
-    n_components : int
-        K of the robot's DS-GMR model (3 in the paper).
-    kp : float
-        Stiffness of the robot's dynamical system (normalised time); 400
-        gave the transferred K = 3 policy 1.84 % tip error against 3.64 % at
-        100 (README, "Choosing the defaults").
+    model : SurfaceDSGMR, optional
+        The robot's DS-GMR model over ``[s, t, u, v, e]``, unfitted: its
+        settings are used (it is cloned, and given ``random_state``). By
+        default ``SurfaceDSGMR(**octoskill.defaults.ROBOT_MODEL)``; its GMM is
+        the policy that refinement changes.
     gamma : float
         Reward bandwidth, 1/m.
     n_links : int, optional
@@ -109,6 +109,8 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     -------
     Transfer
     """
+    from sklearn.base import clone
+
     from .dsgmr import SurfaceDSGMR
 
     if not isinstance(chain, LinkChain):
@@ -144,18 +146,25 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     # Robot model: piecewise-constant (u, v, e) surfaces over (t, s).
     mol = module_of_link(n_links, n_m)
     surfaces = to_uve(params, l0)[:, mol, :]
-    model = SurfaceDSGMR(n_components, kp=kp, layout="em", initial="attractor", em="sklearn",
-                         random_state=random_state).fit(surfaces)
+    # The robot starts where the transferred motion starts, moving as it does:
+    # a reproduction is an initial-value problem (the attractor at t = 0 is
+    # the pose only for an arm at rest).
+    template = SurfaceDSGMR(**ROBOT_MODEL) if model is None else model
+    if not isinstance(template, SurfaceDSGMR):
+        raise TypeError(f"model must be a SurfaceDSGMR (unfitted settings), got {type(template).__name__}")
+    model = clone(template).set_params(initial="demonstration", random_state=random_state).fit(surfaces)
+    uve = to_uve(params, l0)
+    x0, v0 = uve[0], initial_velocity(uve, 1.0 / (chain.n_t - 1))
     w, residual = split_covariances(model.covariances_)
     data = model.training_data(surfaces)
     spread = data.std(axis=0)
     spread[spread < 1e-9] = 1.0
     policy0 = np.concatenate([model.means_.ravel(), w.ravel()])
-    scale_vec = np.concatenate([np.tile(spread, n_components), np.tile(spread, n_components)])
+    scale_vec = np.tile(spread, 2 * model.n_components_)
     problem = RefinementProblem(priors=model.priors_, residual_cov=residual, s=np.linspace(0, 1, n_links),
                                 module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
                                 robot=robot, targets=targets, gamma=gamma, policy0=policy0,
-                                scale=scale_vec, arm_length=arm_length)
+                                scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0)
     tip_t = robot.tip(params)
     e = np.linalg.norm(np.stack([np.interp(EVAL_TIMES, t, tip_t[:, k]) for k in range(3)], 1) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
