@@ -75,10 +75,17 @@ def _convert(value, name: str) -> np.ndarray:
 
 
 def show(value) -> str:
-    """``value`` for a message: numpy scalars as the plain number (``2.5``, not ``np.float64(2.5)``)."""
+    """``value`` for a message: numpy scalars as the plain number (``2.5``, not ``np.float64(2.5)``),
+    also inside tuples and lists."""
+    return repr(_plain(value))
+
+
+def _plain(value):
     if isinstance(value, np.generic):
-        value = value.item()
-    return repr(value)
+        return value.item()
+    if isinstance(value, (tuple, list)):
+        return type(value)(_plain(v) for v in value)
+    return value
 
 
 def check_int(value, name: str, *, minimum: int | None = None, maximum: int | None = None) -> int:

@@ -152,9 +152,9 @@ def _fit(args):
 
 
 def _transfer(args):
+    from .policy import RobotPolicy
     from .refinement import refine
     from .robot_transfer import transfer
-    from .policy import RobotPolicy
 
     out = _out_file(args.out, args.force)
     if args.iterations < 0:

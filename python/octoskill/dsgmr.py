@@ -42,7 +42,7 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
-from ._validation import as_float_array, check_choice, check_float, check_int
+from ._validation import as_float_array, check_choice, check_float, check_int, show
 from .defaults import MODEL
 from .dynamics import attractor as attractor_of
 from .dynamics import critical_damping, initial_velocity, integrate
@@ -188,10 +188,10 @@ class SurfaceDSGMR(BaseEstimator):
             allowed = ("auto", "bic") if self.layout == "em" else ("auto",)
             if n not in allowed:
                 raise ValueError(f"n_components must be a positive integer or one of {allowed} with "
-                                 f"layout={self.layout!r}, got {n!r}")
+                                 f"layout={self.layout!r}, got {show(n)}")
         elif isinstance(n, tuple):
             if self.layout != "grid" or len(n) != 2:
-                raise ValueError(f"n_components as a pair (n_s, n_t) needs layout='grid', got {n!r}")
+                raise ValueError(f"n_components as a pair (n_s, n_t) needs layout='grid', got {show(n)}")
             for v, name in zip(n, ("n_components[0]", "n_components[1]")):
                 check_int(v, name, minimum=1)
         else:
@@ -205,7 +205,7 @@ class SurfaceDSGMR(BaseEstimator):
         check_choice(self.initial, "initial", INITIAL_STATES)
         if isinstance(self.width, (tuple, list)):
             if len(self.width) != 2:
-                raise ValueError(f"width must be a number or a pair (s, t), got {self.width!r}")
+                raise ValueError(f"width must be a number or a pair (s, t), got {show(self.width)}")
             for v in self.width:
                 check_float(v, "width", positive=True)
         else:
@@ -218,7 +218,7 @@ class SurfaceDSGMR(BaseEstimator):
         rs = self.random_state
         if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (numbers.Integral,
                                                                           np.random.RandomState))):
-            raise TypeError(f"random_state must be an int, a numpy RandomState or None, got {rs!r}")
+            raise TypeError(f"random_state must be an int, a numpy RandomState or None, got {show(rs)}")
 
     def _widths(self):
         w = self.width
@@ -344,7 +344,7 @@ class SurfaceDSGMR(BaseEstimator):
         n_points = len(xs) * n_t * n_s
         k_asked = None if auto or sizes[0] == "bic" else int(np.prod(sizes[0]))
         if k_asked is not None and k_asked > n_points:
-            raise ValueError(f"n_components={self.n_components!r} is larger than the {n_points} training points")
+            raise ValueError(f"n_components={show(self.n_components)} is larger than the {n_points} training points")
 
         rng = np.random.RandomState(self.random_state) if not isinstance(
             self.random_state, np.random.RandomState) else self.random_state

@@ -16,7 +16,7 @@ import numpy as np
 from joblib import Parallel, delayed, effective_n_jobs
 from joblib.parallel import get_active_backend
 
-from ._validation import check_int
+from ._validation import check_int, show
 from .defaults import EXPERIMENT, REFINEMENT
 from .refinement import METHODS, refine, run_seeds
 
@@ -41,7 +41,7 @@ class ExperimentResult:
     def errors(self, method: str) -> np.ndarray:
         """Best-so-far tip error per run and iteration, % of arm length, (n_runs, n_iter + 1)."""
         if method not in self.runs:
-            raise ValueError(f"method must be one of {sorted(self.runs)}, got {method!r}")
+            raise ValueError(f"method must be one of {sorted(self.runs)}, got {show(method)}")
         return np.array([r.error_pct for r in self.runs[method]])
 
     def summary(self) -> dict:
@@ -135,7 +135,7 @@ def run_experiment(problem=None, n_runs: int = EXPERIMENT["n_runs"], n_init: int
         raise ValueError(f"methods must name at least one of {METHODS}")
     for m in methods:
         if m not in METHODS:
-            raise ValueError(f"methods must be among {METHODS}, got {m!r}")
+            raise ValueError(f"methods must be among {METHODS}, got {show(m)}")
     if problem is None:
         from .data import synthetic_reach
         from .link_chain import decompose

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ._validation import check_choice, check_float, check_int
+from ._validation import check_choice, check_float, check_int, show
 from .defaults import METHODS, REFINEMENT
 
 __all__ = ["refine", "RefinementResult", "METHODS", "run_seeds"]
@@ -218,7 +218,7 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
     sigma_init = check_float(sigma_init, "sigma_init", positive=True)
     sigma0 = check_float(sigma0, "sigma0", nonnegative=True)
     if not isinstance(anneal, bool):
-        raise TypeError(f"anneal must be True or False, got {anneal!r}")
+        raise TypeError(f"anneal must be True or False, got {show(anneal)}")
     run = check_int(run, "run", minimum=0)
     if not hasattr(problem, "rollouts") or not hasattr(problem, "policy0"):
         raise TypeError(f"problem must be a RefinementProblem (Transfer.problem), got {type(problem).__name__}")

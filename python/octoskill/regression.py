@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_float_array, check_choice
+from ._validation import as_float_array, check_choice, show
 
 __all__ = ["gmr", "responsibilities"]
 
@@ -24,7 +24,7 @@ __all__ = ["gmr", "responsibilities"]
 def _dims(value, name, d):
     raw = value if isinstance(value, (list, tuple)) else np.atleast_1d(np.asarray(value, dtype=object)).ravel()
     if not all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in raw):
-        raise TypeError(f"{name} must be a sequence of integer indices, got {value!r}")
+        raise TypeError(f"{name} must be a sequence of integer indices, got {show(value)}")
     dims = [int(i) for i in raw]
     if not dims:
         raise ValueError(f"{name} must name at least one dimension")
