@@ -1,19 +1,25 @@
 """octoskill against numpy and the `gmr` package, measured in one run.
 
-    python benches/bench.py [--quick]
+    python benches/bench.py [--quick] [--em]
 
 Prints, for the same inputs: throughput of octoskill's GMR kernel, of a
 careful vectorised numpy implementation (chunked, log domain, per-component
 matrices precomputed, GEMM-shaped) and of the `gmr` package; rollouts per
 second against a numpy rollout of the same policies; and the whole
 30-run RWR experiment with octoskill's rollouts against the same experiment
-with numpy rollouts. Every pair is checked to agree before it is timed.
+with numpy rollouts; one EM iteration and one EM fit of
+octoskill.GaussianMixture against scikit-learn's (``--em``: that section
+only), on one thread and on two. Every pair is checked to agree before it
+is timed.
 Timings are the best of several repeats (the machine may be shared).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -184,6 +190,74 @@ class NumpyRollouts:
                     violations=np.zeros(len(p), int))
 
 
+# --------------------------------------------------------------------------- EM against scikit-learn
+def em_data(n_side):
+    """DS-GMR training data (6-D) of the synthetic reach on an n_side x n_side grid, standardised
+    as DSGMR.fit does."""
+    chain = o.decompose(o.smooth(o.synthetic_reach(), n_side, n_side))
+    data = o.DSGMR().training_data(chain.x)
+    centre, scale = data.mean(axis=0), data.std(axis=0)
+    scale[scale < 1e-12 * max(1.0, np.abs(centre).max())] = 1.0
+    return (data - centre) / scale
+
+
+def em_bench(quick, threads):
+    """One EM iteration and one fit, octoskill.GaussianMixture against scikit-learn's.
+
+    Run in a process of its own per thread count: rayon's pool has
+    RAYON_NUM_THREADS threads, and scikit-learn gets as many BLAS and
+    OpenMP threads through threadpoolctl.
+    """
+    import copy
+    import warnings
+
+    from octoskill.mixture import GaussianMixture
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.mixture import GaussianMixture as SkGaussianMixture
+    from threadpoolctl import threadpool_limits
+
+    def rel(a, b):
+        return np.abs(a - b).max() / np.abs(b).max()
+
+    cases = [(50, 3), (50, 15), (50, 30)] + ([] if quick else [(200, 15)])
+    data = {side: em_data(side) for side in {side for side, _ in cases}}
+    with threadpool_limits(threads), warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        for side, k in cases:
+            x = data[side]
+            # A state a few iterations in, reached by scikit-learn; both sides step from it.
+            sk = SkGaussianMixture(k, max_iter=3, tol=0, random_state=0).fit(x)
+            start = [np.ascontiguousarray(a) for a in (sk.weights_, sk.means_, sk.precisions_cholesky_)]
+            ours = GaussianMixture(k)
+
+            def sk_step():
+                log_prob_norm, log_resp = sk._e_step(x)
+                sk._m_step(x, log_resp)
+                return log_prob_norm
+
+            ref = copy.deepcopy(sk)
+            lb_s = ref._e_step(x)[0]
+            ref._m_step(x, ref._e_step(x)[1])
+            lb_o, w, m, c, _ = ours._em_step(x, *start)
+            assert abs(lb_o - lb_s) < 1e-12 and rel(w, ref.weights_) < 1e-10
+            assert rel(m, ref.means_) < 1e-10 and rel(c, ref.covariances_) < 1e-10
+            t_o = best_time(lambda: ours._em_step(x, *start))
+            t_s = best_time(sk_step, repeat=3 if quick else 5)
+            # Whole fits, scikit-learn's defaults (k-means start, tol 1e-3): the same on both sides.
+            fit_o = GaussianMixture(k, random_state=0).fit(x)
+            fit_s = SkGaussianMixture(k, random_state=0).fit(x)
+            assert fit_o.n_iter_ == fit_s.n_iter_ and rel(fit_o.means_, fit_s.means_) < 1e-8
+            f_o = best_time(lambda: GaussianMixture(k, random_state=0).fit(x), repeat=3, min_time=0)
+            f_s = best_time(lambda: SkGaussianMixture(k, random_state=0).fit(x), repeat=3, min_time=0)
+            # The k-means start alone (max_iter=0), which both sides share.
+            f_0 = best_time(lambda: SkGaussianMixture(k, random_state=0, max_iter=0).fit(x), repeat=3, min_time=0)
+            print(f"  threads {threads}  N={len(x):6d} K={k:2d}  per iteration: octoskill {1e6 * t_o:7.1f} us,"
+                  f" scikit-learn {1e3 * t_s:6.2f} ms, ratio {t_s / t_o:5.1f}x;  per fit ({fit_o.n_iter_:2d}"
+                  f" iterations): {1e3 * f_o:6.1f} ms vs {1e3 * f_s:7.1f} ms, ratio {f_s / f_o:4.1f}x"
+                  f" (k-means start {1e3 * f_0:5.1f} ms; the iterations alone {1e3 * (f_o - f_0):6.1f} ms vs"
+                  f" {1e3 * (f_s - f_0):7.1f} ms)", flush=True)
+
+
 def random_model(rng, k, d):
     a = rng.normal(size=(k, d, d))
     covs = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(d)
@@ -193,7 +267,13 @@ def random_model(rng, k, d):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
+    ap.add_argument("--em", action="store_true", help="only the EM section")
+    ap.add_argument("--em-threads", type=int, help=argparse.SUPPRESS)  # one EM run, in a child process
     args = ap.parse_args()
+    if args.em_threads:
+        return em_bench(args.quick, args.em_threads)
+    if args.em:
+        return em_section(args.quick)
     rng = np.random.default_rng(0)
     rows = []
 
@@ -253,6 +333,15 @@ def main():
     t_n = best_time(lambda: refine(npr, "rwr", seeds=seeds), repeat=1, min_time=0)
     print(f"  octoskill {t_o:.3f} s, numpy rollouts {t_n:.2f} s: ratio {t_n / t_o:.1f}x "
           f"(largest difference of the error curves: {diff:.1e} %)")
+    em_section(args.quick)
+
+
+def em_section(quick):
+    print("\nEM, full covariances, DS-GMR training data (6-D, standardised); octoskill.GaussianMixture"
+          " against scikit-learn's, each on the same number of threads", flush=True)
+    for threads in (1, 2):
+        cmd = [sys.executable, __file__, "--em-threads", str(threads)] + (["--quick"] if quick else [])
+        subprocess.run(cmd, env=dict(os.environ, RAYON_NUM_THREADS=str(threads)), check=True)
 
 
 if __name__ == "__main__":
