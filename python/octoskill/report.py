@@ -15,7 +15,10 @@ import html
 import math
 import os
 import shutil
+import signal
 import tempfile
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -317,9 +320,9 @@ def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, t
         Resolution of the PNG figures; by default each is drawn as wide as
         the report shows it (:func:`octoskill.plots.figure_dpi`).
     n_jobs : int, optional
-        Worker processes drawing the figures (joblib's loky backend); by
-        default one per core, at most one per figure. 1 draws them in this
-        process.
+        Processes drawing the figures, this one included (the others are
+        joblib's loky workers); by default one per core. 1 draws them all in
+        this process.
     progress : callable, optional
         Called with each file's name as it is finished (e.g. a progress bar's update).
 
@@ -360,11 +363,13 @@ def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, t
 # Drawing in worker processes
 
 _VIEW = "interactive view"
-#: Report order of the files; the jobs run longest first.
+#: Report order of the files.
 _ORDER = [*FIGURES, _VIEW]
-_LONGEST_FIRST = ["animation.gif", "surfaces.png", "primitives.png", _VIEW, "robot_surfaces.png",
-                  "tips.png", "module_parameters.png", "smoothing.png", "tip_error.png",
-                  "arm_poses.png"]
+#: Cost of each file in seconds of one core (measured on the synthetic reach),
+#: by which the work is shared between this process and the workers.
+_COST = {"surfaces.png": 0.6, "primitives.png": 0.55, "animation.gif": 0.4, "robot_surfaces.png": 0.37,
+         "tips.png": 0.34, _VIEW: 0.3, "module_parameters.png": 0.2, "tip_error.png": 0.2,
+         "smoothing.png": 0.17, "arm_poses.png": 0.15}
 
 
 def _jobs(*, demo, arm, chain, reproduction, transfer, experiment, primitives, policy):
@@ -382,52 +387,61 @@ def _jobs(*, demo, arm, chain, reproduction, transfer, experiment, primitives, p
     ]
     if primitives:
         jobs.append(("primitives.png", "plot_primitives", (primitives,)))
-    return sorted(jobs, key=lambda j: _LONGEST_FIRST.index(j[0]))
+    return sorted(jobs, key=lambda j: -_COST[j[0]])
 
 
-def _n_jobs(n_jobs, n_items: int) -> int:
+def _processes(n_jobs) -> int:
+    """Processes that draw, this one included: one per core by default."""
     import joblib
 
-    return min(n_items, joblib.cpu_count()) if n_jobs is None else n_jobs
+    return max(1, joblib.cpu_count() if n_jobs is None else int(n_jobs))
 
 
-def _worker_config():
-    """joblib settings of the figure workers.
+def _executor(workers: int):
+    """The worker processes: joblib's process executor (loky), reused from call to call.
 
-    The figures are files in a local directory: always local worker processes
-    (loky), whatever backend a caller chose for other work. Workers ignore
-    SIGINT (a Ctrl-C reaches the whole process group): the parent stops them
-    instead, so a Ctrl-C prints one line, not one traceback per worker.
+    Always local processes, whatever joblib backend a caller chose for other
+    work: the figures are files in a local directory. Workers ignore SIGINT (a
+    Ctrl-C reaches the whole process group): this process stops them instead,
+    so that a Ctrl-C prints one line, not one traceback per worker.
     """
-    import joblib
+    from joblib.externals.loky import get_reusable_executor
 
-    return joblib.parallel_config(backend="loky", initializer=_ignore_sigint, idle_worker_timeout=30)
+    return get_reusable_executor(max_workers=workers, timeout=30, initializer=_ignore_sigint)
+
+
+@contextmanager
+def _deaf_to_ctrl_c():
+    """SIGINT ignored while worker processes are started, which inherit that from birth.
+
+    A Ctrl-C reaches the whole process group; a worker still starting Python
+    would die of it with a traceback of its own. (The initializer ignores it
+    too, for workers loky starts later.) Only the main thread can do this.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def start_workers(n_jobs: int | None = None) -> None:
-    """Start :func:`write_report`'s worker processes now, in the background.
+    """Start :func:`write_report`'s worker processes now; they get ready in the background.
 
     A worker spends about a second starting Python and importing what it
-    draws with; started while the pipeline still computes (the DS-GMR fit
-    keeps one core busy), they are ready when the figures are due, and
+    draws with. Started while the pipeline still computes (the DS-GMR fit
+    keeps one core busy), they are ready when the figures are due;
     :func:`write_report` with the same ``n_jobs`` reuses them.
     """
-    import threading
-
-    import joblib
-
-    n = _n_jobs(n_jobs, len(_LONGEST_FIRST))
-    if n < 2:
-        return
-
-    def warm():
-        try:
-            with _worker_config():
-                joblib.Parallel(n_jobs=n)(joblib.delayed(_warm)() for _ in range(n))
-        except BaseException:  # an interrupt stopped them: write_report starts its own
-            pass
-
-    threading.Thread(target=warm, name="octoskill figure workers", daemon=True).start()
+    workers = _processes(n_jobs) - 1
+    if workers >= 1:
+        executor = _executor(workers)
+        with _deaf_to_ctrl_c():
+            for _ in range(workers):
+                executor.submit(_warm)
 
 
 def _warm():
@@ -439,35 +453,50 @@ def _warm():
     return os.getpid()
 
 
+def _share(jobs, processes: int):
+    """Jobs for this process and for the workers: longest first, each to the least loaded."""
+    loads, parts = [0.0] * processes, [[] for _ in range(processes)]
+    for job in jobs:
+        k = min(range(processes), key=loads.__getitem__)
+        parts[k].append(job)
+        loads[k] += _COST[job[0]]
+    return parts[0], [job for part in parts[1:] for job in part]
+
+
 def _run_jobs(jobs, out: Path, dpi, n_jobs, progress) -> dict:
-    """Run ``jobs`` on joblib workers; file name -> result (the view's HTML)."""
-    import joblib
+    """Draw ``jobs`` here and on the workers; file name -> result (the view's HTML).
 
-    n_jobs = _n_jobs(n_jobs, len(jobs))
-    with _worker_config():
-        results = joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
-            joblib.delayed(_draw)(name, function, args, str(out), dpi) for name, function, args in jobs)
-        done = {}
-        try:
-            for name, value in results:
-                done[name] = value
-                if progress is not None:
-                    progress(name)
-        except BaseException:
-            # An interrupt between two results lands outside joblib's own
-            # handler: close the generator, which kills the workers.
-            import warnings
+    This process draws its share too, as the Rust core's calling thread
+    works beside its pool: one worker fewer to start, the same parallelism.
+    """
+    from concurrent.futures import as_completed
 
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                results.close()
-            raise
+    mine, theirs = _share(jobs, min(_processes(n_jobs), len(jobs)))
+    executor = _executor(_processes(n_jobs) - 1) if theirs else None
+    done = {}
+    try:
+        with _deaf_to_ctrl_c():
+            futures = [executor.submit(_draw, name, function, args, str(out), dpi)
+                       for name, function, args in theirs]
+        for name, function, args in mine:
+            done[name] = _draw(name, function, args, str(out), dpi)[1]
+            if progress is not None:
+                progress(name)
+        for future in as_completed(futures):
+            name, value = future.result()
+            done[name] = value
+            if progress is not None:
+                progress(name)
+    except BaseException:
+        # An error or an interrupt: the workers stop now, mid-figure if need be
+        # (their temporary files are in ``out``, which the caller removes).
+        if executor is not None:
+            executor.shutdown(wait=False, kill_workers=True)
+        raise
     return done
 
 
 def _ignore_sigint():
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
