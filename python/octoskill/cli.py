@@ -239,7 +239,10 @@ def _clear_progress():
     """
     tqdm = sys.modules.get("tqdm")
     for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
-        bar.close()
+        try:
+            bar.close()
+        except Exception:  # a bar the interrupt caught half-made
+            pass
 
 
 def _main(argv) -> int:
