@@ -593,21 +593,24 @@ case(E, "per_module 10**11", lambda c: c.robot.backbone(c.params, per_module=10*
 
 # transfer -------------------------------------------------------------------
 E = "transfer"
-case(E, "chain None", lambda c: o.transfer(None), T, "chain")
-case(E, "chain array", lambda c: o.transfer(c.chain.x), T, "chain")
+case(E, "chain None", lambda c: o.transfer(None), T, "chain_or_model")
+case(E, "chain array", lambda c: o.transfer(c.chain.x), T, "chain_or_model")
+case(E, "context with a chain", lambda c: o.transfer(c.chain, context=[0.1, 0.0, 0.1]), V, "context")
+case(E, "context for a model without one", lambda c: o.transfer(c.model, context=[0.1, 0.0, 0.1]), V, "context")
 case(E, "robot str", lambda c: o.transfer(c.chain, "stiff-flop"), T, "robot")
 case(E, "robot int", lambda c: o.transfer(c.chain, 2), T, "robot")
 case(E, "fewer links than modules", lambda c: o.transfer(o.LinkChain(link_x(n_l=2)), o.StiffFlop(3)), V, "chain")
 for arg, bad, exc in [("method", "x", V), ("method", None, V), ("scale", "x", V), ("scale", -1.0, V),
-                      ("scale", 0.0, V), ("scale", NAN, V), ("scale", True, T), ("model", "em", T),
-                      ("model", o.DSGMR, T), ("gamma", 0.0, V), ("gamma", -30.0, V), ("gamma", NAN, V), ("n_links", 1, V),
+                      ("scale", 0.0, V), ("scale", NAN, V), ("scale", True, T), ("policy_model", "em", T),
+                      ("policy_model", o.DSGMR, T), ("gamma", 0.0, V), ("gamma", -30.0, V), ("gamma", NAN, V),
+                      ("n_links", 1, V),
                       ("n_links", 2.5, T), ("random_state", "x", T)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.transfer(c.chain, **{a: b}), exc, arg)
 case(E, "gamma='x'", lambda c: o.transfer(c.chain, gamma="x"), VT, "gamma")
 for arg, bad, exc in [("n_components", 0, V), ("n_components", True, T), ("n_components", 10_000, V),
                       ("kp", 0.0, V), ("kp", -1.0, V)]:
-    case(E, f"model with {arg}={bad!r}", lambda c, a=arg, b=bad: o.transfer(c.chain, model=o.SurfaceDSGMR(**{a: b})),
-         exc, arg)
+    case(E, f"policy model with {arg}={bad!r}",
+         lambda c, a=arg, b=bad: o.transfer(c.chain, policy_model=o.SurfaceDSGMR(**{a: b})), exc, arg)
 E = "RefinementProblem.rollouts"
 for label, bad, exc in [("policies wrong width", lambda c: np.zeros((2, c.problem.n_params + 1)), V),
                         ("policies 3-D", lambda c: np.zeros((2, 1, c.problem.n_params)), V),

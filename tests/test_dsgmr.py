@@ -278,3 +278,20 @@ def test_tampered_truncated_and_newer_files_are_refused(tmp_path, model):
         o.DSGMR.load(tmp_path / "new.npz")
     with pytest.raises(FileNotFoundError):
         o.DSGMR.load(tmp_path / "missing.npz")
+
+
+def test_transfer_to_a_new_target(family):
+    m = o.DSGMR(n_components=(8, 12)).fit(family, context="target")
+    targets = np.stack([o.reach_target(c) for c in family])
+    target = targets.mean(axis=0)                                 # never demonstrated
+    tr = o.transfer(m, context=target, random_state=0)
+    np.testing.assert_array_equal(tr.context, target)
+    # The goal at t = 1 is the target asked for; at t = 0.2 and 0.5, the generalised motion's tips.
+    np.testing.assert_allclose(tr.targets[-1], tr.scale * target, rtol=1e-12)
+    rep = m.reproduce(context=target)
+    tips = tr.scale * rep.tip() @ rep.base_rotation
+    t = np.linspace(0, 1, rep.n_t)
+    np.testing.assert_allclose(tr.targets[:2], [[np.interp(e, t, tips[:, k]) for k in range(3)] for e in (0.2, 0.5)],
+                               rtol=1e-12)
+    with pytest.raises(ValueError, match="context"):
+        o.transfer(m)

@@ -154,6 +154,9 @@ class SurfaceDSGMR(BaseEstimator):
         differences, ``(x(dt) - x(0)) / dt``.
     n_context_ : int
         Number of context variables (0: none).
+    context_kind_ : {"target", "given"} or None
+        What the context is: the reach targets (``context="target"``), or
+        vectors the user gave.
     context_range_ : ndarray, shape (2, n_c)
         Smallest and largest demonstrated context.
     selection_ : list of dict
@@ -365,6 +368,7 @@ class SurfaceDSGMR(BaseEstimator):
                                                 time.perf_counter() - t0))
         best = self._choose(tried, auto)
         self._set_fitted(best, (n_t, n_s), x0, v0, c)
+        self.context_kind_ = None if context is None else ("target" if isinstance(context, str) else "given")
         self.selection_ = [dict(n_components=t.n_components, cells=t.cells, kp=t.kp, rms_pct=t.rms_pct,
                                 max_pct=t.max_pct, seconds=t.seconds) for t in tried]
         if bic:
@@ -604,6 +608,7 @@ class SurfaceDSGMR(BaseEstimator):
         m.x0_coef_ = m.v0_coef_ = np.zeros((n_context,) + shape)
         m.context_mean_ = np.zeros(n_context)
         m.context_range_ = np.full((2, n_context), [[-np.inf], [np.inf]]) if n_context else np.zeros((2, 0))
+        m.context_kind_ = "given" if n_context else None
         return m
 
     # -- prediction ------------------------------------------------------------------
@@ -728,7 +733,7 @@ class SurfaceDSGMR(BaseEstimator):
             params["random_state"] = None
         meta = dict(params=params, kp_=self.kp_, kv_=self.kv_, n_components_=self.n_components_,
                     grid_cells_=None if self.grid_cells_ is None else list(self.grid_cells_),
-                    n_context_=self.n_context_, **self._meta())
+                    n_context_=self.n_context_, context_kind_=self.context_kind_, **self._meta())
         return save_arrays(path, type(self).__name__, self._arrays(), meta, overwrite=overwrite)
 
     def _meta(self):
@@ -754,6 +759,7 @@ class SurfaceDSGMR(BaseEstimator):
             m.grid_cells_ = None if meta["grid_cells_"] is None else tuple(meta["grid_cells_"])
             m.x0_coef_, m.v0_coef_ = a["x0_coef"], a["v0_coef"]
             m.context_mean_, m.context_range_ = a["context_mean"], a["context_range"]
+            m.context_kind_ = meta["context_kind_"]
             m._restore(meta, a)
             m._check_params()
         except (KeyError, TypeError) as exc:

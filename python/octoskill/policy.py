@@ -145,7 +145,7 @@ class RobotPolicy:
         tips = None if self.octopus is None else self.octopus.positions()[:, -1] @ self.octopus.base_rotation
         return Transfer(
             robot=p.robot, problem=p, method=self.meta.get("transfer_method"),
-            scale=self.meta.get("transfer_scale"), octopus=self.octopus, octopus_tips=tips,
+            scale=self.meta.get("transfer_scale"), octopus=self.octopus, context=None, octopus_tips=tips,
             targets=p.targets, raw_params=self.params, params=self.params, n_projected=None,
             link_surfaces=None if self.params is None else link_surfaces(self.params, len(p.s)),
             model=None, extraction_error_pct=self.meta.get("extraction_error_pct"),

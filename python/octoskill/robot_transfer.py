@@ -40,6 +40,8 @@ class Transfer:
         Factor applied to the arm's lengths to bring it to the robot's size.
     octopus : LinkChain or None
         The arm at the robot's scale.
+    context : ndarray or None
+        The context the octopus model generalised to, if one was given.
     octopus_tips : ndarray, shape (n_t, 3), or None
         Its tip over time in the robot base frame, metres.
     targets : ndarray, shape (3, 3)
@@ -66,6 +68,7 @@ class Transfer:
     method: str | None
     scale: float | None
     octopus: LinkChain | None
+    context: np.ndarray | None
     octopus_tips: np.ndarray | None
     targets: np.ndarray
     raw_params: np.ndarray | None
@@ -77,23 +80,32 @@ class Transfer:
     initial_tip_error_pct: float
 
 
-def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = TRANSFER["method"],
-             scale="auto", model=None, gamma: float = TRANSFER["gamma"], n_links: int | None = None,
-             random_state=0) -> Transfer:
+def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
+             method: str = TRANSFER["method"], scale="auto", policy_model=None,
+             gamma: float = TRANSFER["gamma"], n_links: int | None = None, random_state=0) -> Transfer:
     """Move a learnt arm motion onto a robot of constant-curvature modules.
 
     Parameters
     ----------
-    chain : LinkChain
-        The octopus motion (the smoothed demonstration or a reproduction).
+    chain_or_model : LinkChain or DSGMR
+        The octopus motion (the smoothed demonstration or a reproduction),
+        or a fitted octopus model, whose reproduction (for ``context``) is
+        transferred.
     robot : StiffFlop, optional
         Defaults to ``StiffFlop()`` (two 5 cm modules).
+    context : array_like, shape (n_context,), optional
+        For a model fitted with a context: the context to reach, e.g. a new
+        target (base frame, metres). The octopus motion is the model's
+        generalisation for it, and when the context is the reach target
+        (``fit(..., context="target")``) the refinement's goal at t = 1 is
+        the target itself, the goals at t = 0.2 and 0.5 the generalised
+        motion's tips.
     method : {"chord", "base", "journal"}
         Module extraction, see :func:`octoskill.extraction.extract_modules`.
     scale : "auto" or float
         Global rescale of the arm; ``"auto"`` centres the module lengths of
         the whole motion (geometrically) within ``[L0, max_stretch L0]``.
-    model : SurfaceDSGMR, optional
+    policy_model : SurfaceDSGMR, optional
         The robot's DS-GMR model over ``[s, t, u, v, e]``, unfitted: its
         settings are used (it is cloned, and given ``random_state``). By
         default ``SurfaceDSGMR(**octoskill.defaults.ROBOT_MODEL)``; its GMM is
@@ -111,10 +123,19 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     """
     from sklearn.base import clone
 
-    from .dsgmr import SurfaceDSGMR
+    from .dsgmr import DSGMR, SurfaceDSGMR
 
-    if not isinstance(chain, LinkChain):
-        raise TypeError(f"chain must be a LinkChain, got {type(chain).__name__}")
+    goal = None
+    if isinstance(chain_or_model, DSGMR):
+        chain = chain_or_model.reproduce(context=context)
+        if context is not None and chain_or_model.context_kind_ == "target":
+            goal = np.asarray(context, dtype=float)
+    elif isinstance(chain_or_model, LinkChain):
+        if context is not None:
+            raise ValueError("context needs a DSGMR model fitted with a context, not a LinkChain")
+        chain = chain_or_model
+    else:
+        raise TypeError(f"chain_or_model must be a LinkChain or a fitted DSGMR, got {type(chain_or_model).__name__}")
     gamma = check_float(gamma, "gamma", positive=True)
     robot = StiffFlop() if robot is None else robot
     if not isinstance(robot, StiffFlop):
@@ -141,6 +162,8 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     tips_oct = octopus.positions()[:, -1] @ chain.base_rotation
     t = np.linspace(0, 1, chain.n_t)
     targets = np.stack([np.interp(EVAL_TIMES, t, tips_oct[:, k]) for k in range(3)], axis=1)
+    if goal is not None:  # reach the target asked for, not the model's estimate of it
+        targets[-1] = scale * goal
     arm_length = octopus.arm_length
 
     # Robot model: piecewise-constant (u, v, e) surfaces over (t, s).
@@ -149,9 +172,9 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     # The robot starts where the transferred motion starts, moving as it does:
     # a reproduction is an initial-value problem (the attractor at t = 0 is
     # the pose only for an arm at rest).
-    template = SurfaceDSGMR(**ROBOT_MODEL) if model is None else model
+    template = SurfaceDSGMR(**ROBOT_MODEL) if policy_model is None else policy_model
     if not isinstance(template, SurfaceDSGMR):
-        raise TypeError(f"model must be a SurfaceDSGMR (unfitted settings), got {type(template).__name__}")
+        raise TypeError(f"policy_model must be a SurfaceDSGMR (unfitted settings), got {type(template).__name__}")
     model = clone(template).set_params(initial="demonstration", random_state=random_state).fit(surfaces)
     uve = to_uve(params, l0)
     x0, v0 = uve[0], initial_velocity(uve, 1.0 / (chain.n_t - 1))
@@ -168,6 +191,7 @@ def transfer(chain: LinkChain, robot: StiffFlop | None = None, *, method: str = 
     tip_t = robot.tip(params)
     e = np.linalg.norm(np.stack([np.interp(EVAL_TIMES, t, tip_t[:, k]) for k in range(3)], 1) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
+                    context=None if context is None else np.asarray(context, dtype=float),
                     octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,
                     n_projected=int(moved.sum()), link_surfaces=link_surfaces(params, n_links),
                     model=model, extraction_error_pct=float(100 * e.mean() / arm_length),
