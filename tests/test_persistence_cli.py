@@ -236,3 +236,33 @@ def test_bad_inputs_are_one_line_and_exit_2(tmp_path, capsys, transferred, refin
     # The same through a real process: exit code 2 and no traceback.
     r = cli("plot", str(tmp_path / "edit.npz"), "--out", str(tmp_path / "f6"))
     assert r.returncode == 2 and one_error_line(r.stderr) and "modified" in r.stderr
+
+
+def test_fit_several_reaches_then_reach_a_new_target(tmp_path):
+    import octoskill.datasets
+
+    fam = octoskill.datasets.target_family()
+    files = [str(o.save_demonstration(fam.demos[i], tmp_path / f"reach{i}.npz")) for i in (5, 6, 9, 10)]
+    r = cli("fit", *files, "--out", "m.npz", "--components", "32", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "4 recordings, context: their targets" in r.stderr
+    model = o.DSGMR.load(tmp_path / "m.npz")
+    assert model.context_kind_ == "target" and model.contexts_.shape == (4, 3)
+    # A target between the four, in the recordings' own axes (relative to the base).
+    target = model.contexts_.mean(axis=0) @ model.base_rotation_.T
+    r = cli("reach", "m.npz", "--target", *map(str, target), "--out", "new", "--runs", "2", "--iterations", "3",
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "robot tip error" in r.stderr
+    out = tmp_path / "new"
+    assert {p.name for p in out.iterdir()} == {"metrics.json", "policy.npz", "arm_poses.png", "tips.png",
+                                              "tip_error.png", "workspace.png"}
+    m = json.loads((out / "metrics.json").read_text())
+    np.testing.assert_allclose(m["target_base_frame_m"], model.contexts_.mean(axis=0), rtol=1e-12)
+    pol = o.RobotPolicy.load(out / "policy.npz")
+    assert pol.rollout()["error_pct"] == pytest.approx(m["robot_tip_error_pct_after"], rel=1e-12)
+    # A model of one reach has no target to condition on: one line, exit 2.
+    one = cli("fit", files[0], "--out", "one.npz", "--components", "24", cwd=tmp_path)
+    assert one.returncode == 0, one.stderr
+    bad = cli("reach", "one.npz", "--target", "0", "0", "0.1", "--out", "x", cwd=tmp_path)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "several reaches" in bad.stderr

@@ -45,8 +45,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, metavar="N")
     s.add_argument("--force", action="store_true", help="overwrite FILE")
 
-    f = sub.add_parser("fit", help="fit the octopus DS-GMR model to a recording and save it")
-    _data_arguments(f)
+    f = sub.add_parser("fit", help="fit the octopus DS-GMR model to one or several recordings and save it")
+    f.add_argument("data", nargs="*", metavar="DATA",
+                   help="recordings (.npz, .csv, .mat) of one skill, in one frame; several are learnt together")
+    f.add_argument("--synthetic", action="store_true", help="use the embedded synthetic reach instead of DATA")
+    f.add_argument("--context", choices=("target", "none"), default=None,
+                   help="context of several recordings: their reach targets (the default for several), or none")
     f.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
     f.add_argument("--components", type=_components, default=MODEL["n_components"], metavar="K",
                    help=f"Gaussians K, 'auto' (chosen by reproduction error) or 'bic' "
@@ -71,6 +75,20 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random step (default 0)")
     t.add_argument("--force", action="store_true", help="replace POLICY.npz")
     t.add_argument("--quiet", action="store_true", help="no summary line")
+
+    r = sub.add_parser("reach", help="reach a new target with a model fitted on several reaches: reproduce, "
+                       "transfer, refine and draw")
+    r.add_argument("model", metavar="MODEL.npz", help="a model of several reaches (octoskill fit A B ...)")
+    r.add_argument("--target", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"),
+                   help="the target in the recordings' coordinates relative to the arm's base, metres")
+    r.add_argument("--out", required=True, metavar="DIR", help="directory of the metrics, policy and figures")
+    r.add_argument("--runs", type=int, default=10, metavar="N",
+                   help="refinement runs of RWR; the best policy is kept (default 10)")
+    r.add_argument("--iterations", type=int, default=REFINEMENT["n_iter"], metavar="N",
+                   help=f"iterations per run (default {REFINEMENT['n_iter']})")
+    r.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random step (default 0)")
+    r.add_argument("--force", action="store_true", help="write into a non-empty output directory")
+    r.add_argument("--quiet", action="store_true", help="no summary line")
 
     g = sub.add_parser("plot", help="draw a saved model (fit, demo) or robot policy (transfer, demo)")
     g.add_argument("file", metavar="MODEL_OR_POLICY.npz")
@@ -137,18 +155,106 @@ def _out_file(path, force) -> Path:
     return path
 
 
+def _chains(args):
+    """The smoothed recordings of ``fit``, decomposed in one base frame: that of all their points."""
+    import numpy as np
+
+    from .data import load_demonstration, synthetic_reach
+    from .link_chain import base_frame, decompose
+    from .smoothing import smooth
+
+    if args.synthetic == bool(args.data):
+        raise ValueError("give recordings DATA or --synthetic (one of them)")
+    demos = [synthetic_reach(seed=args.seed)] if args.synthetic else [load_demonstration(d) for d in args.data]
+    arms = [smooth(d) for d in demos]
+    if len({a.positions.shape for a in arms}) > 1:
+        raise ValueError("the recordings were smoothed onto different grids")
+    frame = base_frame(np.concatenate([a.positions for a in arms]))
+    return [decompose(a, base_rotation=frame) for a in arms]
+
+
 def _fit(args):
+    import numpy as np
+
     from .dsgmr import DSGMR
     from .pipeline import imitation_errors
 
     out = _out_file(args.out, args.force)
-    chain = _chain(args)
-    model = DSGMR(args.components, kp=args.kp, layout=args.layout, random_state=args.seed).fit(chain)
-    err = imitation_errors(chain, model.reproduce())
+    chains = _chains(args)
+    context = args.context or ("target" if len(chains) > 1 else "none")
+    if context == "target" and len(chains) < 2:
+        raise ValueError("--context target needs several recordings (one reach has one target)")
+    model = DSGMR(args.components, kp=args.kp, layout=args.layout, random_state=args.seed).fit(
+        chains, context=None if context == "none" else "target")
+    if context == "none":
+        reps = [model.reproduce()] * len(chains)
+    else:
+        reps = [model.reproduce(context=c) for c in model.contexts_]
+    errs = [imitation_errors(c, r) for c, r in zip(chains, reps)]
     model.save(out, overwrite=args.force)
     if not args.quiet:
-        print(f"imitation RMS {err['rms_pct']:.2f} %, max {err['max_pct']:.2f} % of arm length "
-              f"(K = {model.n_components_}, kP = {model.kp_:g}); model written to {out}", file=sys.stderr)
+        rms = [e["rms_pct"] for e in errs]
+        worst = max(e["max_pct"] for e in errs)
+        what = (f"imitation RMS {rms[0]:.2f} %, max {worst:.2f} %" if len(errs) == 1 else
+                f"{len(errs)} recordings{', context: their targets' if context == 'target' else ''}; imitation "
+                f"RMS median {np.median(rms):.2f} %, worst {max(rms):.2f} %, max {worst:.2f} %")
+        print(f"{what} of arm length (K = {model.n_components_}, kP = {model.kp_:g}); model written to {out}",
+              file=sys.stderr)
+
+
+def _reach(args):
+    import json
+
+    import numpy as np
+
+    from . import plots
+    from ._files import atomic_savefig, atomic_write, check_out_dir, output_directory
+    from .dsgmr import DSGMR, ExtrapolationWarning
+    from .experiment import run_experiment
+    from .link_chain import reach_target
+    from .policy import RobotPolicy
+    from .robot_transfer import transfer
+
+    out = check_out_dir(args.out, args.force)
+    if args.runs < 1 or args.iterations < 0:
+        raise ValueError(f"--runs must be >= 1 and --iterations >= 0, got {args.runs} and {args.iterations}")
+    model = DSGMR.load(args.model)
+    if model.context_kind_ != "target":
+        raise ValueError(f"{args.model} is not a model of several reaches with their targets as context "
+                         "(fit it with octoskill fit A B ...)")
+    # The context is the target in the base frame; users give it in their recordings' axes.
+    rb = model.base_rotation_
+    target = np.array(args.target) @ rb
+    octopus = model.reproduce(context=target)
+    with warnings.catch_warnings():  # said once, just above
+        warnings.simplefilter("ignore", ExtrapolationWarning)
+        tr = transfer(model, context=target, random_state=args.seed)
+    exp = run_experiment(tr.problem, n_runs=args.runs, n_iter=args.iterations, methods=("rwr",),
+                         random_state=args.seed)
+    best = min(exp.runs["rwr"], key=lambda r: r.error_pct[-1])
+    length = octopus.arm_length
+    metrics = dict(target_m=args.target, target_base_frame_m=target.tolist(),
+                   demonstrated_targets_m=(model.contexts_ @ rb.T).tolist(),
+                   octopus_end_tip_error_pct=float(100 * np.linalg.norm(reach_target(octopus) - target) / length),
+                   robot_tip_error_pct_before=tr.initial_tip_error_pct,
+                   robot_tip_error_pct_after=float(best.error_pct[-1]),
+                   robot_tip_error_pct_mean=float(np.mean([r.error_pct[-1] for r in exp.runs["rwr"]])),
+                   n_runs=args.runs, n_iterations=args.iterations, seed=args.seed)
+    figures = [("arm_poses.png", lambda: plots.plot_arm_poses(octopus)),
+               ("tips.png", lambda: plots.plot_tips(tr, best.policy)),
+               ("tip_error.png", lambda: plots.plot_errors(exp)),
+               ("workspace.png", lambda: plots.plot_workspace(
+                   model.contexts_ @ rb.T, target @ rb.T, reach_target(octopus) @ rb.T, labels=["octopus model"]))]
+    with output_directory(out, force=args.force) as tmp:  # out changes only once all is written
+        RobotPolicy.from_transfer(tr, best).save(tmp / "policy.npz", overwrite=True)
+        for name, draw in figures:
+            fig = draw()
+            atomic_savefig(fig, tmp / name, plots.figure_dpi(fig))
+        atomic_write(tmp / "metrics.json", json.dumps(metrics, indent=2).encode())
+    if not args.quiet:
+        print(f"octopus model ends {metrics['octopus_end_tip_error_pct']:.2f} % of arm length from the target; "
+              f"robot tip error {tr.initial_tip_error_pct:.2f} % -> {best.error_pct[-1]:.3g} % after "
+              f"{args.iterations} iterations of RWR (best of {args.runs} runs); written to {out}", file=sys.stderr)
 
 
 def _transfer(args):
@@ -267,6 +373,8 @@ def _main(argv) -> int:
             _fit(args)
         elif args.command == "transfer":
             _transfer(args)
+        elif args.command == "reach":
+            _reach(args)
         elif args.command == "plot":
             _plot(args)
         elif args.command == "sweep":

@@ -159,6 +159,8 @@ class SurfaceDSGMR(BaseEstimator):
         vectors the user gave.
     context_range_ : ndarray, shape (2, n_c)
         Smallest and largest demonstrated context.
+    contexts_ : ndarray, shape (n_demos, n_c)
+        The demonstrated contexts.
     selection_ : list of dict
         Every candidate fitted: size, kP, RMS and max error (%), seconds.
     fit_seconds_ : float
@@ -539,6 +541,7 @@ class SurfaceDSGMR(BaseEstimator):
             self.x0_coef_ = self.v0_coef_ = np.zeros((0,) + x0.shape[1:])
             self.context_mean_ = np.zeros(0)
             self.context_range_ = np.zeros((2, 0))
+            self.contexts_ = np.zeros((n, 0))
             return
         mean = c.mean(axis=0)
         a = c - mean
@@ -550,6 +553,7 @@ class SurfaceDSGMR(BaseEstimator):
         self.x0_coef_, self.v0_coef_ = coef
         self.context_mean_ = mean
         self.context_range_ = np.stack([c.min(axis=0), c.max(axis=0)])
+        self.contexts_ = c.copy()
 
     # -- construction from a given GMM -------------------------------------------------
     @classmethod
@@ -609,6 +613,7 @@ class SurfaceDSGMR(BaseEstimator):
         m.context_mean_ = np.zeros(n_context)
         m.context_range_ = np.full((2, n_context), [[-np.inf], [np.inf]]) if n_context else np.zeros((2, 0))
         m.context_kind_ = "given" if n_context else None
+        m.contexts_ = np.zeros((0, n_context))
         return m
 
     # -- prediction ------------------------------------------------------------------
@@ -675,7 +680,9 @@ class SurfaceDSGMR(BaseEstimator):
 
     def initial_state(self, context=None):
         """The demonstrations' initial pose and velocity (for a context: their affine fit), (n_s, d) each."""
-        c = self._check_context(context)
+        return self._initial_state(self._check_context(context))
+
+    def _initial_state(self, c):
         dc = c - self.context_mean_
         return (self.x0_ + np.tensordot(dc, self.x0_coef_, axes=1),
                 self.v0_ + np.tensordot(dc, self.v0_coef_, axes=1))
@@ -692,7 +699,7 @@ class SurfaceDSGMR(BaseEstimator):
         elif v0 is not None:
             raise ValueError("v0 needs x0: give the initial pose with its velocity")
         else:
-            x0, v0 = self.initial_state(context)
+            x0, v0 = self._initial_state(c)
         return self._reproduce_surfaces(self.priors_, self.means_, self.covariances_, self.kp_,
                                         self.grid_shape_, x0, v0, c, initial)
 
@@ -721,7 +728,7 @@ class SurfaceDSGMR(BaseEstimator):
         return dict(priors=self.priors_, means=self.means_, covariances=self.covariances_,
                     grid_shape=np.asarray(self.grid_shape_), x0=self.x0_, v0=self.v0_,
                     x0_coef=self.x0_coef_, v0_coef=self.v0_coef_, context_mean=self.context_mean_,
-                    context_range=self.context_range_)
+                    context_range=self.context_range_, contexts=self.contexts_)
 
     def save(self, path, *, overwrite: bool = False):
         """Save the fitted model (format: :mod:`octoskill.persistence`, no pickle)."""
@@ -760,6 +767,7 @@ class SurfaceDSGMR(BaseEstimator):
             m.x0_coef_, m.v0_coef_ = a["x0_coef"], a["v0_coef"]
             m.context_mean_, m.context_range_ = a["context_mean"], a["context_range"]
             m.context_kind_ = meta["context_kind_"]
+            m.contexts_ = a["contexts"]
             m._restore(meta, a)
             m._check_params()
         except (KeyError, TypeError) as exc:

@@ -34,6 +34,7 @@ __all__ = [
     "plot_smoothing",
     "plot_surfaces",
     "plot_tips",
+    "plot_workspace",
 ]
 
 #: Highest resolution of the PNG figures (``octoskill demo`` and ``octoskill plot``).
@@ -829,4 +830,50 @@ def plot_primitives(models: dict, *, times=(0.0, 0.25, 0.5, 0.75, 1.0)) -> Figur
         ax.set_title(f"{name}: arm, bending plane")
         ax.legend(fontsize=8, loc="best")
     fig.suptitle("Manually designed motion primitives reproduced by DS-GMR (paper Fig. 3)")
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Generalisation to new targets
+
+
+def plot_workspace(demonstrated, targets, reached=None, *, labels=None,
+                   title: str = "Workspace: demonstrated targets and new ones") -> Figure:
+    """Reach targets in the base frame: the demonstrated ones and new ones with what was reached.
+
+    Parameters
+    ----------
+    demonstrated : array_like, shape (n_demos, 3)
+        Targets of the demonstrations (base frame, metres).
+    targets : array_like, shape (n, 3)
+        New (or held-out) targets.
+    reached : array_like, shape (n, 3), optional
+        Where each was reached (e.g. the reproduction's tip at the end); a
+        line joins it to its target and the error is written beside it in
+        % of ``labels``' arm length, or in millimetres.
+    labels : sequence of str, optional
+        One label per new target.
+    """
+    demonstrated = np.asarray(demonstrated, dtype=float).reshape(-1, 3)
+    targets = np.asarray(targets, dtype=float).reshape(-1, 3)
+    fig = plt.figure(figsize=(7.5, 6.0))
+    ax = fig.add_subplot(projection="3d")
+    d, t = demonstrated * _MM, targets * _MM
+    ax.scatter(*d.T, color="0.45", s=30, depthshade=False, label="demonstrated targets")
+    ax.scatter(*t.T, color="tab:blue", marker="*", s=140, depthshade=False, label="new targets")
+    pts = [d, t]
+    if reached is not None:
+        r = np.asarray(reached, dtype=float).reshape(-1, 3) * _MM
+        ax.scatter(*r.T, color="tab:red", marker="x", s=60, depthshade=False, label="reached")
+        for k, (a, b) in enumerate(zip(t, r)):
+            ax.plot(*np.stack([a, b]).T, color="tab:red", lw=1.2)
+            name = "" if labels is None else f"{labels[k]}: "
+            ax.text(*b, f" {name}{np.linalg.norm(a - b):.1f} mm", fontsize=8, color="tab:red")
+        pts.append(r)
+    _set_equal_3d(ax, np.concatenate(pts), floor=0.3)
+    _label_3d(ax)
+    ax.view_init(*_plane_view(np.concatenate(pts), tilt=20.0))
+    ax.legend(fontsize=9, loc="upper left")
+    ax.set_title(title, fontsize=12)
+    fig.tight_layout()
     return fig
