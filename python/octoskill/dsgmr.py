@@ -413,6 +413,7 @@ class SurfaceDSGMR(BaseEstimator):
         c_cov = (np.cov(c.T, bias=True).reshape(n_c, n_c) + 1e-12 * np.eye(n_c)) if n_c else np.zeros((0, 0))
         if n_c:
             c_cov += np.diag(np.maximum(np.diag(c_cov), 1e-12) * 1e-6)
+        basis = _context_basis(c)                                            # (n_c, r)
         q, y = data[:, :2 + n_c], data[:, 2 + n_c:]
         p_in = 2 + n_c
         dim = p_in + d
@@ -426,16 +427,18 @@ class SurfaceDSGMR(BaseEstimator):
             keep = w > 1e-12 * w.max()
             wk = w[keep]
             mu_in = np.concatenate([centres[j], c_mean])
-            X = np.column_stack([np.ones(keep.sum()), q[keep] - mu_in])
+            dq = q[keep] - mu_in
+            X = np.column_stack([np.ones(keep.sum()), dq[:, :2], dq[:, 2:] @ basis])
             sw = np.sqrt(wk)[:, None]
             # Least squares of minimum norm: a slope the data do not determine
-            # (a context that does not vary, a single demonstration) is 0
-            # instead of noise, and a determined one is not biased by a ridge.
-            beta = np.linalg.lstsq(X * sw, y[keep] * sw, rcond=1e-10)[0]      # (1 + p_in, d)
+            # (a single demonstration) is 0 instead of noise, and a determined
+            # one is not biased by a ridge.
+            beta = np.linalg.lstsq(X * sw, y[keep] * sw, rcond=1e-10)[0]      # (3 + r, d)
             resid = y[keep] - X @ beta
             r = (resid * wk[:, None]).T @ resid / wk.sum()
             r = 0.5 * (r + r.T) + self.reg_covar * np.eye(d)
-            b = beta[1:].T                                                   # (d, p_in)
+            # Slopes in the context's own coordinates (none across the basis).
+            b = np.column_stack([beta[1:3].T, beta[3:].T @ basis.T])         # (d, p_in)
             means[j, :p_in] = mu_in
             means[j, p_in:] = beta[0]
             covs[j, :p_in, :p_in] = s_in
@@ -544,10 +547,11 @@ class SurfaceDSGMR(BaseEstimator):
             self.contexts_ = np.zeros((n, 0))
             return
         mean = c.mean(axis=0)
-        a = c - mean
-        # Least squares of minimum norm: with fewer demonstrations than context
-        # dimensions (or contexts that do not vary) the unidentified slopes are 0.
-        coef = [np.linalg.lstsq(a, z.reshape(n, -1), rcond=1e-10)[0].reshape((-1,) + z.shape[1:])
+        basis = _context_basis(c)
+        a = (c - mean) @ basis
+        # Least squares of minimum norm in the demonstrated directions of the
+        # context; the slopes across them are 0.
+        coef = [(basis @ np.linalg.lstsq(a, z.reshape(n, -1), rcond=1e-10)[0]).reshape((-1,) + z.shape[1:])
                 for z in (x0, v0)]
         self.x0_, self.v0_ = x0.mean(axis=0), v0.mean(axis=0)
         self.x0_coef_, self.v0_coef_ = coef
@@ -918,6 +922,23 @@ class DSGMR(SurfaceDSGMR):
 
     def _restore(self, meta, arrays):
         self.arm_length_ = meta["arm_length"]
+
+
+#: Directions of the demonstrated contexts whose spread is below this fraction
+#: of the largest are not learnt: a model of reaches to targets on a curved
+#: patch keeps all three directions (spreads 0.16 : 0.14 : 0.04 on the shipped
+#: family), while four targets of one row of it are nearly coplanar
+#: (0.047 : 0.029 : 0.0005), and a slope fitted across that plane turned a
+#: target 1 mm off it into a reach 49 mm off.
+CONTEXT_RANK_TOL = 0.05
+
+
+def _context_basis(c):
+    """Orthonormal basis (n_c, r) of the directions the contexts ``c`` (n, n_c) span."""
+    if c.shape[1] == 0 or len(c) < 2:
+        return np.zeros((c.shape[1], 0))
+    _, sv, vt = np.linalg.svd(c - c.mean(axis=0), full_matrices=False)
+    return vt[sv > CONTEXT_RANK_TOL * max(sv[0], 1e-300)].T
 
 
 def _chain_points(x, base):
