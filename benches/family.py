@@ -1,0 +1,175 @@
+"""The pipeline with every default across the shipped family of simulated reaches.
+
+    python benches/family.py [--members sim-00,sim-03] [--runs 30] [--no-robot] [--json FILE]
+
+For every member of ``octoskill.datasets.reaches()`` and of its tracker-like
+variants (``reaches(tracked=True)``), and for ``synthetic_reach(seed)``,
+seeds 0 and 1, it runs what ``octoskill demo --data`` runs, with default
+settings, and prints one row per member, then the median and the worst
+member of each column (all errors in % of the arm length):
+
+* smoothing: residual against the recorded points (RMS / max) and, for a
+  tracked variant, the RMS distance of its smoothed grid from its clean
+  twin's;
+* imitation: reproduction against the smoothed demonstration (RMS / max),
+  from the three starts side by side: the demonstration's own first state
+  (the default), rest on the attractor at t = 0, and the paper's
+  integration along s;
+* end to end: RMS distance of every recorded point from the reproduced arm
+  at its time;
+* fit: seconds of ``DSGMR().fit`` (model selection included) and the K it chose;
+* robot (unless ``--no-robot``): the floor the robot can reach (best tip
+  error of any configuration within the limits at each evaluation time,
+  by bounded least squares from 12 starts), the transferred policy before
+  refinement, and after 40 iterations of RWR, PoWER and CMA-ES, mean of
+  ``--runs`` runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import octoskill as o
+import octoskill.datasets as ds
+from octoskill.pipeline import imitation_errors
+
+
+def members(selected=None):
+    clean = ds.reaches()
+    tracked = ds.reaches(tracked=True)
+    out = [(d.name, d, None) for d in clean]
+    out += [(d.name + " tracked", t, d) for d, t in zip(clean, tracked)]
+    out += [(f"synthetic {s}", o.synthetic_reach(seed=s), o.synthetic_reach(seed=s, noise=0.0, dropout=False))
+            for s in (0, 1)]
+    if selected:
+        out = [m for m in out if m[0] in selected or m[0].split()[0] in selected]
+    return out
+
+
+def end_to_end_pct(demo, rep, length):
+    """RMS distance of the recorded points (base moved to the origin) from the reproduced arm at their time."""
+    pts = rep.positions()                                           # (n_t, n_s, 3)
+    t_grid = np.linspace(0.0, 1.0, len(pts))
+    t_rec = (demo.times - demo.times[0]) / demo.duration
+    sq = []
+    for t, frame in zip(t_rec, demo.frames):
+        j = min(int(t * (len(pts) - 1)), len(pts) - 2)
+        w = (t - t_grid[j]) / (t_grid[j + 1] - t_grid[j])
+        arm = (1 - w) * pts[j] + w * pts[j + 1]
+        seg = np.diff(arm, axis=0)
+        p = frame - frame[0]
+        # Distance of every point to every segment of the polyline.
+        rel = p[:, None, :] - arm[None, :-1, :]
+        u = np.clip(np.einsum("pkc,kc->pk", rel, seg) / np.einsum("kc,kc->k", seg, seg), 0.0, 1.0)
+        d = np.linalg.norm(rel - u[..., None] * seg, axis=-1).min(axis=1)
+        sq.append(d**2)
+    return 100 * np.sqrt(np.concatenate(sq).mean()) / length
+
+
+def robot_floor_pct(tr, starts=12, seed=0):
+    """Mean over the evaluation times of the closest any configuration within the limits gets."""
+    from scipy.optimize import least_squares
+
+    robot, n_m = tr.robot, tr.robot.n_modules
+    lo = np.tile([-np.inf, 0.0, robot.module_length], n_m)
+    hi = np.tile([np.inf, robot.max_bending, robot.max_stretch * robot.module_length], n_m)
+    rng = np.random.default_rng(seed)
+    x0s = [np.concatenate([[rng.uniform(-np.pi, np.pi), rng.uniform(0, robot.max_bending),
+                            rng.uniform(robot.module_length, robot.max_stretch * robot.module_length)]
+                           for _ in range(n_m)]) for _ in range(starts)]
+    best = []
+    for target in tr.targets:
+        errs = []
+        for x0 in x0s:
+            r = least_squares(lambda p: robot.tip(p.reshape(n_m, 3)) - target, x0, bounds=(lo, hi))
+            errs.append(np.linalg.norm(robot.tip(r.x.reshape(n_m, 3)) - target))
+            if errs[-1] < 1e-9:
+                break
+        best.append(min(errs))
+    return 100 * float(np.mean(best)) / tr.octopus.arm_length
+
+
+def evaluate(name, demo, twin, *, robot=True, runs=30):
+    row = dict(member=name)
+    arm = o.smooth(demo)
+    row["smooth_rms"], row["smooth_max"] = arm.residual_rms_pct, arm.residual_max_pct
+    if twin is not None:
+        ref = o.smooth(twin)
+        e = np.linalg.norm(arm.positions - ref.positions, axis=-1)
+        row["vs_twin"] = 100 * np.sqrt((e**2).mean()) / ref.arm_length
+    chain = o.decompose(arm)
+    t0 = time.perf_counter()
+    model = o.DSGMR(random_state=0).fit(chain)
+    row["fit_s"], row["K"] = time.perf_counter() - t0, model.n_components_
+    for init in ("demonstration", "attractor", "integrate-s"):
+        try:
+            e = imitation_errors(chain, model.reproduce(initial=init))
+        except ValueError:  # a start so far off that links fold up
+            e = dict(rms_pct=np.nan, max_pct=np.nan)
+        row[f"{init}_rms"], row[f"{init}_max"] = e["rms_pct"], e["max_pct"]
+    try:
+        row["end_to_end"] = end_to_end_pct(demo, model.reproduce(), chain.arm_length)
+    except ValueError:
+        row["end_to_end"] = np.nan
+    if robot:
+        tr = o.transfer(chain, random_state=0)
+        row["robot_floor"] = robot_floor_pct(tr)
+        row["robot_before"] = tr.initial_tip_error_pct
+        exp = o.run_experiment(tr.problem, n_runs=runs, random_state=0)
+        for m in exp.runs:
+            row[m] = float(exp.errors(m)[:, -1].mean())
+    return row
+
+
+COLUMNS = [("smooth_rms", "smoothing RMS"), ("smooth_max", "smoothing max"), ("vs_twin", "vs clean twin"),
+           ("demonstration_rms", "imitation RMS"), ("demonstration_max", "imitation max"),
+           ("attractor_rms", "from attractor RMS"), ("attractor_max", "from attractor max"),
+           ("integrate-s_rms", "along s RMS"), ("integrate-s_max", "along s max"),
+           ("end_to_end", "end to end RMS"), ("fit_s", "fit (s)"), ("K", "K"),
+           ("robot_floor", "robot floor"), ("robot_before", "policy before"), ("rwr", "RWR"), ("power", "PoWER"),
+           ("cmaes", "CMA-ES")]
+
+
+def table(rows):
+    cols = [(k, h) for k, h in COLUMNS if any(k in r for r in rows)]
+    lines = ["| member | " + " | ".join(h for _, h in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+
+    def cell(v):
+        return "" if v is None or (isinstance(v, float) and np.isnan(v)) else (f"{v:.3g}" if isinstance(v, float)
+                                                                               else str(v))
+    for r in rows:
+        lines.append(f"| {r['member']} | " + " | ".join(cell(r.get(k)) for k, _ in cols) + " |")
+    for label, f in (("median", np.nanmedian), ("worst", np.nanmax)):
+        vals = [f([r[k] for r in rows if k in r]) if any(k in r for r in rows) else None for k, _ in cols]
+        lines.append(f"| **{label}** | " + " | ".join(cell(float(v)) if v is not None else "" for v in vals) + " |")
+    return "\n".join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--members", help="comma-separated names (e.g. sim-03,synthetic 0); default: all")
+    ap.add_argument("--runs", type=int, default=30, help="refinement runs per method (default 30)")
+    ap.add_argument("--no-robot", action="store_true", help="only smoothing and imitation")
+    ap.add_argument("--json", help="also write the rows to this JSON file")
+    args = ap.parse_args()
+    rows = []
+    selected = None if not args.members else set(args.members.split(","))
+    for name, demo, twin in members(selected):
+        rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs))
+        print(json.dumps(rows[-1]), flush=True)
+    groups = [("clean", [r for r in rows if r["member"].startswith("sim") and "tracked" not in r["member"]]),
+              ("tracked", [r for r in rows if "tracked" in r["member"]]),
+              ("synthetic", [r for r in rows if r["member"].startswith("synthetic")])]
+    for label, g in groups:
+        if g:
+            print(f"\n### {label}\n\n" + table(g))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
