@@ -445,10 +445,10 @@ def test_within_limits_bad_rtol(rtol, exc):
 
 
 def test_kinematics_of_a_large_batch_runs_in_parallel_and_agrees():
-    """Batches of 512 configurations or more are shared with the pool: same numbers."""
+    """Batches of 4,096 configurations or more are shared with the pool: same numbers."""
     rng = np.random.default_rng(7)
     robot = StiffFlop(n_modules=2, module_length=0.05)
-    params = random_params(rng, (3000,), 2, within=False)
+    params = random_params(rng, (5000,), 2, within=False)
     tips = robot.tip(params)
     one_by_one = np.array([robot.tip(p) for p in params[::97]])
     np.testing.assert_array_equal(tips[::97], one_by_one)

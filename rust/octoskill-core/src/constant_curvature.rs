@@ -27,9 +27,12 @@ use nalgebra::{Isometry3, Matrix4, Point3, Quaternion, Translation3, UnitQuatern
 use crate::error::{check_finite, check_len, invalid, size, Result};
 use crate::parallel::for_each_item;
 
-/// Configurations per task of the batched kinematics; batches of fewer than
-/// two tasks (a task is tens of microseconds) run on the calling thread.
-const PAR_MIN_CONFIGS: usize = 256;
+/// Configurations per task of the batched kinematics (a task is 15-25 us).
+const PAR_TASK: usize = 256;
+
+/// Batches of fewer configurations (under about 250 us of work, what waking
+/// the pool can cost on a virtual machine) run on the calling thread alone.
+const PAR_MIN_CONFIGS: usize = 4096;
 
 /// `sin(u) / u`, smooth and exact to round-off through `u = 0`.
 #[inline]
@@ -118,8 +121,8 @@ fn check_params(params: &[f64], n_modules: usize) -> Result<usize> {
     Ok(params.len() / per_cfg)
 }
 
-/// Run `f(configuration, its output)` over a batch, in tasks of
-/// [`PAR_MIN_CONFIGS`] configurations (the pool only for two or more).
+/// Run `f(configuration, its output)` over a batch, in tasks of [`PAR_TASK`]
+/// configurations (the pool only from [`PAR_MIN_CONFIGS`]).
 fn for_each_config(
     params: &[f64],
     n_modules: usize,
@@ -129,10 +132,10 @@ fn for_each_config(
 ) {
     let n_cfg = params.len() / (n_modules * 3);
     let tasks: Vec<_> = params
-        .chunks(PAR_MIN_CONFIGS * n_modules * 3)
-        .zip(out.chunks_mut(PAR_MIN_CONFIGS * out_per_cfg))
+        .chunks(PAR_TASK * n_modules * 3)
+        .zip(out.chunks_mut(PAR_TASK * out_per_cfg))
         .collect();
-    for_each_item(tasks, n_cfg >= 2 * PAR_MIN_CONFIGS, |(p, o)| {
+    for_each_item(tasks, n_cfg >= PAR_MIN_CONFIGS, |(p, o)| {
         for (cfg, oc) in p
             .chunks_exact(n_modules * 3)
             .zip(o.chunks_exact_mut(out_per_cfg))
