@@ -130,6 +130,13 @@ class SurfaceDSGMR(BaseEstimator):
     em : {"octoskill", "sklearn"}
         EM implementation for ``layout="em"``: octoskill's Rust E and M
         steps or scikit-learn's (for comparison; the same initialisation).
+    context_degree : {1, 2}
+        The GMM's inputs for a context ``c``: its standardised value ``z``
+        (1), or ``z`` and the products ``z_i z_j`` (2), so that each
+        component is linear or quadratic in the context. A reach's link
+        variables are not linear in its target (a bend that travels further
+        changes every link behind it); on the shipped target family the
+        quadratic inputs halved the held-out error (benches/generalisation.py).
     random_state : int, RandomState or None
         Seed of EM's initialisation (scikit-learn's meaning: ``None`` is
         fresh entropy); the grid layout is deterministic.
@@ -171,7 +178,7 @@ class SurfaceDSGMR(BaseEstimator):
 
     def __init__(self, n_components=MODEL["n_components"], kp=MODEL["kp"], kv=None, *,
                  layout=MODEL["layout"], initial=MODEL["initial"], width=1.0, n_init=3, selection="reproduction",
-                 max_components=30, reg_covar=1e-6, em="octoskill", random_state=None):
+                 max_components=30, reg_covar=1e-6, em="octoskill", context_degree=2, random_state=None):
         self.n_components = n_components
         self.kp = kp
         self.kv = kv
@@ -183,6 +190,7 @@ class SurfaceDSGMR(BaseEstimator):
         self.max_components = max_components
         self.reg_covar = reg_covar
         self.em = em
+        self.context_degree = context_degree
         self.random_state = random_state
 
     # -- parameters ----------------------------------------------------------
@@ -220,6 +228,7 @@ class SurfaceDSGMR(BaseEstimator):
         check_int(self.max_components, "max_components", minimum=1)
         check_float(self.reg_covar, "reg_covar", positive=True)
         check_choice(self.em, "em", ("octoskill", "sklearn"))
+        check_int(self.context_degree, "context_degree", minimum=1, maximum=2)
         rs = self.random_state
         if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (numbers.Integral,
                                                                           np.random.RandomState))):
@@ -326,7 +335,9 @@ class SurfaceDSGMR(BaseEstimator):
         self._check_params()
         demos = chain if isinstance(chain, (list, tuple)) else [chain]
         xs = self._surfaces(chain)
-        c = self._contexts(context, demos, len(xs))
+        raw = self._contexts(context, demos, len(xs))
+        c_mean, c_scale = _context_scaling(raw)
+        c = _feature_map(raw, c_mean, c_scale, self.context_degree)
         self._check_demos(demos)
         n_t, n_s, d = xs[0].shape
         dt = 1.0 / (n_t - 1)
@@ -370,6 +381,10 @@ class SurfaceDSGMR(BaseEstimator):
                                                 time.perf_counter() - t0))
         best = self._choose(tried, auto)
         self._set_fitted(best, (n_t, n_s), x0, v0, c)
+        self.n_context_ = raw.shape[1]
+        self.context_mean_, self.context_scale_ = c_mean, c_scale
+        self.context_range_ = np.stack([raw.min(axis=0), raw.max(axis=0)]) if raw.shape[1] else np.zeros((2, 0))
+        self.contexts_ = raw.copy()
         self.context_kind_ = None if context is None else ("target" if isinstance(context, str) else "given")
         self.selection_ = [dict(n_components=t.n_components, cells=t.cells, kp=t.kp, rms_pct=t.rms_pct,
                                 max_pct=t.max_pct, seconds=t.seconds) for t in tried]
@@ -533,18 +548,15 @@ class SurfaceDSGMR(BaseEstimator):
         self.kp_ = float(best.kp)
         self.kv_ = self._damping(best.kp)
         self.grid_shape_ = tuple(shape)
-        self.n_context_ = c.shape[1]
         self._set_initial_states(x0, v0, c)
 
     def _set_initial_states(self, x0, v0, c):
-        """Initial states as an affine function of the context (constant without one)."""
+        """Initial states as an affine function of the context's features ``c`` (constant without them)."""
         n = len(x0)
         if c.shape[1] == 0:
             self.x0_, self.v0_ = x0.mean(axis=0), v0.mean(axis=0)
             self.x0_coef_ = self.v0_coef_ = np.zeros((0,) + x0.shape[1:])
-            self.context_mean_ = np.zeros(0)
-            self.context_range_ = np.zeros((2, 0))
-            self.contexts_ = np.zeros((n, 0))
+            self.features_mean_ = np.zeros(0)
             return
         mean = c.mean(axis=0)
         basis = _context_basis(c)
@@ -555,9 +567,7 @@ class SurfaceDSGMR(BaseEstimator):
                 for z in (x0, v0)]
         self.x0_, self.v0_ = x0.mean(axis=0), v0.mean(axis=0)
         self.x0_coef_, self.v0_coef_ = coef
-        self.context_mean_ = mean
-        self.context_range_ = np.stack([c.min(axis=0), c.max(axis=0)])
-        self.contexts_ = c.copy()
+        self.features_mean_ = mean
 
     # -- construction from a given GMM -------------------------------------------------
     @classmethod
@@ -614,7 +624,9 @@ class SurfaceDSGMR(BaseEstimator):
         v0 = z if v0 is None else as_float_array(v0, "v0", shape=shape)
         m.x0_, m.v0_ = x0, v0
         m.x0_coef_ = m.v0_coef_ = np.zeros((n_context,) + shape)
-        m.context_mean_ = np.zeros(n_context)
+        # The GMM's context inputs are the context itself.
+        m.set_params(context_degree=1)
+        m.context_mean_, m.context_scale_, m.features_mean_ = np.zeros(n_context), 1.0, np.zeros(n_context)
         m.context_range_ = np.full((2, n_context), [[-np.inf], [np.inf]]) if n_context else np.zeros((2, 0))
         m.context_kind_ = "given" if n_context else None
         m.contexts_ = np.zeros((0, n_context))
@@ -636,7 +648,7 @@ class SurfaceDSGMR(BaseEstimator):
             warnings.warn(f"context {np.round(c, 6).tolist()} lies outside the demonstrated range "
                           f"[{np.round(lo, 6).tolist()}, {np.round(hi, 6).tolist()}]: the model extrapolates",
                           ExtrapolationWarning, stacklevel=3)
-        return c
+        return _feature_map(c[None], self.context_mean_, self.context_scale_, self.context_degree)[0]
 
     def attractor(self, s, t, context=None, *, return_cov: bool = False, cov_mode: str = "moment"):
         """Attractor ``y(s, t | c)`` by GMR.
@@ -687,7 +699,7 @@ class SurfaceDSGMR(BaseEstimator):
         return self._initial_state(self._check_context(context))
 
     def _initial_state(self, c):
-        dc = c - self.context_mean_
+        dc = c - self.features_mean_
         return (self.x0_ + np.tensordot(dc, self.x0_coef_, axes=1),
                 self.v0_ + np.tensordot(dc, self.v0_coef_, axes=1))
 
@@ -732,6 +744,7 @@ class SurfaceDSGMR(BaseEstimator):
         return dict(priors=self.priors_, means=self.means_, covariances=self.covariances_,
                     grid_shape=np.asarray(self.grid_shape_), x0=self.x0_, v0=self.v0_,
                     x0_coef=self.x0_coef_, v0_coef=self.v0_coef_, context_mean=self.context_mean_,
+                    context_scale=np.asarray(self.context_scale_), features_mean=self.features_mean_,
                     context_range=self.context_range_, contexts=self.contexts_)
 
     def save(self, path, *, overwrite: bool = False):
@@ -760,16 +773,18 @@ class SurfaceDSGMR(BaseEstimator):
             params = dict(meta["params"])
             if isinstance(params.get("n_components"), list):
                 params["n_components"] = tuple(params["n_components"])
-            given = {k: params.pop(k) for k in ("n_components", "kp", "kv")}
+            given = {k: params.pop(k) for k in ("n_components", "kp", "kv", "context_degree")}
             m = cls.from_gmm(a["priors"], a["means"], a["covariances"], kp=meta["kp_"], kv=meta["kv_"],
                              grid_shape=tuple(int(v) for v in a["grid_shape"]), x0=a["x0"], v0=a["v0"],
-                             n_context=meta["n_context_"], **cls._load_kwargs(meta, a), **params)
+                             n_context=a["features_mean"].shape[0], **cls._load_kwargs(meta, a), **params)
             # The hyper-parameters as given ("auto" stays "auto"), the fitted values as fitted.
             m.set_params(**given)
             m.n_components_ = meta["n_components_"]
             m.grid_cells_ = None if meta["grid_cells_"] is None else tuple(meta["grid_cells_"])
             m.x0_coef_, m.v0_coef_ = a["x0_coef"], a["v0_coef"]
+            m.n_context_ = meta["n_context_"]
             m.context_mean_, m.context_range_ = a["context_mean"], a["context_range"]
+            m.context_scale_, m.features_mean_ = float(a["context_scale"]), a["features_mean"]
             m.context_kind_ = meta["context_kind_"]
             m.contexts_ = a["contexts"]
             m._restore(meta, a)
@@ -931,6 +946,24 @@ class DSGMR(SurfaceDSGMR):
 #: (0.047 : 0.029 : 0.0005), and a slope fitted across that plane turned a
 #: target 1 mm off it into a reach 49 mm off.
 CONTEXT_RANK_TOL = 0.05
+
+
+def _context_scaling(c):
+    """Centre and scale (one number: the RMS spread) of contexts ``c`` (n, n_c)."""
+    if c.shape[1] == 0:
+        return np.zeros(0), 1.0
+    mean = c.mean(axis=0)
+    scale = float(np.sqrt(((c - mean) ** 2).sum(axis=1).mean()))
+    return mean, scale if scale > 0 else 1.0
+
+
+def _feature_map(c, mean, scale, degree):
+    """The GMM's context inputs of contexts ``c`` (n, n_c): ``z = (c - mean) / scale`` [, ``z_i z_j``]."""
+    z = (c - mean) / scale
+    if degree == 1 or c.shape[1] == 0:
+        return z
+    i, j = np.triu_indices(c.shape[1])
+    return np.concatenate([z, z[:, i] * z[:, j]], axis=1)
 
 
 def _context_basis(c):
