@@ -47,6 +47,7 @@ import numpy as np
 import octoskill as o
 import octoskill.primitives as prim
 import pytest
+from octoskill._validation import show
 from octoskill.persistence import save_arrays
 from sklearn.exceptions import NotFittedError
 
@@ -446,6 +447,19 @@ case(E, "another kind", lambda c: o.DSGMR.load(save_arrays(c.path("kind.npz"), "
 case(E, "newer format", lambda c: o.DSGMR.load(c.npz("newer.npz", **{
     **dict(np.load(c.model_file)), "__version__": np.array(99)})), V, "newer")
 case(E, "path None", lambda c: o.DSGMR.load(None), T, "path")
+
+# GaussianMixture (scikit-learn's checks, the native E and M steps) ------------
+E = "GaussianMixture"
+_GM_X = np.random.default_rng(0).normal(size=(50, 3))
+for arg, bad in [("n_components", 0), ("covariance_type", "diag"), ("reg_covar", -1.0), ("tol", -1.0),
+                 ("n_init", 0), ("init_params", "x"), ("weights_init", [0.5, 0.6]),
+                 ("means_init", np.zeros((3, 2)))]:
+    case(E, f"{arg}={show(bad)}", lambda c, a=arg, b=bad: o.GaussianMixture(**{"n_components": 2, a: b}).fit(_GM_X),
+         V, {"weights_init": "weights", "means_init": "means"}.get(arg, arg))
+case(E, "X NaN", lambda c: o.GaussianMixture(2).fit(np.full((50, 3), NAN)), V, "NaN")
+case(E, "X one sample", lambda c: o.GaussianMixture(2).fit(np.zeros((1, 3))), V, "sample")
+case(E, "X empty", lambda c: o.GaussianMixture(2).fit(np.zeros((0, 3))), V, "sample")
+case(E, "predict before fit", lambda c: o.GaussianMixture(2).predict(_GM_X), (NotFittedError,), "fit")
 
 # gmr ------------------------------------------------------------------------
 E = "gmr"
