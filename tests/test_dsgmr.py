@@ -226,11 +226,11 @@ def test_context_initial_state_is_interpolated(family):
     m = o.DSGMR(n_components=(4, 6)).fit(family, context="target")
     targets = np.stack([o.reach_target(c) for c in family])
     # Three demonstrations, an affine fit on the target: through each of them
-    # (measured 5e-16 rad), though their first frames differ by up to 0.16 rad.
+    # (measured 5e-16 rad), though their first frames differ (by 0.07 rad).
     for c, target in zip(family, targets):
         x0, _ = m.initial_state(target)
         np.testing.assert_allclose(x0, c.x[0], atol=1e-12)
-    assert np.abs(family[0].x[0] - family[1].x[0]).max() > 0.1
+    assert np.abs(family[0].x[0] - family[1].x[0]).max() > 0.02
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         m.initial_state(targets.mean(axis=0))

@@ -407,7 +407,14 @@ class SurfaceDSGMR(BaseEstimator):
         return n_s, max(1, round(n / n_s))
 
     def _fit_grid(self, data, cells, c, d):
-        """Components on a (s, t) grid, local linear regression of y on (s, t, c)."""
+        """Components on a (s, t) grid, each a weighted least-squares fit of y on (s, t, c).
+
+        Every demonstration has the same (s, t) grid (rows demonstration by
+        demonstration), so a cell's weights are those of one grid repeated,
+        and with the context centred on its mean the normal equations split
+        into an (s, t) block and a context block: all cells come from a few
+        matrix products over the grid, without a pass per cell over the data.
+        """
         n_cs, n_ct = cells
         n_c = c.shape[1]
         # Cells of equal width in s (centres at their middles, so that with one
@@ -415,51 +422,63 @@ class SurfaceDSGMR(BaseEstimator):
         # first to the last frame in t.
         s_k, t_k = (np.arange(n_cs) + 0.5) / n_cs, np.linspace(0, 1, n_ct)
         w_s, w_t = self._widths()
-        sig_s = w_s / n_cs
-        sig_t = w_t / max(n_ct - 1, 1)
+        cov_st = np.diag([(w_s / n_cs) ** 2, (w_t / max(n_ct - 1, 1)) ** 2])
         centres = np.array([(a, b) for b in t_k for a in s_k])               # (K, 2), s inner
         k = len(centres)
-        cov_st = np.diag([sig_s**2, sig_t**2])
+        n_demos = len(c)
+        n_grid = len(data) // n_demos
+        st = data[:n_grid, :2]
         h = responsibilities(np.full(k, 1.0 / k), centres, np.broadcast_to(cov_st, (k, 2, 2)),
-                             data[:, :2], [0, 1])                              # (N, K)
+                             st, [0, 1]).T                                   # (K, n_grid)
+        ys = data[:, 2 + n_c:].reshape(n_demos, n_grid, d)
+        weight = n_demos * h.sum(axis=1)                                      # (K,)
+
+        # (s, t) block: regressors a = [1, s - s_k, t - t_k], from moments of [1, s, t].
+        a = np.column_stack([np.ones(n_grid), st])                            # (n_grid, 3)
+        y_sum = ys.sum(axis=0)                                                # (n_grid, d)
+        s_aa = (h @ (a[:, :, None] * a[:, None, :]).reshape(n_grid, 9)).reshape(k, 3, 3) * n_demos
+        s_ay = (h @ (a[:, :, None] * y_sum[:, None, :]).reshape(n_grid, 3 * d)).reshape(k, 3, d)
+        shift = np.zeros((k, 3, 3))
+        shift[:, 0, 0] = shift[:, 1, 1] = shift[:, 2, 2] = 1.0
+        shift[:, 1, 0], shift[:, 2, 0] = -centres[:, 0], -centres[:, 1]
+        gram = shift @ s_aa @ np.swapaxes(shift, 1, 2)
+        beta_a = np.linalg.solve(gram, shift @ s_ay)                          # (K, 3, d)
+
+        # Context block: the demonstrated directions of the centred context
+        # (none across them), the same Gram matrix for every cell but its weight.
         c_mean = c.mean(axis=0) if n_c else np.zeros(0)
+        basis = _context_basis(c)                                             # (n_c, r)
+        z = (c - c_mean) @ basis                                              # (n_demos, r)
+        hy = (h @ ys.transpose(1, 0, 2).reshape(n_grid, n_demos * d)).reshape(k, n_demos, d)
+        s_zy = np.einsum("nr,knd->krd", z, hy)                                # (K, r, d)
+        beta_z = np.linalg.solve(z.T @ z, s_zy) / h.sum(axis=1)[:, None, None] if z.shape[1] else s_zy
+
+        # Residual covariance from the same moments: sum w y y^T minus the fit's part.
+        s_yy = (h @ np.einsum("ngi,ngj->gij", ys, ys).reshape(n_grid, d * d)).reshape(k, d, d)
+        explained = np.swapaxes(beta_a, 1, 2) @ (shift @ s_ay) + np.swapaxes(beta_z, 1, 2) @ s_zy
+        resid = (s_yy - explained) / weight[:, None, None]
+        resid = 0.5 * (resid + np.swapaxes(resid, 1, 2))
+        # Cancellation can leave round-off below zero: clip, then regularise.
+        lam, vec = np.linalg.eigh(resid)
+        resid = (vec * np.maximum(lam, 0.0)[:, None, :]) @ np.swapaxes(vec, 1, 2) + self.reg_covar * np.eye(d)
+
         # Every component shares the context's Gaussian, so it cancels in the
         # responsibilities: each cell spans all contexts.
         c_cov = (np.cov(c.T, bias=True).reshape(n_c, n_c) + 1e-12 * np.eye(n_c)) if n_c else np.zeros((0, 0))
         if n_c:
             c_cov += np.diag(np.maximum(np.diag(c_cov), 1e-12) * 1e-6)
-        basis = _context_basis(c)                                            # (n_c, r)
-        q, y = data[:, :2 + n_c], data[:, 2 + n_c:]
         p_in = 2 + n_c
-        dim = p_in + d
-        means = np.empty((k, dim))
-        covs = np.zeros((k, dim, dim))
         s_in = np.zeros((p_in, p_in))
         s_in[:2, :2] = cov_st
         s_in[2:, 2:] = c_cov
-        for j in range(k):
-            w = h[:, j]
-            keep = w > 1e-12 * w.max()
-            wk = w[keep]
-            mu_in = np.concatenate([centres[j], c_mean])
-            dq = q[keep] - mu_in
-            X = np.column_stack([np.ones(keep.sum()), dq[:, :2], dq[:, 2:] @ basis])
-            sw = np.sqrt(wk)[:, None]
-            # Least squares of minimum norm: a slope the data do not determine
-            # (a single demonstration) is 0 instead of noise, and a determined
-            # one is not biased by a ridge.
-            beta = np.linalg.lstsq(X * sw, y[keep] * sw, rcond=1e-10)[0]      # (3 + r, d)
-            resid = y[keep] - X @ beta
-            r = (resid * wk[:, None]).T @ resid / wk.sum()
-            r = 0.5 * (r + r.T) + self.reg_covar * np.eye(d)
-            # Slopes in the context's own coordinates (none across the basis).
-            b = np.column_stack([beta[1:3].T, beta[3:].T @ basis.T])         # (d, p_in)
-            means[j, :p_in] = mu_in
-            means[j, p_in:] = beta[0]
-            covs[j, :p_in, :p_in] = s_in
-            covs[j, p_in:, :p_in] = b @ s_in
-            covs[j, :p_in, p_in:] = (b @ s_in).T
-            covs[j, p_in:, p_in:] = r + b @ s_in @ b.T
+        # Slopes in the context's own coordinates (none across the basis).
+        b = np.concatenate([np.swapaxes(beta_a[:, 1:], 1, 2), np.swapaxes(beta_z, 1, 2) @ basis.T], axis=2)
+        means = np.concatenate([centres, np.broadcast_to(c_mean, (k, n_c)), beta_a[:, 0]], axis=1)
+        covs = np.zeros((k, p_in + d, p_in + d))
+        covs[:, :p_in, :p_in] = s_in
+        covs[:, p_in:, :p_in] = b @ s_in
+        covs[:, :p_in, p_in:] = np.swapaxes(b @ s_in, 1, 2)
+        covs[:, p_in:, p_in:] = resid + b @ s_in @ np.swapaxes(b, 1, 2)
         return np.full(k, 1.0 / k), means, covs, k, (n_cs, n_ct)
 
     def _mixture(self, k, seed, n_init):
