@@ -11,9 +11,11 @@ from __future__ import annotations
 
 __all__ = ["SMOOTHING", "MODEL", "ROBOT", "TRANSFER", "EXTRACTIONS", "ROBOT_MODEL", "REFINEMENT", "EXPERIMENT", "METHODS"]
 
-#: :func:`octoskill.smooth`: the paper's 50 x 50 grid and degree-7 surface,
-#: with the base clamped (its tangent fixed, as on a robot).
-SMOOTHING = dict(n_s=50, n_t=50, degree=7, base="clamped")
+#: :func:`octoskill.smooth`: the paper's 50 x 50 grid; a cubic B-spline
+#: surface (degree None: 3 for "bspline", 7 for "legendre") on knots from the
+#: data's size, its roughness penalty chosen by cross-validation; the base
+#: clamped (its tangent fixed, as on a robot).
+SMOOTHING = dict(n_s=50, n_t=50, degree=None, basis="bspline", knots="auto", penalty="auto", base="clamped")
 
 #: :class:`octoskill.DSGMR`: components on a regular (s, t) grid, their number
 #: chosen per demonstration, started from the demonstration's own first state.
@@ -37,9 +39,14 @@ ROBOT_MODEL = dict(n_components=6, layout="em", kp=400.0)
 METHODS = ("rwr", "power", "cmaes")
 
 #: :func:`octoskill.refine`: the paper's 20 initial rollouts and 40
-#: iterations; M best rollouts kept, initial spread and minimal exploration
-#: in normalised policy units, exploration annealed with the error.
-REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, sigma_init=0.05, sigma0=0.01, anneal=True)
+#: iterations; M best rollouts kept; exploration annealed with the error.
+#: The initial spread and the minimal exploration (normalised policy units)
+#: are each method's own best of six settings tried with the same budget on
+#: the same reaches (benches/refinement_tuning.py; CMA-ES has no minimal
+#: exploration, its step size is sigma_init).
+REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, anneal=True,
+                  sigma_init=dict(rwr=0.05, power=0.1, cmaes=0.05),
+                  sigma0=dict(rwr=0.01, power=0.005, cmaes=0.0))
 
 #: :func:`octoskill.run_experiment`: independent runs per method (the paper's 30).
 EXPERIMENT = dict(n_runs=30, methods=METHODS)

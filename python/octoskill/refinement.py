@@ -167,8 +167,8 @@ def _conditioned(y, z, w, target):
 
 def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT["n_init"],
            n_iter: int = REFINEMENT["n_iter"], random_state=None, *, run: int = 0,
-           n_best: int = REFINEMENT["n_best"], sigma_init: float = REFINEMENT["sigma_init"],
-           sigma0: float = REFINEMENT["sigma0"], anneal: bool = REFINEMENT["anneal"], seeds=None,
+           n_best: int = REFINEMENT["n_best"], sigma_init: float | None = None,
+           sigma0: float | None = None, anneal: bool = REFINEMENT["anneal"], seeds=None,
            progress=None):
     """Refine a transferred policy by policy search.
 
@@ -192,11 +192,14 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
     n_best : int
         M, rollouts kept by RWR and PoWER (>= 20: the conditioning regresses
         the policy on 9 outcome numbers).
-    sigma_init : float
-        Spread of the initial policies, in normalised policy units.
-    sigma0 : float
-        Minimal exploration ``Sigma_0 = sigma0^2 I`` (normalised units); CMA-ES
-        starts with step size ``sigma_init``.
+    sigma_init : float, optional
+        Spread of the initial policies, in normalised policy units; CMA-ES
+        starts with this step size. By default the method's own
+        (``octoskill.defaults.REFINEMENT["sigma_init"]``: each method tuned
+        with the same budget).
+    sigma0 : float, optional
+        Minimal exploration ``Sigma_0 = sigma0^2 I`` of RWR and PoWER
+        (normalised units); by default the method's own.
     anneal : bool
         Shrink ``Sigma_0`` with the best error so far relative to the first
         (RWR and PoWER): a fixed ``Sigma_0`` sets the error floor.
@@ -215,8 +218,9 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
     n_init = check_int(n_init, "n_init", minimum=2)
     n_iter = check_int(n_iter, "n_iter", minimum=0)
     n_best = check_int(n_best, "n_best", minimum=2)
-    sigma_init = check_float(sigma_init, "sigma_init", positive=True)
-    sigma0 = check_float(sigma0, "sigma0", nonnegative=True)
+    sigma_init = check_float(REFINEMENT["sigma_init"][method] if sigma_init is None else sigma_init,
+                             "sigma_init", positive=True)
+    sigma0 = check_float(REFINEMENT["sigma0"][method] if sigma0 is None else sigma0, "sigma0", nonnegative=True)
     if not isinstance(anneal, bool):
         raise TypeError(f"anneal must be True or False, got {show(anneal)}")
     run = check_int(run, "run", minimum=0)
