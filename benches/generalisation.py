@@ -27,23 +27,14 @@ target itself at t = 1.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
+from octoskill.generalisation import leave_one_out
 
-
-def blend_weights(targets, target):
-    """Weights summing to one of the rows of ``targets`` (3, 3) whose blend is closest to ``target``."""
-    d = targets[1:] - targets[0]
-    w, *_ = np.linalg.lstsq(d.T, target - targets[0], rcond=None)
-    return np.concatenate([[1.0 - w.sum()], w])
-
-
-def pct(a, b, length):
-    e = np.linalg.norm(a - b, axis=-1)
-    return 100 * np.sqrt((e**2).mean()) / length
+COLUMNS = ["model_tip_pct", "model_rms_pct", "nearest_tip_pct", "nearest_rms_pct", "blend_tip_pct",
+           "blend_rms_pct"]
 
 
 def main():
@@ -55,40 +46,21 @@ def main():
 
     fam = ds.target_family(tracked=args.tracked)
     chains = [o.decompose(o.smooth(d), base_rotation=fam.base_rotation) for d in fam.demos]
-    targets = np.stack([o.reach_target(c) for c in chains])
     rows = []
-    for i in fam.interior:
-        train = [k for k in range(len(chains)) if k != i]
-        held, target = chains[i], targets[i]
-        length = held.arm_length
-        t0 = time.perf_counter()
-        model = o.DSGMR().fit([chains[k] for k in train], context=targets[train])
-        fit_s = time.perf_counter() - t0
-        rep = model.reproduce(context=target)
-        truth = held.positions()
-        row = dict(member=fam.demos[i].name, K=model.n_components_, fit_s=fit_s)
-        row["model_tip"] = 100 * np.linalg.norm(o.reach_target(rep) - target) / length
-        row["model_rms"] = pct(rep.positions(), truth, length)
-        dist = np.linalg.norm(targets[train] - target, axis=1)
-        near = [train[k] for k in np.argsort(dist)[:3]]
-        pts = chains[near[0]].positions()
-        row["nearest_tip"] = 100 * np.linalg.norm(targets[near[0]] - target) / length
-        row["nearest_rms"] = pct(pts, truth, length)
-        w = blend_weights(targets[near], target)
-        blend = sum(wk * chains[k].positions() for wk, k in zip(w, near))
-        end = blend[-1, -1] @ held.base_rotation
-        row["blend_tip"] = 100 * np.linalg.norm(end - target) / length
-        row["blend_rms"] = pct(blend, truth, length)
+    for h in leave_one_out(chains, fam.interior):
+        row = {k: getattr(h, k) for k in COLUMNS}
+        row.update(member=fam.demos[h.index].name, K=h.n_components, fit_s=h.fit_seconds)
         if args.robot:
-            tr = o.transfer(model, context=target, random_state=0)
+            train = [c for k, c in enumerate(chains) if k != h.index]
+            model = o.DSGMR().fit(train, context="target")
+            tr = o.transfer(model, context=h.target, random_state=0)
             exp = o.run_experiment(tr.problem, n_runs=args.runs, methods=("rwr",), random_state=0)
             row["robot_before"] = tr.initial_tip_error_pct
             row["robot_rwr"] = float(exp.errors("rwr")[:, -1].mean())
         rows.append(row)
         print(row, flush=True)
 
-    cols = ["model_tip", "model_rms", "nearest_tip", "nearest_rms", "blend_tip", "blend_rms"]
-    cols += ["robot_before", "robot_rwr"] if args.robot else []
+    cols = COLUMNS + (["robot_before", "robot_rwr"] if args.robot else [])
     print("\n| member | K | fit (s) | " + " | ".join(cols) + " |")
     print("|---" * (3 + len(cols)) + "|")
     for r in rows:

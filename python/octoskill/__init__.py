@@ -40,7 +40,7 @@ _EXPORTS = {
 }
 
 # Submodules reachable as attributes (``octoskill.primitives.bend_propagation()``).
-_SUBMODULES = ("primitives", "datasets", "simulate")
+_SUBMODULES = ("primitives", "datasets", "simulate", "generalisation")
 
 __all__ = sorted([*_EXPORTS, "primitives"])
 
