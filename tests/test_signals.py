@@ -1,10 +1,11 @@
 """Output that is complete or absent: real SIGINT / SIGTERM sent to ``octoskill`` mid-run.
 
-The command runs in a subprocess of its own session. The test watches its
-temporary output directory, freezes the process (SIGSTOP) at the moment it
-wants (before the output is written, with the model saved, with some figures
-drawn, with every figure drawn and the page not yet written), sends the
-signal and lets it go on (SIGCONT). Then: exit code 130 / 143, one line on
+The command runs in a subprocess of its own session. The test watches the
+temporary directories beside ``--out``, freezes the process (SIGSTOP) at the
+moment it wants (refining, before the output exists; with some figures
+drawn, which starts during the pipeline; with the model saved; with every
+figure moved in and the page not yet written), sends the signal and lets it
+go on (SIGCONT). Then: exit code 130 / 143, one line on
 stderr, ``--out`` absent (or exactly as it was, with ``--force``), nothing
 temporary left beside it, and no process of the run (figure workers) alive.
 SIGINT goes to the whole process group, as a Ctrl-C in a terminal sends it;
@@ -39,24 +40,29 @@ def _temporaries(parent: Path, out: Path) -> list:
     return sorted(p for p in parent.iterdir() if p.name.startswith(f".{out.name}."))
 
 
-def _moment(parent: Path, out: Path, stderr: Path):
-    """Where the run is: None (nothing to see yet) or one of the moments tested."""
-    tmps = [p for p in _temporaries(parent, out) if p.is_dir()]
-    if not tmps:
-        text = stderr.read_text(errors="replace")
-        return "pipeline" if "refinement" in text else None
-    tmp = tmps[0]
-    try:
-        stages = [p for p in tmp.iterdir() if p.name.startswith(".figures.")]
-    except OSError:
-        return None
-    if (tmp / "animation.gif").exists() and not (tmp / "report.html").exists():
-        return "report"
-    if stages and _finished(stages[0]):
-        return "figures"
-    if (tmp / "policy.npz").exists() and not stages:
-        return "saved"
-    return None
+def _moments(parent: Path, out: Path, stderr: Path) -> set:
+    """Where the run is: the moments tested that hold now.
+
+    Beside ``out`` are the output's temporary directory (``.out.*.tmp``,
+    renamed to ``out`` at the end) and the figures drawn while the pipeline
+    still computes (``.out.figures.*.tmp``).
+    """
+    dirs = [p for p in _temporaries(parent, out) if p.is_dir()]
+    figures = [p for p in dirs if p.name.startswith(f".{out.name}.figures.")]
+    output = [p for p in dirs if p not in figures]
+    now = set()
+    if not output and "refinement" in stderr.read_text(errors="replace"):
+        now.add("pipeline")
+    if figures and _finished(figures[0]):
+        now.add("figures")
+    if output:
+        tmp = output[0]
+        moved = (tmp / "animation.gif").exists()
+        if (tmp / "policy.npz").exists() and not moved:
+            now.add("saved")
+        if moved and not (tmp / "report.html").exists():
+            now.add("report")
+    return now
 
 
 def _snapshot(directory: Path) -> dict:
@@ -102,14 +108,13 @@ def interrupt(tmp_path: Path, moment: str, signum: int, *, force: bool = False, 
     with open(stderr_path, "wb") as err:
         proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
                                 start_new_session=True)
-        seen = None
+        seen = set()
         try:
             deadline = time.monotonic() + 300
             while proc.poll() is None and time.monotonic() < deadline:
-                seen = _moment(parent, out, stderr_path)
-                if seen == moment:
+                if moment in _moments(parent, out, stderr_path):
                     os.kill(proc.pid, signal.SIGSTOP)
-                    seen = _moment(parent, out, stderr_path)  # where it stopped, exactly
+                    seen = _moments(parent, out, stderr_path)  # where it stopped, exactly
                     if signum == signal.SIGINT:
                         os.killpg(proc.pid, signum)  # a Ctrl-C reaches every process of the group
                     else:
@@ -134,7 +139,7 @@ def interrupt(tmp_path: Path, moment: str, signum: int, *, force: bool = False, 
 
 def _check(result, signum, moment):
     message, code = MESSAGES[signum]
-    assert result["moment"] == moment, result["stderr"][-500:]
+    assert moment in result["moment"], (result["moment"], result["stderr"][-500:])
     assert result["code"] == code, result["stderr"][-2000:]
     text = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", result["stderr"])  # the bars' cursor moves
     lines = [line.strip() for line in text.replace("\r", "\n").splitlines() if line.strip()]
@@ -166,7 +171,7 @@ def test_demo_force_interrupted_keeps_old_output(tmp_path, moment, signum):
 def test_demo_force_replaces_only_its_own_files(tmp_path):
     """Not interrupted: the new run's files replace the old of the same names; the user's stay."""
     result = interrupt(tmp_path, "never", signal.SIGTERM, force=True)
-    assert result["code"] == 0 and result["moment"] is None
+    assert result["code"] == 0 and result["moment"] == set()
     after, before = result["after"], result["before"]
     assert after["notes.txt"] == before["notes.txt"] and after["mine/data.csv"] == before["mine/data.csv"]
     assert after["report.html"] != before["report.html"] and after["report.html"].startswith(b"<!DOCTYPE")

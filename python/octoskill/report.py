@@ -18,15 +18,15 @@ import shutil
 import signal
 import tempfile
 import threading
+import weakref
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from . import plots
-from ._files import atomic_savefig, atomic_write
+from ._files import atomic_savefig, atomic_write, signals_deferred
 
-__all__ = ["FIGURES", "VIEW_CAPTION", "start_workers", "write_report"]
+__all__ = ["FIGURES", "VIEW_CAPTION", "FigureWork", "write_report"]
 
 #: File name -> caption of every figure, in report order.
 FIGURES = {
@@ -151,6 +151,8 @@ def _best_policy(experiment):
 
 
 def _refinement_rows(metrics, experiment):
+    from .plots import METHOD_LABELS
+
     ref = metrics.get("refinement") or {}
     rows = []
     for method, s in ref.items():
@@ -166,12 +168,14 @@ def _refinement_rows(metrics, experiment):
             e = np.asarray(experiment.errors(method))
             if e.size:
                 best = _pct(float(e[:, -1].min()))
-        rows.append([html.escape(plots.METHOD_LABELS.get(method, method)), first, last, best,
+        rows.append([html.escape(METHOD_LABELS.get(method, method)), first, last, best,
                      _num(s.get("rollouts_per_run")), _num(s.get("projected_rollouts"))])
     return rows
 
 
 def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view: str | None = None) -> str:
+    from .plots import METHOD_LABELS
+
     m = metrics
     data = m.get("data") or {}
     sm = m.get("smoothing") or {}
@@ -202,7 +206,7 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
         mean, std = s.get("tip_error_pct_mean") or [], s.get("tip_error_pct_std") or []
         if mean:
             sd = std[-1] if std else float("nan")
-            label = plots.METHOD_LABELS.get(method, method)
+            label = METHOD_LABELS.get(method, method)
             headline.append((f"tip error after {len(mean) - 1} iterations, {label}",
                              f"{_num(mean[-1])} ± {_num(sd, '.2g')} %"))
     headline.append(("constraint violations over every rollout",
@@ -273,7 +277,7 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
     fig("tips.png")
     fig("animation.gif")
     if best_method is not None:
-        label = plots.METHOD_LABELS.get(best_method, best_method)
+        label = METHOD_LABELS.get(best_method, best_method)
         parts.append(f'<p class="muted">Refined policy shown: the best {html.escape(label)} '
                      "run.</p>")
     if view is not None:
@@ -330,33 +334,18 @@ def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, t
     -------
     list of Path
         Every file written, in report order, ``report.html`` last. Each is
-        written through a temporary file in ``out`` and renamed, so none is
-        ever half-written. An interrupt (``KeyboardInterrupt`` or any other
+        written through a temporary file and renamed, so none is ever
+        half-written. An interrupt (``KeyboardInterrupt`` or any other
         exception) stops the workers before it propagates.
+
+    See Also
+    --------
+    FigureWork : the same, with figures handed out while the pipeline still computes.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    policy, best_method = _best_policy(experiment)
-    jobs = _jobs(demo=demo, arm=arm, chain=chain, reproduction=reproduction, transfer=transfer,
-                 experiment=experiment, primitives=primitives, policy=policy)
-    names = [name for name, *_ in sorted(jobs, key=lambda j: _ORDER.index(j[0])) if name != _VIEW]
-    # The workers draw into a directory of their own, moved in only when all
-    # are done: a worker stopped mid-file (another's error, an interrupt)
-    # leaves its temporary file there, and that directory is removed.
-    stage = Path(tempfile.mkdtemp(prefix=".figures.", suffix=".tmp", dir=out))
-    try:
-        done = _run_jobs(jobs, stage, dpi, n_jobs, progress)
-        for name in names:
-            os.replace(stage / name, out / name)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-    view = done.pop(_VIEW)
-    written = [out / name for name in names]
-    text = _html(metrics, written, best_method, experiment, view=view)
-    written.append(atomic_write(out / "report.html", text))
-    if progress is not None:
-        progress("report.html")
-    return written
+    work = FigureWork(n_jobs=n_jobs, dpi=dpi)
+    return work.finish(out, metrics, demo=demo, arm=arm, chain=chain, model=model,
+                       reproduction=reproduction, transfer=transfer, experiment=experiment,
+                       primitives=primitives, progress=progress)
 
 
 # ---------------------------------------------------------------------------
@@ -370,24 +359,215 @@ _ORDER = [*FIGURES, _VIEW]
 _COST = {"surfaces.png": 0.6, "primitives.png": 0.55, "animation.gif": 0.4, "robot_surfaces.png": 0.37,
          "tips.png": 0.34, _VIEW: 0.3, "module_parameters.png": 0.2, "tip_error.png": 0.2,
          "smoothing.png": 0.17, "arm_poses.png": 0.15}
+#: What each file is drawn from.
+_INPUTS = {"smoothing.png": ("demo", "arm"), "surfaces.png": ("chain", "reproduction"),
+           "arm_poses.png": ("chain",), "primitives.png": ("primitives",),
+           "robot_surfaces.png": ("transfer",), "module_parameters.png": ("transfer", "experiment"),
+           "tips.png": ("transfer", "experiment"), "tip_error.png": ("experiment",),
+           "animation.gif": ("transfer", "experiment"), _VIEW: ("transfer", "experiment")}
 
 
-def _jobs(*, demo, arm, chain, reproduction, transfer, experiment, primitives, policy):
-    """(file name, function of :mod:`octoskill.plots`, arguments) of every file, longest first."""
-    jobs = [
-        ("smoothing.png", "plot_smoothing", (demo, arm)),
-        ("surfaces.png", "plot_surfaces", ({"demonstration": chain, "reproduction": reproduction},)),
-        ("arm_poses.png", "plot_arm_poses", (chain,)),
-        ("robot_surfaces.png", "plot_robot_surfaces", (transfer,)),
-        ("module_parameters.png", "plot_module_parameters", (transfer, policy)),
-        ("tips.png", "plot_tips", (transfer, policy)),
-        ("tip_error.png", "plot_errors", (experiment,)),
-        ("animation.gif", "animate", (transfer, None, policy)),
-        (_VIEW, "interactive_view", (transfer, policy)),
-    ]
-    if primitives:
-        jobs.append(("primitives.png", "plot_primitives", (primitives,)))
-    return sorted(jobs, key=lambda j: -_COST[j[0]])
+def _job(name: str, objects: dict):
+    """(function of :mod:`octoskill.plots`, arguments) of one file."""
+    o = objects
+    policy = _best_policy(o.get("experiment"))[0] if "experiment" in _INPUTS[name] else None
+    jobs = {
+        "smoothing.png": lambda: ("plot_smoothing", (o["demo"], o["arm"])),
+        "surfaces.png": lambda: ("plot_surfaces", ({"demonstration": o["chain"],
+                                                    "reproduction": o["reproduction"]},)),
+        "arm_poses.png": lambda: ("plot_arm_poses", (o["chain"],)),
+        "primitives.png": lambda: ("plot_primitives", (o.get("primitives"),)),
+        "robot_surfaces.png": lambda: ("plot_robot_surfaces", (o["transfer"],)),
+        "module_parameters.png": lambda: ("plot_module_parameters", (o["transfer"], policy)),
+        "tips.png": lambda: ("plot_tips", (o["transfer"], policy)),
+        "tip_error.png": lambda: ("plot_errors", (o["experiment"],)),
+        "animation.gif": lambda: ("animate", (o["transfer"], None, policy)),
+        _VIEW: lambda: ("interactive_view", (o["transfer"], policy)),
+    }
+    return jobs[name]()
+
+
+class FigureWork:
+    """The report's figures, each handed to a worker as soon as what it shows exists.
+
+    ``octoskill demo`` creates one at the start: its workers start Python
+    while the pipeline computes, and each figure whose inputs are ready
+    (:meth:`submit_ready`: the smoothing and the surfaces after the DS-GMR
+    fit, the robot's surfaces after the transfer) is drawn on the core the
+    pipeline leaves idle. :meth:`finish` draws the rest, this process taking
+    its share, moves every file into place and writes ``report.html``.
+
+    Parameters
+    ----------
+    n_jobs : int, optional
+        Processes drawing, this one included; by default one per core.
+    dpi : float, optional
+        Resolution of the PNG figures; by default each as wide as it is shown.
+    near : path, optional
+        Files drawn early wait in a temporary directory beside this path
+        (``.NAME.figures.*.tmp``; the system's temporary directory if its
+        folder does not exist yet). It is removed by :meth:`finish`, by
+        :meth:`cancel`, or when this object is collected or Python exits.
+    """
+
+    def __init__(self, n_jobs: int | None = None, *, dpi: float | None = None, near=None):
+        self._processes = _processes(n_jobs)
+        self._dpi = dpi
+        self._objects = {}
+        # Names for the workers not handed over yet, and those handed over.
+        # Each worker holds one figure at a time: the next goes when one is
+        # done (a queue in loky would be lost, noisily, if it were stopped).
+        self._waiting, self._futures = [], {}
+        self._stopped = False
+        self._lock = threading.Condition()
+        near = None if near is None else Path(near).absolute()
+        if near is not None and near.parent.is_dir():
+            self._staging = Path(tempfile.mkdtemp(prefix=f".{near.name}.figures.", suffix=".tmp",
+                                                  dir=near.parent))
+        else:
+            self._staging = Path(tempfile.mkdtemp(prefix="octoskill-figures-"))
+        self._executor = None
+        if self._processes > 1:
+            self._executor = _executor(self._processes - 1)
+            with _deaf_to_ctrl_c():  # the workers start here
+                warm = [self._executor.submit(_warm) for _ in range(self._processes - 1)]
+            for future in warm:
+                future.add_done_callback(self._feed)
+        # Clean up whatever way the run ends (error, interrupt, exit).
+        self._cleanup = weakref.finalize(self, _remove, self._executor, str(self._staging))
+
+    def submit_ready(self, **objects) -> list[str]:
+        """Hand out every figure whose inputs are now all given; the names handed out.
+
+        Keywords are those of :func:`write_report` (``demo``, ``arm``,
+        ``chain``, ``reproduction``, ``primitives``, ``transfer``,
+        ``experiment``). Without workers (one process) nothing is handed out
+        early: :meth:`finish` draws everything.
+        """
+        if self._executor is None:
+            self._objects.update({k: v for k, v in objects.items() if v is not None})
+            return []
+        with self._lock:
+            self._objects.update({k: v for k, v in objects.items() if v is not None})
+            ready = [name for name in sorted(_COST, key=lambda n: -_COST[n])
+                     if name not in self._futures and name not in self._waiting
+                     and all(k in self._objects for k in _INPUTS[name])]
+            self._waiting += ready
+        self._feed()
+        return ready
+
+    def _feed(self, *_) -> None:
+        """Hand the next waiting figures to the workers that are free (also a done-callback)."""
+        with self._lock:
+            busy = sum(not f.done() for f in self._futures.values())
+            while self._waiting and busy < self._processes - 1 and not self._stopped:
+                name = self._waiting.pop(0)
+                function, args = _job(name, self._objects)
+                try:
+                    with _deaf_to_ctrl_c():
+                        future = self._executor.submit(_draw, name, function, args, str(self._staging),
+                                                       self._dpi)
+                except RuntimeError:  # shut down meanwhile (Python exiting)
+                    self._stopped = True
+                    break
+                self._futures[name] = future
+                busy += 1
+                future.add_done_callback(self._feed)
+            self._lock.notify_all()
+
+    def cancel(self) -> None:
+        """Stop the workers at once and remove what was drawn."""
+        self._stop()
+
+    def _stop(self) -> None:
+        # Held signals: an interrupt between here and the end of the clean-up
+        # would leave the figures' directory behind.
+        with signals_deferred():
+            with self._lock:
+                self._stopped = True
+                self._waiting.clear()
+            self._cleanup()
+
+    def finish(self, out, metrics: dict, *, progress=None, **objects) -> list[Path]:
+        """Draw what is left, move every file into ``out``, write ``report.html``.
+
+        Keywords as for :func:`write_report`; the returned list too.
+        """
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        with self._lock:
+            self._objects.update(objects)
+        policy, best_method = _best_policy(self._objects.get("experiment"))
+        names = [n for n in _ORDER if n in _COST and (n != "primitives.png" or self._objects.get("primitives"))]
+        try:
+            done = self._draw_rest(names, progress)
+            for name in names:
+                if name != _VIEW:
+                    shutil.move(self._staging / name, out / name)
+        except BaseException:
+            self._stop()
+            raise
+        self._stop()
+        written = [out / name for name in names if name != _VIEW]
+        text = _html(metrics, written, best_method, self._objects.get("experiment"), view=done[_VIEW])
+        written.append(atomic_write(out / "report.html", text))
+        if progress is not None:
+            progress("report.html")
+        return written
+
+    def _draw_rest(self, names, progress) -> dict:
+        with self._lock:
+            handed = set(self._futures) | set(self._waiting)
+            rest = [name for name in sorted(names, key=lambda n: -_COST[n]) if name not in handed]
+            # Share the rest between this process and the workers (what they
+            # still have to draw counts as their load), longest first, each
+            # to the least loaded.
+            loads = [0.0, sum(_COST[n] for n in self._waiting)
+                     + sum(_COST[n] for n, f in self._futures.items() if not f.done())]
+            mine = []
+            for name in rest:
+                if self._executor is None or loads[0] <= loads[1] / (self._processes - 1):
+                    mine.append(name)
+                    loads[0] += _COST[name]
+                else:
+                    self._waiting.append(name)
+                    loads[1] += _COST[name]
+            theirs = set(self._futures) | set(self._waiting)
+        if self._executor is not None:
+            self._feed()
+        done = {}
+        for name in mine:
+            function, args = _job(name, self._objects)
+            done[name] = _draw(name, function, args, str(self._staging), self._dpi)[1]
+            if progress is not None:
+                progress(name)
+        reported = set()
+        while len(reported) < len(theirs):
+            with self._lock:
+                while not any(f.done() for n, f in self._futures.items() if n not in reported):
+                    self._feed()
+                    self._lock.wait(0.5)
+                finished = [(n, f) for n, f in self._futures.items() if n not in reported and f.done()]
+            for name, future in finished:
+                done[name] = future.result()[1]
+                reported.add(name)
+                if progress is not None:
+                    progress(name)
+        return done
+
+
+def _remove(executor, staging: str) -> None:
+    """Stop the workers (now, mid-figure if need be) and remove the figures' temporary directory.
+
+    Ctrl-C and SIGTERM wait until both are done: an interrupt here would
+    leave the directory behind.
+    """
+    with signals_deferred():
+        if executor is not None:
+            # wait: loky's manager thread must see its workers go before this
+            # process does, or it reports their end as an error of its own
+            executor.shutdown(wait=True, kill_workers=True)
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 def _processes(n_jobs) -> int:
@@ -398,102 +578,50 @@ def _processes(n_jobs) -> int:
 
 
 def _executor(workers: int):
-    """The worker processes: joblib's process executor (loky), reused from call to call.
+    """Worker processes of one :class:`FigureWork`: joblib's process executor (loky).
 
     Always local processes, whatever joblib backend a caller chose for other
-    work: the figures are files in a local directory. Workers ignore SIGINT (a
-    Ctrl-C reaches the whole process group): this process stops them instead,
-    so that a Ctrl-C prints one line, not one traceback per worker.
+    work: the figures are files in a local directory. Each FigureWork has its
+    own, so that stopping it (an interrupt) stops no one else's. Workers
+    ignore SIGINT (a Ctrl-C reaches the whole process group): this process
+    stops them instead, so that a Ctrl-C prints one line, not one traceback
+    per worker.
     """
-    from joblib.externals.loky import get_reusable_executor
+    from joblib.externals.loky import ProcessPoolExecutor
 
-    return get_reusable_executor(max_workers=workers, timeout=30, initializer=_ignore_sigint)
+    return ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
 
 
 @contextmanager
 def _deaf_to_ctrl_c():
-    """SIGINT ignored while worker processes are started, which inherit that from birth.
+    """SIGINT held while worker processes are started, which keep it held from birth.
 
     A Ctrl-C reaches the whole process group; a worker still starting Python
-    would die of it with a traceback of its own. (The initializer ignores it
-    too, for workers loky starts later.) Only the main thread can do this.
+    would die of it with a traceback of its own. A blocked signal stays
+    blocked across fork and exec, so the workers never see one (their
+    initializer ignores it too). Here it is blocked, not ignored: one that
+    arrives meanwhile is not lost but delivered (to this process's Python
+    handler, as ever) as soon as the block ends.
     """
-    if threading.current_thread() is not threading.main_thread():
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-def start_workers(n_jobs: int | None = None) -> None:
-    """Start :func:`write_report`'s worker processes now; they get ready in the background.
-
-    A worker spends about a second starting Python and importing what it
-    draws with. Started while the pipeline still computes (the DS-GMR fit
-    keeps one core busy), they are ready when the figures are due;
-    :func:`write_report` with the same ``n_jobs`` reuses them.
-    """
-    workers = _processes(n_jobs) - 1
-    if workers >= 1:
-        executor = _executor(workers)
-        with _deaf_to_ctrl_c():
-            for _ in range(workers):
-                executor.submit(_warm)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _warm():
     """In a worker: import what the figures need (the modules of the objects they receive)."""
     import octoskill
 
+    from . import plots  # noqa: F401
+
     for name in ("Demonstration", "ArmMotion", "LinkChain", "DSGMR", "Transfer", "ExperimentResult"):
         getattr(octoskill, name)
     return os.getpid()
-
-
-def _share(jobs, processes: int):
-    """Jobs for this process and for the workers: longest first, each to the least loaded."""
-    loads, parts = [0.0] * processes, [[] for _ in range(processes)]
-    for job in jobs:
-        k = min(range(processes), key=loads.__getitem__)
-        parts[k].append(job)
-        loads[k] += _COST[job[0]]
-    return parts[0], [job for part in parts[1:] for job in part]
-
-
-def _run_jobs(jobs, out: Path, dpi, n_jobs, progress) -> dict:
-    """Draw ``jobs`` here and on the workers; file name -> result (the view's HTML).
-
-    This process draws its share too, as the Rust core's calling thread
-    works beside its pool: one worker fewer to start, the same parallelism.
-    """
-    from concurrent.futures import as_completed
-
-    mine, theirs = _share(jobs, min(_processes(n_jobs), len(jobs)))
-    executor = _executor(_processes(n_jobs) - 1) if theirs else None
-    done = {}
-    try:
-        with _deaf_to_ctrl_c():
-            futures = [executor.submit(_draw, name, function, args, str(out), dpi)
-                       for name, function, args in theirs]
-        for name, function, args in mine:
-            done[name] = _draw(name, function, args, str(out), dpi)[1]
-            if progress is not None:
-                progress(name)
-        for future in as_completed(futures):
-            name, value = future.result()
-            done[name] = value
-            if progress is not None:
-                progress(name)
-    except BaseException:
-        # An error or an interrupt: the workers stop now, mid-figure if need be
-        # (their temporary files are in ``out``, which the caller removes).
-        if executor is not None:
-            executor.shutdown(wait=False, kill_workers=True)
-        raise
-    return done
 
 
 def _ignore_sigint():
@@ -502,6 +630,8 @@ def _ignore_sigint():
 
 def _draw(name: str, function: str, args: tuple, out: str, dpi):
     """One job, in a worker: draw ``name`` into ``out``; (name, the view's HTML or None)."""
+    from . import plots  # here, not at the top: importing this module stays cheap
+
     path = Path(out) / name
     if function == "interactive_view":
         return name, _view_html(plots.interactive_view(*args))
