@@ -80,9 +80,12 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     iterations = check_int(iterations, "iterations", minimum=0)
     seed = check_int(seed, "seed", minimum=0)
     out = check_out_dir(out, force)
+    work = None
     if figures:
-        from .report import start_workers
-        start_workers()  # they start Python and import while the pipeline computes
+        from .report import FigureWork
+        # Workers start now and draw each figure once what it shows exists, on
+        # the core the pipeline leaves idle (the DS-GMR fit keeps one busy).
+        work = FigureWork(near=out)
 
     seconds = {}
     clock = time.perf_counter()
@@ -114,8 +117,16 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     imitation["attractor"] = imitation_errors(chain, model.reproduce(initial="attractor"))
     imitation["integrate_s"] = imitation_errors(chain, model.reproduce(initial="integrate-s"))
     lap("dsgmr")
+    if work:
+        from .primitives import bend_propagation, combine, elongation
+        bend, stretch = bend_propagation(), elongation()
+        work.submit_ready(demo=demo, arm=arm, chain=chain, reproduction=reproduction,
+                          primitives={"bend propagation": bend, "elongation": stretch,
+                                      "bend + 0.5 elongation": combine({bend: 1.0, stretch: 0.5})})
     tr = transfer(chain, random_state=seed)
     lap("transfer")
+    if work:
+        work.submit_ready(transfer=tr)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -152,11 +163,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         model.save(tmp / MODEL_FILE)
         RobotPolicy.from_transfer(tr, best).save(tmp / POLICY_FILE)
         if figures:
-            from .primitives import bend_propagation, combine, elongation
-            from .report import FIGURES, write_report
-            bend, stretch = bend_propagation(), elongation()
-            prims = {"bend propagation": bend, "elongation": stretch,
-                     "bend + 0.5 elongation": combine({bend: 1.0, stretch: 0.5})}
+            from .report import FIGURES
             bar = None
             if progress:
                 from tqdm.auto import tqdm
@@ -164,9 +171,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
                 bar = tqdm(total=len(FIGURES) + 2, desc="figures and report", unit="file",
                            leave=False, position=1)
             try:
-                write_report(tmp, metrics, demo=demo, arm=arm, chain=chain, model=model,
-                             reproduction=reproduction, transfer=tr, experiment=exp, primitives=prims,
-                             progress=(lambda name: bar.update()) if bar else None)
+                work.finish(tmp, metrics, experiment=exp, progress=(lambda name: bar.update()) if bar else None)
             finally:
                 if bar:
                     bar.close()
