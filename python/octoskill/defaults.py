@@ -19,7 +19,7 @@ SMOOTHING = dict(n_s=50, n_t=50, degree=None, basis="bspline", knots="auto", pen
 
 #: :class:`octoskill.DSGMR`: components on a regular (s, t) grid, their number
 #: chosen per demonstration, started from the demonstration's own first state.
-MODEL = dict(n_components="auto", kp=600.0, layout="grid", initial="demonstration")
+MODEL = dict(n_components="auto", kp=600.0, layout="grid", initial="demonstration", width=0.5)
 
 #: :class:`octoskill.StiffFlop`: two 5 cm modules (Bruno et al., ICRA 2014).
 ROBOT = dict(n_modules=2, module_length=0.05)

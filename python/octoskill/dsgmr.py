@@ -56,7 +56,7 @@ INITIAL_STATES = ("demonstration", "attractor", "integrate-s")
 
 #: Candidate ``(n_s, n_t)`` cell counts of ``layout="grid"``, smallest first,
 #: tried by ``n_components="auto"``.
-GRID_SIZES = ((4, 6), (6, 10), (8, 12), (10, 16), (12, 20), (14, 24), (16, 28))
+GRID_SIZES = ((4, 6), (6, 10), (8, 14), (12, 20), (16, 28), (20, 36), (24, 44), (32, 56))
 #: Candidate K of ``layout="em"`` tried by ``n_components="auto"``.
 EM_SIZES = (5, 10, 15, 20, 30, 40)
 
@@ -177,7 +177,7 @@ class SurfaceDSGMR(BaseEstimator):
     """
 
     def __init__(self, n_components=MODEL["n_components"], kp=MODEL["kp"], kv=None, *,
-                 layout=MODEL["layout"], initial=MODEL["initial"], width=1.0, n_init=3, selection="reproduction",
+                 layout=MODEL["layout"], initial=MODEL["initial"], width=MODEL["width"], n_init=3, selection="reproduction",
                  max_components=30, reg_covar=1e-6, em="octoskill", context_degree=2, random_state=None):
         self.n_components = n_components
         self.kp = kp
@@ -429,15 +429,27 @@ class SurfaceDSGMR(BaseEstimator):
         n_grid = len(data) // n_demos
         st = data[:n_grid, :2]
         h = responsibilities(np.full(k, 1.0 / k), centres, np.broadcast_to(cov_st, (k, 2, 2)),
-                             st, [0, 1]).T                                   # (K, n_grid)
+                             st, [0, 1])                                     # (n_grid, K)
+        # Weights far from a cell underflow to subnormal numbers, which make
+        # the products below ten times slower; below 1e-15 they change no fit.
+        h[h < 1e-15] = 0.0
         ys = data[:, 2 + n_c:].reshape(n_demos, n_grid, d)
-        weight = n_demos * h.sum(axis=1)                                      # (K,)
+        weight = n_demos * h.sum(axis=0)                                      # (K,)
 
-        # (s, t) block: regressors a = [1, s - s_k, t - t_k], from moments of [1, s, t].
+        # Every weighted sum a cell needs, as one product with the weights:
+        # moments of a = [1, s, t] (the (s, t) block's regressors, re-centred
+        # per cell below), of a y, of y y^T, and of y per demonstration.
         a = np.column_stack([np.ones(n_grid), st])                            # (n_grid, 3)
         y_sum = ys.sum(axis=0)                                                # (n_grid, d)
-        s_aa = (h @ (a[:, :, None] * a[:, None, :]).reshape(n_grid, 9)).reshape(k, 3, 3) * n_demos
-        s_ay = (h @ (a[:, :, None] * y_sum[:, None, :]).reshape(n_grid, 3 * d)).reshape(k, 3, d)
+        parts = [(a[:, :, None] * a[:, None, :]).reshape(n_grid, 9),
+                 (a[:, :, None] * y_sum[:, None, :]).reshape(n_grid, 3 * d),
+                 np.einsum("ngi,ngj->gij", ys, ys).reshape(n_grid, d * d),
+                 ys.transpose(1, 0, 2).reshape(n_grid, n_demos * d)]
+        moments = (np.concatenate(parts, axis=1).T @ h).T                     # (K, m)
+        cut = np.cumsum([p.shape[1] for p in parts])[:-1]
+        m_aa, m_ay, m_yy, m_hy = np.split(moments, cut, axis=1)
+        s_aa = m_aa.reshape(k, 3, 3) * n_demos
+        s_ay = m_ay.reshape(k, 3, d)
         shift = np.zeros((k, 3, 3))
         shift[:, 0, 0] = shift[:, 1, 1] = shift[:, 2, 2] = 1.0
         shift[:, 1, 0], shift[:, 2, 0] = -centres[:, 0], -centres[:, 1]
@@ -449,12 +461,11 @@ class SurfaceDSGMR(BaseEstimator):
         c_mean = c.mean(axis=0) if n_c else np.zeros(0)
         basis = _context_basis(c)                                             # (n_c, r)
         z = (c - c_mean) @ basis                                              # (n_demos, r)
-        hy = (h @ ys.transpose(1, 0, 2).reshape(n_grid, n_demos * d)).reshape(k, n_demos, d)
-        s_zy = np.einsum("nr,knd->krd", z, hy)                                # (K, r, d)
-        beta_z = np.linalg.solve(z.T @ z, s_zy) / h.sum(axis=1)[:, None, None] if z.shape[1] else s_zy
+        s_zy = np.einsum("nr,knd->krd", z, m_hy.reshape(k, n_demos, d))       # (K, r, d)
+        beta_z = np.linalg.solve(z.T @ z, s_zy) / h.sum(axis=0)[:, None, None] if z.shape[1] else s_zy
 
         # Residual covariance from the same moments: sum w y y^T minus the fit's part.
-        s_yy = (h @ np.einsum("ngi,ngj->gij", ys, ys).reshape(n_grid, d * d)).reshape(k, d, d)
+        s_yy = m_yy.reshape(k, d, d)
         explained = np.swapaxes(beta_a, 1, 2) @ (shift @ s_ay) + np.swapaxes(beta_z, 1, 2) @ s_zy
         resid = (s_yy - explained) / weight[:, None, None]
         resid = 0.5 * (resid + np.swapaxes(resid, 1, 2))
