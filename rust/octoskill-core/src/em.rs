@@ -22,12 +22,13 @@
 //! S_k' = sum_n r_nk (x_n - mu_k')(x_n - mu_k')^T / n_k + reg_covar I
 //! ```
 //!
-//! The sums are taken about the current mean `mu_k` (which the E-step has
-//! subtracted already) and moved to the new one exactly:
-//! `sum r (x - mu')(x - mu')^T = S2 - d S1^T - S1 d^T + R d d^T` with
-//! `d = mu' - mu`, `R = sum r`, `S1 = sum r (x - mu)`, `S2 = sum r (x - mu)(x - mu)^T`.
-//! The current mean is within the data, so nothing cancels as it would in
-//! `sum r x x^T - n mu mu^T` for data far from the origin.
+//! The sums are taken about the current mean `mu_k` and moved to the new
+//! one exactly: `sum r (x - mu')(x - mu')^T = S2 - d S1^T - S1 d^T + R d d^T`
+//! with `d = mu' - mu`, `R = sum r`, `S1 = sum r (x - mu)`,
+//! `S2 = sum r (x - mu)(x - mu)^T`. The current mean is within the data, so
+//! nothing cancels as it would in `sum r x x^T - n mu mu^T` for data far
+//! from the origin. The E-step takes `P^T (x - mu)` as `P^T x - P^T mu`, as
+//! scikit-learn does (the same rounding for data far from the origin).
 //!
 //! The points go in blocks of [`BLOCK`] as structure of arrays, with the
 //! SIMD dispatch and the vectorised exponential of [`crate::gmr`]; chunks of
@@ -42,9 +43,9 @@ use crate::parallel::for_each_item;
 /// Points per task. Fixed, so that the order of the sums (within a chunk,
 /// then chunk after chunk) is the same whatever the number of threads.
 pub const CHUNK: usize = 256;
-/// Calls of at least this many point-components wake the pool: about 3 ns
-/// each on one thread, so from 0.15 ms of work on, which is what waking a
-/// sleeping thread costs on a virtual machine.
+/// Calls of at least this many point-components wake the pool: 3-6 ns each
+/// on one thread (D = 6), so from 0.15-0.3 ms of work on, about what waking
+/// a sleeping thread costs on a virtual machine.
 const SHARE_MIN: usize = 50_000;
 /// A responsibility below `e^-92` (1e-40) of the point's largest is taken
 /// as zero: summed over a billion points it stays below 1e-31, a
@@ -477,9 +478,11 @@ fn centre(x: &[[f64; BLOCK]], mu: &[f64], out: &mut [[f64; BLOCK]]) {
 }
 
 /// Lanes the E-step works on at a time: its rows of `z` and `|z|^2` fit in
-/// registers (four AVX-512 ones each). Over whole rows of [`BLOCK`] LLVM
-/// kept `z` in memory, a load and a store per product; eight lanes at a
-/// time, loop control cost more than the products.
+/// registers (four AVX-512 ones each; AVX2's sixteen registers hold them
+/// only just, and some spill). Over whole rows of [`BLOCK`] LLVM kept `z`
+/// in memory, a load and a store per product; eight lanes at a time, loop
+/// control cost more than the products. (A version with the dimension fixed
+/// at compile time and the products unrolled was no faster.)
 const GROUP: usize = 32;
 
 /// `ln w_k N(x | mu_k, S_k)` for every component and lane, into `s.lw`.
