@@ -201,6 +201,17 @@ def em_data(n_side):
     return (data - centre) / scale
 
 
+def best_cpu_time(fn, calls):
+    """Least CPU time of this thread over ``calls`` calls of ``fn``."""
+    fn()
+    best = np.inf
+    for _ in range(calls):
+        t0 = time.thread_time()
+        fn()
+        best = min(best, time.thread_time() - t0)
+    return best
+
+
 def em_bench(quick, threads):
     """One EM iteration and one fit, octoskill.GaussianMixture against scikit-learn's.
 
@@ -243,6 +254,11 @@ def em_bench(quick, threads):
             assert rel(m, ref.means_) < 1e-10 and rel(c, ref.covariances_) < 1e-10
             t_o = best_time(lambda: ours._em_step(x, *start))
             t_s = best_time(sk_step, repeat=3 if quick else 5)
+            if threads == 1:
+                # On one thread, CPU time too: it leaves out the time other
+                # processes take from a shared machine, which wall time counts.
+                c_o = best_cpu_time(lambda: ours._em_step(x, *start), 200)
+                c_s = best_cpu_time(sk_step, 20)
             # Whole fits, scikit-learn's defaults (k-means start, tol 1e-3): the same on both sides.
             fit_o = GaussianMixture(k, random_state=0).fit(x)
             fit_s = SkGaussianMixture(k, random_state=0).fit(x)
@@ -250,12 +266,15 @@ def em_bench(quick, threads):
             f_o = best_time(lambda: GaussianMixture(k, random_state=0).fit(x), repeat=3, min_time=0)
             f_s = best_time(lambda: SkGaussianMixture(k, random_state=0).fit(x), repeat=3, min_time=0)
             # The k-means start alone (max_iter=0), which both sides share.
-            f_0 = best_time(lambda: SkGaussianMixture(k, random_state=0, max_iter=0).fit(x), repeat=3, min_time=0)
-            print(f"  threads {threads}  N={len(x):6d} K={k:2d}  per iteration: octoskill {1e6 * t_o:7.1f} us,"
+            f_0 = best_time(lambda: SkGaussianMixture(k, random_state=0, max_iter=0).fit(x),
+                            repeat=3, min_time=0)
+            print(f"  threads {threads}  N={len(x):6d} K={k:2d}  per iteration:"
+                  f" octoskill {1e6 * t_o:7.1f} us,"
                   f" scikit-learn {1e3 * t_s:6.2f} ms, ratio {t_s / t_o:5.1f}x;  per fit ({fit_o.n_iter_:2d}"
                   f" iterations): {1e3 * f_o:6.1f} ms vs {1e3 * f_s:7.1f} ms, ratio {f_s / f_o:4.1f}x"
-                  f" (k-means start {1e3 * f_0:5.1f} ms; the iterations alone {1e3 * (f_o - f_0):6.1f} ms vs"
-                  f" {1e3 * (f_s - f_0):7.1f} ms)", flush=True)
+                  f" (of which the k-means start {1e3 * f_0:5.1f} ms)"
+                  + (f"\n      CPU time per iteration: octoskill {1e6 * c_o:7.1f} us, scikit-learn"
+                     f" {1e3 * c_s:6.2f} ms, ratio {c_s / c_o:5.1f}x" if threads == 1 else ""), flush=True)
 
 
 def random_model(rng, k, d):
