@@ -19,12 +19,12 @@ def held_out():
 
 
 def test_model_beats_the_nearest_demonstration(held_out):
-    # Measured (median of the two): end tip 3.1 % against 15.9 %, motion RMS 1.8 % against 6.8 %
+    # Measured (median of the two): end tip 2.5 % against 15.9 %, motion RMS 0.9 % against 6.8 %
     # (benches/generalisation.py: the whole family's interior).
     med = {k: np.median([getattr(h, k) for h in held_out]) for k in
            ("model_tip_pct", "model_rms_pct", "nearest_tip_pct", "nearest_rms_pct")}
-    assert med["model_tip_pct"] < 0.5 * med["nearest_tip_pct"], med
-    assert med["model_rms_pct"] < 0.5 * med["nearest_rms_pct"], med
+    assert med["model_tip_pct"] < 0.3 * med["nearest_tip_pct"], med
+    assert med["model_rms_pct"] < 0.3 * med["nearest_rms_pct"], med
 
 
 def test_blend_weights_reproduce_a_target_in_their_plane():

@@ -969,13 +969,13 @@ class DSGMR(SurfaceDSGMR):
         self.arm_length_ = meta["arm_length"]
 
 
-#: Directions of the demonstrated contexts whose spread is below this fraction
-#: of the largest are not learnt: a model of reaches to targets on a curved
-#: patch keeps all three directions (spreads 0.16 : 0.14 : 0.04 on the shipped
-#: family), while four targets of one row of it are nearly coplanar
-#: (0.047 : 0.029 : 0.0005), and a slope fitted across that plane turned a
-#: target 1 mm off it into a reach 49 mm off.
-CONTEXT_RANK_TOL = 0.05
+#: Directions of the demonstrated contexts (of their features) whose spread is
+#: below this fraction of the largest are not learnt. Four targets of one row
+#: of the shipped family are nearly coplanar (spreads 0.047 : 0.029 : 0.0005),
+#: and a slope fitted across that plane sent a target 1 mm off it 49 mm astray;
+#: with all 15 other reaches, cutting at 0.05 instead of 0.02 lost directions
+#: that mattered (held-out motion RMS 2.1 % instead of 1.5 %).
+CONTEXT_RANK_TOL = 0.02
 
 
 def _context_scaling(c):
