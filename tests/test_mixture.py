@@ -266,9 +266,11 @@ def test_the_native_step_checks_its_arguments():
 _THREADS_SCRIPT = """
 import hashlib, numpy as np
 from octoskill.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 rng = np.random.default_rng(0)
 x = rng.normal(size=(6000, 6)) + rng.integers(4, size=(6000, 1))
-gm = GaussianMixture(12, random_state=0, max_iter=15, tol=0).fit(x)
+with threadpool_limits(1):  # the start is scikit-learn's; the iterations are what is tested
+    gm = GaussianMixture(12, init_params="random_from_data", random_state=0, max_iter=15, tol=0).fit(x)
 h = hashlib.sha256()
 for a in (gm.weights_, gm.means_, gm.covariances_, gm.precisions_cholesky_, gm.score_samples(x)):
     h.update(np.ascontiguousarray(a).tobytes())
