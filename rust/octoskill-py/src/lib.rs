@@ -264,6 +264,7 @@ fn gmm_em_step<'py>(
 /// Weighted log-probabilities ln w_k N(x | mu_k, S_k) (N, K) of x (N, D) and
 /// their log-sum-exp over the components (N,).
 #[pyfunction]
+#[allow(clippy::type_complexity)]
 fn gmm_log_prob<'py>(
     py: Python<'py>,
     x: PyReadonlyArray2<'py, f64>,
