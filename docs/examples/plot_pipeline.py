@@ -25,9 +25,9 @@ print(f"{demo.n_frames} frames over {demo.duration:.2f} s, "
 # %%
 # 2. Smoothing
 # ------------
-# A polynomial surface :math:`\mathbf{p}(s, t)` of degree 7 per coordinate,
-# fitted by least squares with the base held fixed, evaluated on a
-# 50 x 50 grid of arm index :math:`s` and time :math:`t`.
+# A smooth surface :math:`\mathbf{p}(s, t)` per coordinate, fitted by least
+# squares with the base held fixed, evaluated on a 50 x 50 grid of arm index
+# :math:`s` and time :math:`t`.
 arm = o.smooth(demo)
 print(f"residual: RMS {arm.residual_rms_pct:.2f} %, max {arm.residual_max_pct:.2f} % "
       f"of the arm length ({1e3 * arm.arm_length:.0f} mm)")
