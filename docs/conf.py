@@ -9,7 +9,6 @@ runs every example and embeds its figures and output.
 
 import importlib
 import os
-import shutil
 import sys
 from pathlib import Path
 
@@ -134,9 +133,22 @@ def write_api(app=None):
         path.write_text(text)
 
 
-# Stub pages of names no longer exported would stay behind (and fail the
-# build, as pages in no table of contents): autosummary writes them anew.
-shutil.rmtree(HERE / "generated", ignore_errors=True)
+def remove_stale_stubs():
+    """Delete the stub pages of names no longer exported (pages in no table of contents fail the build).
+
+    Only those: another build of the same sources may be writing the others.
+    """
+    wanted = {f"octoskill.{n}" for n in octoskill.__all__}
+    for name in available_submodules():
+        module = importlib.import_module(f"octoskill.{name}")
+        wanted.add(f"octoskill.{name}")
+        wanted |= {f"octoskill.{name}.{m}" for m in getattr(module, "__all__", [])}
+    for stub in (HERE / "generated").glob("octoskill.*.rst"):
+        if stub.stem not in wanted:
+            stub.unlink(missing_ok=True)
+
+
+remove_stale_stubs()
 write_api()  # before Sphinx reads the sources (autosummary scans them first)
 
 
