@@ -6,6 +6,7 @@ covariance types cut to ``["full"]``; its test functions are re-exported
 here with every parametrisation over covariance types cut to ``"full"``.
 So each of them exercises octoskill's class exactly as it exercises
 scikit-learn's, except the ones in :data:`DESELECTED`, each with its reason.
+scikit-learn's generic estimator checks run on the class too.
 
 ``global_dtype`` and ``global_random_seed`` are scikit-learn's fixtures
 (defined in its conftest, which pytest does not load here), with the same
@@ -20,12 +21,14 @@ import os
 import numpy as np
 import pytest
 from octoskill.mixture import GaussianMixture
+from sklearn.utils.estimator_checks import parametrize_with_checks
 from threadpoolctl import threadpool_limits
 
 sk_tests = pytest.importorskip("sklearn.mixture.tests.test_gaussian_mixture")
 
 # test_regularisation asks k-means for 10 clusters of 2 distinct points.
-pytestmark = pytest.mark.filterwarnings("ignore:Number of distinct clusters:sklearn.exceptions.ConvergenceWarning")
+pytestmark = pytest.mark.filterwarnings(
+    "ignore:Number of distinct clusters:sklearn.exceptions.ConvergenceWarning")
 
 DESELECTED = {
     # About other covariance types only, which octoskill refuses.
@@ -100,6 +103,14 @@ _names = sorted(n for n in dir(sk_tests) if n.startswith("test_") and callable(g
 for _name in _names:
     if _name not in DESELECTED:
         globals()[_name] = _full_only(getattr(sk_tests, _name))
+
+
+@parametrize_with_checks([GaussianMixture()])
+def test_scikit_learn_estimator_checks(estimator, check):
+    # scikit-learn's checks of any estimator (cloning, fitting lists and
+    # float32, pickling, n_features_in_, idempotent fits, ...): 41 here, the
+    # array-API one skipping without SCIPY_ARRAY_API, as for scikit-learn's class.
+    check(estimator)
 
 
 def test_the_deselected_tests_exist():
