@@ -86,7 +86,9 @@ class GaussianMixture(_SkGaussianMixture):
     ``"full"`` covariances are offered. Initialisation is scikit-learn's, so
     the same ``random_state`` gives the same starting parameters, and from
     the same start the same iterations give the same weights, means and
-    covariances to about 1e-12 relative.
+    covariances to about 1e-12 relative, and the same lower bounds to about
+    1e-12 (precisions to about 1e-10: their condition numbers amplify the
+    rounding).
 
     Parameters
     ----------
@@ -250,7 +252,7 @@ class GaussianMixture(_SkGaussianMixture):
         if X.dtype != np.float64:
             best_params = tuple(None if p is None else np.asarray(p, dtype=X.dtype)
                                 for p in best_params)
-        self._set_parameters(best_params, **xp) if _TAKES_XP else self._set_parameters(best_params)
+        self._set_parameters(best_params, **xp)
         self.n_iter_ = best_n_iter
         self.lower_bound_ = max_lower_bound
         if _HAS_LOWER_BOUNDS:
