@@ -1,7 +1,8 @@
 """A high-speed tracker's recording through the pipeline: time and peak memory per stage.
 
     python benches/large_recording.py [--frames 2000] [--points 1000] [--grid 50 100]
-                                      [--degree 7] [--fit-grids 50 100]
+                                      [--basis bspline|legendre] [--degree D|auto]
+                                      [--fit-grids 50 100]
 
 Synthesises ``synthetic_reach(n_frames=FRAMES, n_points=POINTS)`` (1 mm
 tracking noise, tracker losses), writes it as ``.npz`` to a temporary
@@ -36,11 +37,15 @@ def main(argv=None) -> None:
     p.add_argument("--frames", type=int, default=2000)
     p.add_argument("--points", type=int, default=1000)
     p.add_argument("--grid", type=int, nargs="+", default=[50, 100])
-    p.add_argument("--degree", default="7", help="smoothing degree, or 'auto'")
+    p.add_argument("--basis", default=None, help="smoothing surface, 'bspline' or 'legendre' (default: smooth's)")
+    p.add_argument("--degree", default=None, help="smoothing degree, or 'auto' with --basis legendre "
+                   "(default: smooth's)")
     p.add_argument("--fit-grids", type=int, nargs="*", default=[50, 100])
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    degree = args.degree if args.degree == "auto" else int(args.degree)
+    fit = {} if args.basis is None else {"basis": args.basis}
+    if args.degree is not None:
+        fit["degree"] = args.degree if args.degree == "auto" else int(args.degree)
 
     import numpy as np
     import octoskill as o
@@ -62,15 +67,15 @@ def main(argv=None) -> None:
     arms = {}
     for g in args.grid:
         t0, c0 = time.perf_counter(), time.process_time()
-        arms[g] = arm = o.smooth(demo, n_s=g, n_t=g, degree=degree)
-        print(f"smooth {g} x {g} (degree {arm.degree}): {time.perf_counter() - t0:.2f} s "
+        arms[g] = arm = o.smooth(demo, n_s=g, n_t=g, **fit)
+        print(f"smooth {g} x {g} ({arm.basis}, degree {arm.degree}): {time.perf_counter() - t0:.2f} s "
               f"(CPU {time.process_time() - c0:.2f} s), "
               f"residual RMS {arm.residual_rms_pct:.3f} %, peak {peak_mib():.0f} MiB")
     if args.fit_grids:
         # One fit first, so that the timings below leave out imports and first-call set-up.
         o.DSGMR(n_components=15, kp=600.0, random_state=0).fit(o.decompose(o.smooth(o.synthetic_reach(), 20, 20)))
     for g in args.fit_grids:
-        arm = arms.get(g) or o.smooth(demo, n_s=g, n_t=g, degree=degree)
+        arm = arms.get(g) or o.smooth(demo, n_s=g, n_t=g, **fit)
         t0, c0 = time.perf_counter(), time.process_time()
         chain = o.decompose(arm)
         model = o.DSGMR(n_components=15, kp=600.0, random_state=0).fit(chain)
