@@ -350,7 +350,9 @@ class SurfaceDSGMR(BaseEstimator):
         kps = (300.0, 600.0, 1200.0) if self.kp == "auto" else (float(self.kp),)
         auto = self.n_components == "auto"
         if self.layout == "grid":
-            sizes = list(GRID_SIZES) if auto else [self._grid_cells(self.n_components)]
+            # Cells no finer than the data: at most about one per link and per frame.
+            sizes = ([g for g in GRID_SIZES if g[0] <= 1.2 * n_s and g[1] - 1 <= 1.2 * (n_t - 1)] or [GRID_SIZES[0]]
+                     if auto else [self._grid_cells(self.n_components)])
         elif auto:
             sizes = list(EM_SIZES)
         elif self.n_components == "bic":
@@ -454,7 +456,9 @@ class SurfaceDSGMR(BaseEstimator):
         shift[:, 0, 0] = shift[:, 1, 1] = shift[:, 2, 2] = 1.0
         shift[:, 1, 0], shift[:, 2, 0] = -centres[:, 0], -centres[:, 1]
         gram = shift @ s_aa @ np.swapaxes(shift, 1, 2)
-        beta_a = np.linalg.solve(gram, shift @ s_ay)                          # (K, 3, d)
+        # Minimum norm where a cell's data do not determine a slope (cells
+        # finer than the data's own grid): that slope is 0.
+        beta_a = np.linalg.pinv(gram, rcond=1e-12, hermitian=True) @ (shift @ s_ay)   # (K, 3, d)
 
         # Context block: the demonstrated directions of the centred context
         # (none across them), the same Gram matrix for every cell but its weight.
