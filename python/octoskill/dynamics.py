@@ -22,6 +22,14 @@ def critical_damping(kp: float) -> float:
     return 2.0 * np.sqrt(kp)
 
 
+def _series(x, name: str) -> np.ndarray:
+    """``x`` as a float array of at least two time steps along axis 0."""
+    x = as_float_array(x, name)
+    if x.ndim < 1 or x.shape[0] < 2:
+        raise ValueError(f"{name} needs at least 2 time steps along axis 0, got shape {x.shape}")
+    return x
+
+
 def _gains(kp, kv):
     kp = check_float(kp, "kp", positive=True)
     kv = critical_damping(kp) if kv is None else check_float(kv, "kv", nonnegative=True)
@@ -58,9 +66,7 @@ def attractor(x, dt: float, kp: float, kv: float | None = None, *, v0=None,
     -------
     y : ndarray, same shape as ``x``
     """
-    x = as_float_array(x, "x")
-    if x.ndim < 1 or x.shape[0] < 2:
-        raise ValueError(f"x needs at least 2 time steps along axis 0, got shape {x.shape}")
+    x = _series(x, "x")
     dt = check_float(dt, "dt", positive=True)
     kp, kv = _gains(kp, kv)
     v0 = np.zeros(x.shape[1:]) if v0 is None else as_float_array(v0, "v0", shape=x.shape[1:] or None)
@@ -76,9 +82,7 @@ def initial_velocity(x, dt: float) -> np.ndarray:
     The attractor of ``x`` computed with this ``v0`` has no start-up spike:
     its acceleration at the first step is zero.
     """
-    x = as_float_array(x, "x")
-    if x.ndim < 1 or x.shape[0] < 2:
-        raise ValueError(f"x needs at least 2 time steps along axis 0, got shape {x.shape}")
+    x = _series(x, "x")
     return (x[1] - x[0]) / check_float(dt, "dt", positive=True)
 
 
@@ -106,9 +110,7 @@ def integrate(y, dt: float, kp: float, kv: float | None = None, *, x0=None, v0=N
     -------
     x : ndarray, same shape as ``y``
     """
-    y = as_float_array(y, "y")
-    if y.ndim < 1 or y.shape[0] < 2:
-        raise ValueError(f"y needs at least 2 time steps along axis 0, got shape {y.shape}")
+    y = _series(y, "y")
     dt = check_float(dt, "dt", positive=True)
     kp, kv = _gains(kp, kv)
     x0 = y[0] if x0 is None else as_float_array(x0, "x0", shape=y.shape[1:] or None)
