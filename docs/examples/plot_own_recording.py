@@ -17,7 +17,6 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-
 import octoskill as o
 
 folder = Path(tempfile.mkdtemp())

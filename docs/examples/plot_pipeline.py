@@ -14,7 +14,6 @@ from this very run.
 # bell-shaped speed profile and proximal elongation, tracked with 1 mm noise
 # at 95-105 points per frame.
 import numpy as np
-
 import octoskill as o
 from octoskill import plots
 
