@@ -342,10 +342,8 @@ class SurfaceDSGMR(BaseEstimator):
         n_t, n_s, d = xs[0].shape
         dt = 1.0 / (n_t - 1)
         x0, v0 = self._initial_states(xs, dt)
-        if self.initial != "demonstration":
-            v0_att = np.zeros_like(v0)
-        else:
-            v0_att = v0
+        # The attractor of a start at rest (the paper's) or of the demonstration's own start.
+        v0_att = v0 if self.initial == "demonstration" else np.zeros_like(v0)
         targets = self._targets(demos, xs)
         kps = (300.0, 600.0, 1200.0) if self.kp == "auto" else (float(self.kp),)
         auto = self.n_components == "auto"
