@@ -38,8 +38,8 @@ length unless said):
   frames that lost their tip (whose last point projects onto the clean
   frame below 95 % of its arc length; ``datasets.track`` drops 10-20 %) and
   were not flagged, and those flagged that did not lose it;
-- seconds: wall time of one ``smooth`` call (the machine's other load
-  included).
+- seconds: CPU time of one ``smooth`` call (this process's, so that the
+  machine's other load does not count), and its wall time.
 """
 
 from __future__ import annotations
@@ -104,11 +104,11 @@ def members(name):
 def measure(demo, twin, kwargs):
     import octoskill as o
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     m = o.smooth(demo, n_s=50, n_t=demo.n_frames, **kwargs)
-    secs = time.perf_counter() - t0
+    secs, cpu = time.perf_counter() - t0, time.process_time() - c0
     L = m.arm_length
-    row = dict(resid=m.residual_rms_pct, resid_max=m.residual_max_pct, secs=secs)
+    row = dict(resid=m.residual_rms_pct, resid_max=m.residual_max_pct, cpu=cpu, secs=secs)
     ref = demo if twin is None else twin
     truth = np.stack([at_s(f - f[0], m.s) for f in ref.frames])
     row["vs_points"] = 100 * np.sqrt(np.mean(np.sum((m.positions - truth) ** 2, axis=2))) / L
@@ -157,8 +157,8 @@ def main(argv=None):
     setting = ", ".join(f"{k}={v!r}" for k, v in kwargs.items()) or "defaults"
     print(f"smooth({setting}), n_s = 50, n_t = frames; median / worst member\n")
     print("| family | residual RMS % | residual max % | vs twin's smoothing % | vs twin's points % "
-          "| link angle (rad) | dL spread % | short frames (missed / false) | seconds |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| link angle (rad) | dL spread % | short frames (missed / false) | CPU s | wall s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name in args.families:
         rows = []
         for demo, twin in members(name):
@@ -179,7 +179,7 @@ def main(argv=None):
         print(f"| {name} ({len(rows)}) | {cell(col('resid'), '{:.2f}')} | {cell(col('resid_max'), '{:.2f}')} "
               f"| {cell(col('vs_smooth'), '{:.2f}')} | {cell(col('vs_points'), '{:.2f}')} "
               f"| {cell(col('angle'), '{:.2f}')} | {cell(col('spread'), '{:.0f}')} | {short} "
-              f"| {cell(col('secs'), '{:.2f}')} |", flush=True)
+              f"| {cell(col('cpu'), '{:.2f}')} | {cell(col('secs'), '{:.2f}')} |", flush=True)
 
 
 if __name__ == "__main__":

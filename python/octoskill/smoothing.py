@@ -24,7 +24,8 @@ fitted as a penalised least-squares problem (P-splines, Eilers & Marx
 
 second differences of the coefficients along s and along t, with
 :math:`\\sigma` the mean diagonal of the data's Gram matrix (so that
-:math:`\\lambda` does not depend on the number of points). The knots are
+:math:`\\lambda` weighs the penalty against the data on the same scale
+whatever the number of points). The knots are
 generous (``knots="auto"``: about one interval per 4 points along the arm,
 up to 24, and one per 2.5 frames, up to 40); the smoothness comes from the
 penalty, which ``penalty="auto"`` chooses by restricted maximum likelihood
@@ -81,20 +82,21 @@ varies along the arm, more so where the arm curls). So each smoothed frame
 resampled at ``n_s`` points evenly spaced along it: the grid points of a
 frame are equally far apart along the arm, and the link chain built on
 them (:func:`octoskill.decompose`) has links of nearly equal length ``dL``
-(chords of equal arcs: equal up to ``(kappa dL)^2 / 24``, a fraction of a
-percent even in a sharp bend). The base point is kept exactly at the
+(chords of equal arcs, equal up to ``(kappa dL)^2 / 24``: within 2 % in a
+frame of the clean simulated reaches, 3 % of the tracked ones). The base point is kept exactly at the
 origin and the base tangent is that of the surface.
 
 Frames that lost the tip
 ------------------------
 A tracker loses points, most often at the tip. A frame is judged short
 once, before any fit, from the lengths of the tracked points themselves
-(chords of a moving average): a frame more than 3.5 robust standard
-deviations, and at least 0.5 % of the median length, shorter than a
-robust trend of the lengths over time is short. The decision is not
-revisited (a poor fit must not turn into lost tips); its points get ``s``
-up to its length over the trend's length, not up to 1, and the fit
-extrapolates the rest of that frame from its neighbours.
+(chords of a moving average, over means of runs of points when a frame has
+more than 200, whose chords would measure the noise): a frame more than
+3.5 robust standard deviations, and at least 0.5 % of the median length,
+shorter than a robust trend of the lengths over time is short. The
+decision is not revisited (a poor fit must not turn into lost tips); its
+points get ``s`` up to its length over the trend's length, not up to 1,
+and the fit extrapolates the rest of that frame from its neighbours.
 """
 
 from __future__ import annotations
@@ -1211,8 +1213,38 @@ def smooth(demo, n_s: int = SMOOTHING["n_s"], n_t: int = SMOOTHING["n_t"], degre
 
     Notes
     -----
-    How the defaults hold across the shipped families: ``python
-    benches/smoothing_family.py`` (README, "Smoothing").
+    The defaults across the shipped families (``python
+    benches/smoothing_family.py``; each member smoothed onto 50 points x
+    its 100 frames; median / worst member, % of the arm length; "vs twin":
+    RMS distance of the grid from the noise-free twin's points at the same
+    normalised arc length, a clean member being its own twin; link angle:
+    the largest rotation between consecutive links of
+    :func:`~octoskill.decompose`, radians; dL: the largest
+    ``max(dL) / min(dL) - 1`` within a frame; CPU seconds per call):
+
+    ============================= ============ ============ ============ ======== ===========
+    members                       residual     vs twin      link angle   dL       CPU s
+    ============================= ============ ============ ============ ======== ===========
+    datasets.reaches()            0.02 / 0.14  0.03 / 0.35  0.30 / 0.71  0 / 2 %  0.35 / 0.41
+    reaches(tracked=True)         0.46 / 0.72  0.23 / 0.48  0.35 / 0.75  1 / 3 %  0.32 / 0.37
+    target_family()               0.01 / 0.02  0.01 / 0.04  0.22 / 0.25  0 / 0 %  0.28 / 0.30
+    target_family(tracked=True)   0.57 / 0.68  0.25 / 0.39  0.33 / 0.45  1 / 2 %  0.29 / 0.33
+    synthetic_reach, seeds 0-4    0.70 / 0.72  0.23 / 0.26  0.19 / 0.24  0 / 0 %  0.29 / 0.30
+    ============================= ============ ============ ============ ======== ===========
+
+    No clean frame is judged short and no dropped tip is missed (one false
+    alarm in the 16 tracked reaches). One Legendre surface of degree 7, as
+    before (evaluated at equal steps of s, short frames re-judged in every
+    pass), left 2.44 / 3.85 % against the clean reaches' own points and
+    2.47 / 3.47 % against the tracked reaches' twins, link angles up to
+    2.9 rad, links up to 700 times longer than others in the same frame,
+    and 8 / 32 of 100 clean frames judged short (synthetic reaches: 0.73 /
+    0.74 % residual, 0.28 / 0.30 % against the twin). ``penalty="cv"``
+    gives 0.23 / 0.56 % on the tracked reaches and 0.28 / 0.32 % on the
+    synthetic ones. "clamped" and "pinned" fit equally well (residual
+    0.70 % on ``synthetic_reach(0)``), but the "pinned" base tangent, set
+    by the first knot interval's few points, swings with the noise; hence
+    "clamped".
     """
     if not isinstance(demo, Demonstration):
         raise TypeError(f"demo must be a Demonstration, got {type(demo).__name__}")
