@@ -24,9 +24,8 @@ import time
 
 import numpy as np
 import octoskill as o
-from octoskill.pipeline import default_transfer
-from octoskill.refinement import refine, run_seeds
 from octoskill.problem import EVAL_TIMES
+from octoskill.refinement import refine, run_seeds
 
 
 def best_time(fn, repeat=5, min_time=0.2):

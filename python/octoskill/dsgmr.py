@@ -202,7 +202,7 @@ class SurfaceDSGMR(BaseEstimator):
             if n not in allowed:
                 raise ValueError(f"n_components must be a positive integer or one of {allowed} with "
                                  f"layout={self.layout!r}, got {show(n)}")
-        elif isinstance(n, tuple):
+        elif isinstance(n, (tuple, list)):
             if self.layout != "grid" or len(n) != 2:
                 raise ValueError(f"n_components as a pair (n_s, n_t) needs layout='grid', got {show(n)}")
             for v, name in zip(n, ("n_components[0]", "n_components[1]")):
@@ -401,7 +401,7 @@ class SurfaceDSGMR(BaseEstimator):
 
     def _grid_cells(self, n):
         """``(n_s, n_t)`` cells: as given, or about K of them shaped like :data:`GRID_SIZES` (n_t ~ 1.7 n_s)."""
-        if isinstance(n, tuple):
+        if isinstance(n, (tuple, list)):
             return tuple(int(v) for v in n)
         n_s = max(1, round(np.sqrt(n / 1.7)))
         return n_s, max(1, round(n / n_s))

@@ -60,7 +60,6 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         of the same names, every other file in it is kept.
     progress : bool
         Show progress bars on stderr: the stages, the refinement's rollouts, the figures.
-
     figures : bool
         Also draw the figures and the HTML report.
 
@@ -75,7 +74,6 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     becomes ``out`` in one move at the end (:func:`octoskill._files.output_directory`):
     an interrupt or an error leaves ``out`` as it was, and no temporary files.
     """
-
     runs = check_int(runs, "runs", minimum=1)
     iterations = check_int(iterations, "iterations", minimum=0)
     seed = check_int(seed, "seed", minimum=0)
