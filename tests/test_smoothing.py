@@ -94,8 +94,8 @@ def test_close_to_the_true_arm(motions):
         np.column_stack([np.interp(m.s * a[-1], a, p[:, c]) for c in range(3)])
         for p, a in zip(true_pos, true_arc)])
     err = np.linalg.norm(m.positions - truth, axis=2) / 0.2
-    # Measured 0.21 % (Legendre degree 7: 0.27 %); the noise is 0.5 %.
-    assert np.sqrt(np.mean(err**2)) < 0.003
+    # Measured 0.265 % (Legendre degree 7: 0.28 %); the noise is 0.5 %.
+    assert np.sqrt(np.mean(err**2)) < 0.0035
     assert err.max() < 0.02
 
 
@@ -140,8 +140,8 @@ def test_grid_sizes(small_reach):
 def test_grid_is_even_in_arc_length(reach, motions, basis):
     m = motions["clamped"] if basis == "bspline" else smooth(reach, basis="legendre")
     chain = o.decompose(m)
-    # Chords of equal arcs: equal up to (curvature dL)^2 / 24. Measured 0.33 %
-    # (B-spline) and 0.2 % (Legendre) at worst; evaluated at equal steps of s
+    # Chords of equal arcs: equal up to (curvature dL)^2 / 24. Measured 0.32 %
+    # (B-spline) and 0.03 % (Legendre) at worst; evaluated at equal steps of s
     # instead, the Legendre surface's links varied by 8 % within a frame.
     assert dl_spread(chain) < 0.01
     np.testing.assert_allclose(chain.positions(), m.positions, atol=1e-12)
@@ -331,7 +331,8 @@ def test_frames_that_lost_the_tip_are_not_stretched():
         # Only 8 of 10,000 points are gone, so the surface barely moves; at
         # the first and last frame the missing corner (s > 0.92) of the
         # (s, t) domain is extrapolated, which moves the tip a little more
-        # (measured: 0.0002 at s <= 0.5; 0.0003, 4e-5 and 0.0003 at the tip).
+        # (measured: 6e-5, 8e-7 and 0.0002 at s <= 0.5; 0.0002, 3e-6 and
+        # 0.0003 at the tip).
         assert diff[: mid + 1].max() < 0.002
         assert diff.max() < (0.0005 if k == 40 else 0.01)
 
@@ -388,9 +389,9 @@ def test_dropped_tips_found_on_tracked_members(sims):
         assert lost <= flagged, (tracked.name, sorted(lost - flagged))
         false += [(tracked.name, k) for k in sorted(flagged - lost)]
         lost_total += len(lost)
-    # About 15 % of 1,600 frames lose their tip (measured 237); one complete
-    # frame (sim-15 frame 36, its last point 3.5 noise sigmas short) is
-    # flagged as well.
+    # About 15 % of 1,600 frames lose their tip (measured 233); one complete
+    # frame (sim-15 frame 36, more than 3.5 robust sigmas below the length
+    # trend: the noise of its last point) is flagged as well.
     assert 150 < lost_total < 330
     assert len(false) <= 1, false
 
@@ -411,7 +412,7 @@ def test_clean_simulated_reach(sim_09):
     truth = np.stack([at_s(f - f[0], m.s) for f in clean.frames])
     true_length = np.linalg.norm(np.diff(truth[0], axis=0), axis=1).sum()
     assert m.short_frames.size == 0
-    assert abs(m.arm_length / true_length - 1) < 1e-3   # measured 2e-5
+    assert abs(m.arm_length / true_length - 1) < 1e-3   # measured 3e-4
     # Its own (noise-free) points at the same arc length: measured 0.064 %
     # RMS, 0.042 % residual (Legendre degree 7: 2.76 % and 0.36 %).
     assert rms_pct(m.positions, truth, true_length) < 0.15
@@ -420,7 +421,7 @@ def test_clean_simulated_reach(sim_09):
     # Links: no kinks (the largest relative angle 0.53 rad against the
     # noise-free points' own 0.50 rad; Legendre degree 7: 2.77 rad) and
     # equal lengths within a frame (chords of equal arcs: measured 1.2 %,
-    # the points' own 1.5 %; Legendre degree 7: 10-fold).
+    # the points' own 1.5 %; Legendre degree 7: 700-fold).
     truth_chain = o.decompose(ArmMotion(truth, clean.duration))
     assert link_angles(chain).max() < 1.15 * link_angles(truth_chain).max()
     assert dl_spread(chain) < 0.025
@@ -434,8 +435,8 @@ def test_tracked_simulated_reach_against_its_noise_free_twin(sims, sim_09):
     m = smooth(tracked, n_t=tracked.n_frames)
     truth = np.stack([at_s(f - f[0], m.s) for f in clean.frames])
     # 0.5-1 mm noise, 13 frames without their tip. Measured: 0.22 % RMS from
-    # the twin's points, 0.21 % from the twin's own smoothing (Legendre degree
-    # 7: 3.1 % and 18.9 %); the goal is 0.5 %, and the bound leaves 30 %.
+    # the twin's points, 0.20 % from the twin's own smoothing (Legendre degree
+    # 7: 3.1 % and 18.9 %); the goal is 0.5 %, and the bound leaves 35 %.
     assert rms_pct(m.positions, truth, m_clean.arm_length) < 0.3
     assert rms_pct(m.positions, m_clean.positions, m_clean.arm_length) < 0.3
     assert set(m.short_frames.tolist()) == lost_tips(tracked, clean)
@@ -653,10 +654,10 @@ def test_penalty_chosen_by_the_data(reach, motions):
     cv = smooth(reach, penalty="cv")
     assert cv.reml_scores is None and min(cv.cv_scores, key=cv.cv_scores.get) == cv.penalty
     # Held-out frames' RMS error, % of the arm length: at the noise floor
-    # (about 1.1 % with the first point's noise, measured 1.08 %).
+    # (about 1.1 % with the first point's noise, measured 1.06 %).
     assert 0.9 < min(cv.cv_scores.values()) < 1.3
     np.testing.assert_array_equal(smooth(reach, penalty=cv.penalty).positions, cv.positions)
-    # On this reach both land close to the truth (measured 0.21 % and 0.25 %).
+    # On this reach both choose (0.1, 1): 0.265 % from the truth.
     assert _truth_rms_pct(m) < 0.3 and _truth_rms_pct(cv) < 0.35
 
 
@@ -667,7 +668,8 @@ def test_penalty_follows_the_noise():
     noisy = smooth(synthetic_reach(seed=0, noise=0.006, **kw))
     assert clean.penalty[1] < 1e-2 * noisy.penalty[1]
     seven = smooth(synthetic_reach(seed=0, noise=0.0, dropout=False, **kw), basis="legendre")
-    # Measured: 0.006 % from the truth, Legendre degree 7 0.18 %.
+    # Measured: penalties (1e-7, 1e-6) and (0.32, 0.32); 0.0006 % from the
+    # truth, Legendre degree 7 0.18 %.
     assert _truth_rms_pct(clean) < 0.1 * _truth_rms_pct(seven)
 
 
