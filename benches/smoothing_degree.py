@@ -1,4 +1,4 @@
-"""smooth(degree=7) against smooth(degree="auto"): error against the noise-free arm, residual, cost.
+"""smooth(basis="legendre"): degree 7 against degree="auto": error against the noise-free arm, residual, cost.
 
     python benches/smoothing_degree.py [--seeds 10] [--no-datasets]
 
@@ -48,7 +48,7 @@ def measure(demo, truth_of):
     out = {}
     for degree in (7, "auto"):
         t0 = time.perf_counter()
-        m = o.smooth(demo, n_s=50, n_t=demo.n_frames, degree=degree)
+        m = o.smooth(demo, n_s=50, n_t=demo.n_frames, basis="legendre", degree=degree)
         secs = time.perf_counter() - t0
         truth = truth_of(m)
         err = np.linalg.norm(m.positions - truth, axis=2)

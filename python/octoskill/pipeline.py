@@ -143,7 +143,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
                  "points_per_frame": [int(np.min(demo.n_points)), int(np.max(demo.n_points))],
                  "duration_s": float(demo.duration)},
         "smoothing": {"rms_pct": float(arm.residual_rms_pct), "max_pct": float(arm.residual_max_pct),
-                      "degree": arm.degree, "base": arm.base},
+                      "basis": arm.basis, "degree": arm.degree, "knots": arm.knots, "base": arm.base},
         "chain_roundtrip_max_m": roundtrip,
         "imitation": {**imitation, "n_components": model.n_components_, "kp": model.kp_,
                       "layout": model.layout, "grid_cells": model.grid_cells_, "initial": model.initial},

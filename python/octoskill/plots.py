@@ -543,8 +543,10 @@ def plot_smoothing(demo, arm, *, instants=(0.0, 0.33, 0.67, 1.0)) -> Figure:
     ax2.legend(handles=handles, fontsize=8, loc="best")
     ax2.set_title("projected on the plane of the motion", fontsize=10)
     degree = getattr(arm, "degree", None)
+    basis = getattr(arm, "basis", None)
     base = getattr(arm, "base", None)
-    fit = f"degree {degree}" if degree else "fit"
+    fit = (f"{'cubic B-splines' if degree == 3 else f'degree {degree} B-splines'}" if basis == "bspline"
+           else f"degree {degree}" if degree else "fit")
     if base:
         fit += f", {base} base"
     fig.suptitle(f"Smoothing ({fit}): residual RMS {arm.residual_rms_pct:.2f} %, "
