@@ -141,9 +141,13 @@ def _check_grid(grid) -> list[dict]:
             if arg not in allowed:
                 raise ValueError(f"grid: {key!r}: {arg!r} is not an argument a sweep can set on {stage}; "
                                  f"it takes {', '.join(allowed)}")
-            if not (value is None or isinstance(value, (str, bool, numbers.Real))):
-                raise TypeError(f"grid: {key!r}: values must be numbers, strings, booleans or None, "
-                                f"got {type(value).__name__}")
+            if isinstance(value, (list, tuple)) and value and all(
+                    isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value):
+                # A tuple of numbers (a JSON list), e.g. dsgmr.n_components = [16, 28] grid cells.
+                setting[key] = value = tuple(value)
+            elif not (value is None or isinstance(value, (str, bool, numbers.Real))):
+                raise TypeError(f"grid: {key!r}: values must be numbers, strings, booleans, lists of "
+                                f"numbers or None, got {type(value).__name__}")
     return settings
 
 
