@@ -18,11 +18,10 @@ member of each column (all errors in % of the arm length):
 * end to end: RMS distance of every recorded point from the reproduced arm
   at its time;
 * fit: seconds of ``DSGMR().fit`` (model selection included) and the K it chose;
-* robot (unless ``--no-robot``): the floor the robot can reach (best tip
-  error of any configuration within the limits at each evaluation time,
-  by bounded least squares from 12 starts), the transferred policy before
-  refinement, and after 40 iterations of RWR, PoWER and CMA-ES, mean of
-  ``--runs`` runs.
+* robot (unless ``--no-robot``): the floor no policy can beat
+  (``RefinementProblem.reach_floor_pct``: the closest the robot's limits let
+  its tip come to the targets), the transferred policy before refinement,
+  and after 40 iterations of RWR, PoWER and CMA-ES, mean of ``--runs`` runs.
 """
 
 from __future__ import annotations
@@ -69,29 +68,6 @@ def end_to_end_pct(demo, rep, length):
     return 100 * np.sqrt(np.concatenate(sq).mean()) / length
 
 
-def robot_floor_pct(tr, starts=12, seed=0):
-    """Mean over the evaluation times of the closest any configuration within the limits gets."""
-    from scipy.optimize import least_squares
-
-    robot, n_m = tr.robot, tr.robot.n_modules
-    lo = np.tile([-np.inf, 0.0, robot.module_length], n_m)
-    hi = np.tile([np.inf, robot.max_bending, robot.max_stretch * robot.module_length], n_m)
-    rng = np.random.default_rng(seed)
-    x0s = [np.concatenate([[rng.uniform(-np.pi, np.pi), rng.uniform(0, robot.max_bending),
-                            rng.uniform(robot.module_length, robot.max_stretch * robot.module_length)]
-                           for _ in range(n_m)]) for _ in range(starts)]
-    best = []
-    for target in tr.targets:
-        errs = []
-        for x0 in x0s:
-            r = least_squares(lambda p: robot.tip(p.reshape(n_m, 3)) - target, x0, bounds=(lo, hi))
-            errs.append(np.linalg.norm(robot.tip(r.x.reshape(n_m, 3)) - target))
-            if errs[-1] < 1e-9:
-                break
-        best.append(min(errs))
-    return 100 * float(np.mean(best)) / tr.octopus.arm_length
-
-
 def evaluate(name, demo, twin, *, robot=True, runs=30):
     row = dict(member=name)
     arm = o.smooth(demo)
@@ -116,7 +92,7 @@ def evaluate(name, demo, twin, *, robot=True, runs=30):
         row["end_to_end"] = np.nan
     if robot:
         tr = o.transfer(chain, random_state=0)
-        row["robot_floor"] = robot_floor_pct(tr)
+        row["robot_floor"] = tr.problem.reach_floor_pct()
         row["robot_before"] = tr.initial_tip_error_pct
         exp = o.run_experiment(tr.problem, n_runs=runs, random_state=0)
         for m in exp.runs:

@@ -21,7 +21,8 @@ both in % of the held-out arm's length; the model's K and fit time. With
 ``--robot``, also the robot's tip error for the held-out target before and
 after 40 iterations of RWR (mean of ``--runs`` runs), the refinement goal
 being the generalised octopus motion's tips at t = 0.2 and 0.5 and the
-target itself at t = 1.
+target itself at t = 1, and the floor no policy can beat (the closest the
+robot's limits let its tip come to those goals).
 """
 
 from __future__ import annotations
@@ -55,12 +56,13 @@ def main():
             model = o.DSGMR().fit(train, context="target")
             tr = o.transfer(model, context=h.target, random_state=0)
             exp = o.run_experiment(tr.problem, n_runs=args.runs, methods=("rwr",), random_state=0)
+            row["robot_floor"] = tr.problem.reach_floor_pct()
             row["robot_before"] = tr.initial_tip_error_pct
             row["robot_rwr"] = float(exp.errors("rwr")[:, -1].mean())
         rows.append(row)
         print(row, flush=True)
 
-    cols = COLUMNS + (["robot_before", "robot_rwr"] if args.robot else [])
+    cols = COLUMNS + (["robot_floor", "robot_before", "robot_rwr"] if args.robot else [])
     print("\n| member | K | fit (s) | " + " | ".join(cols) + " |")
     print("|---" * (3 + len(cols)) + "|")
     for r in rows:

@@ -269,8 +269,8 @@ def test_rwr_improves_and_beats_cmaes(transferred):
     exp = o.run_experiment(prob, n_runs=8, n_iter=40, random_state=0)
     start = {m: exp.errors(m)[:, 0].mean() for m in exp.runs}
     final = {m: exp.errors(m)[:, -1].mean() for m in exp.runs}
-    # Measured: RWR 1.76 % after the initial rollouts -> 0.009 % after 40 iterations; CMA-ES
-    # 1.83 -> 1.13 %, PoWER 1.76 -> 1.28 %. The bound asks for a 20-fold improvement.
+    # Measured: RWR 1.48 % after the initial rollouts -> 0.0076 % after 40 iterations; CMA-ES
+    # 1.36 -> 0.91 %, PoWER 1.53 -> 1.08 %. The bound asks for a 20-fold improvement.
     assert final["rwr"] <= start["rwr"] / 20, (start, final)
     assert final["rwr"] < final["cmaes"] and final["rwr"] < final["power"]
     for runs in exp.runs.values():
@@ -334,3 +334,16 @@ def test_three_modules(chain):
     assert tr.params.shape == (chain.n_t, 3, 3)
     assert tr.robot.within_limits(tr.params).all()
     assert np.isfinite(tr.initial_tip_error_pct)
+
+
+def test_reach_floor(transferred):
+    """The floor no policy can beat: 0 where the robot reaches every target (the synthetic reach:
+    the tip extraction itself gets there, measured 1e-5 %); above 0 for a target beyond its reach."""
+    prob = transferred.problem
+    assert prob.reach_floor_pct() < 1e-3
+    far = prob._replace(targets=prob.targets * np.array([1.0, 1.0, 3.0]))   # three times as far along z
+    floor = far.reach_floor_pct()
+    assert floor > 10.0
+    # Nothing refinement finds is below it.
+    best = o.refine(far, "rwr", n_iter=10, random_state=0)
+    assert best.error_pct[-1] >= floor - 1e-9

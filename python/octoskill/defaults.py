@@ -45,8 +45,8 @@ METHODS = ("rwr", "power", "cmaes")
 #: the same reaches (benches/refinement_tuning.py; CMA-ES has no minimal
 #: exploration, its step size is sigma_init).
 REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, anneal=True,
-                  sigma_init=dict(rwr=0.05, power=0.1, cmaes=0.05),
-                  sigma0=dict(rwr=0.01, power=0.005, cmaes=0.0))
+                  sigma_init=dict(rwr=0.02, power=0.05, cmaes=0.02),
+                  sigma0=dict(rwr=0.01, power=0.01, cmaes=0.0))
 
 #: :func:`octoskill.run_experiment`: independent runs per method (the paper's 30).
 EXPERIMENT = dict(n_runs=30, methods=METHODS)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_float_array, check_float
+from ._validation import as_float_array, check_float, check_int
 
 __all__ = ["EVAL_TIMES", "RefinementProblem", "split_covariances"]
 
@@ -155,6 +155,37 @@ class RefinementProblem:
         """Module parameters ``[alpha, beta, L]`` of a policy over the grid, (n_t, n_modules, 3)."""
         p = as_float_array(policy, "policy", shape=(self.n_params,))
         return self._core.motion(p)[0]
+
+    def reach_floor_pct(self, starts: int = 12, random_state=0) -> float:
+        """The least tip error E any configuration within the limits achieves, % of ``arm_length``.
+
+        At each evaluation time the robot's tip is brought as close to the
+        target as its limits allow (bounded least squares over every
+        module's ``[alpha, beta, L]``, from ``starts`` random configurations,
+        keeping the best), and the distances are averaged as E is. No
+        policy can do better: where the arm curls tighter than the modules
+        may bend, this floor is above zero.
+        """
+        from scipy.optimize import least_squares
+
+        starts = check_int(starts, "starts", minimum=1)
+        robot, n_m = self.robot, self.robot.n_modules
+        lo = np.tile([-np.inf, 0.0, robot.module_length], n_m)
+        hi = np.tile([np.inf, robot.max_bending, robot.max_stretch * robot.module_length], n_m)
+        rng = np.random.default_rng(random_state)
+        x0s = rng.uniform(np.tile([-np.pi, 0.0, robot.module_length], n_m),
+                          np.tile([np.pi, robot.max_bending, robot.max_stretch * robot.module_length], n_m),
+                          (starts, 3 * n_m))
+        best = []
+        for target in self.targets:
+            errs = []
+            for x0 in x0s:
+                r = least_squares(lambda q, t=target: robot.tip(q.reshape(n_m, 3)) - t, x0, bounds=(lo, hi))
+                errs.append(float(np.linalg.norm(robot.tip(r.x.reshape(n_m, 3)) - target)))
+                if errs[-1] < 1e-9 * self.arm_length:
+                    break
+            best.append(min(errs))
+        return 100 * float(np.mean(best)) / self.arm_length
 
 
 def split_covariances(cov: np.ndarray):
