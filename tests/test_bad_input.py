@@ -750,7 +750,7 @@ case(E, "grid int", lambda c: o.sweep(5), T, "grid")
 case(E, "grid values not a list", lambda c: o.sweep({"dsgmr.kp": 5.0}), T, "grid")
 case(E, "grid unknown stage", lambda c: o.sweep({"gmm.kp": [1.0]}), V, "grid")
 case(E, "grid unknown argument", lambda c: o.sweep({"dsgmr.kpp": [1.0]}), V, "grid")
-case(E, "grid value a list", lambda c: o.sweep([{"dsgmr.kp": [1.0]}]), T, "grid")
+case(E, "grid value a list of strings", lambda c: o.sweep([{"dsgmr.kp": ["a", "b"]}]), T, "grid")
 case(E, "recordings missing file", lambda c: o.sweep({"dsgmr.kp": [600.0]}, recordings=[c.path("none.npz")]),
      (FileNotFoundError,), "recordings")
 case(E, "recordings int", lambda c: o.sweep({"dsgmr.kp": [600.0]}, recordings=[3]), T, "recordings")
