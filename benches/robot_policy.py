@@ -1,0 +1,54 @@
+"""The robot policy's model: how many components, and where, before and after refinement.
+
+    python benches/robot_policy.py [--runs 30]
+
+On the reaches whose targets the two-module robot can reach (the synthetic
+reach, seeds 0 and 1, and the simulated sim-02, 05, 11, 14 and 15), the
+transfer is run with robot models of K = 3 (the paper's), 6 and 12
+components by EM, and with a grid layout of one cell per module in s and
+20 in t; printed: the policy's length, the transferred policy's tip error
+before refinement and the mean final tip error of ``--runs`` runs of RWR
+(40 iterations), per reach, then the median and the worst (%).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import octoskill as o
+import octoskill.datasets as ds
+
+MODELS = {
+    "EM, K = 3": dict(n_components=3, layout="em"),
+    "EM, K = 6": dict(n_components=6, layout="em"),
+    "EM, K = 12": dict(n_components=12, layout="em"),
+    "grid, 2 x 20": dict(n_components=(2, 20), layout="grid", width=(0.05, 0.5)),
+}
+REACHABLE = ("sim-02", "sim-05", "sim-11", "sim-14", "sim-15")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=30)
+    args = ap.parse_args()
+    named = {d.name: d for d in ds.reaches()}
+    recs = [(f"synthetic {s}", o.synthetic_reach(seed=s)) for s in (0, 1)] + [(n, named[n]) for n in REACHABLE]
+    chains = [(name, o.decompose(o.smooth(d))) for name, d in recs]
+    print("| robot model | policy length | " + " | ".join(n for n, _ in chains) + " | median | worst |")
+    print("|---" * (len(chains) + 4) + "|")
+    for label, kw in MODELS.items():
+        cells, before, after = [], [], []
+        for _, chain in chains:
+            tr = o.transfer(chain, policy_model=o.SurfaceDSGMR(kp=400.0, **kw), random_state=0)
+            e = o.run_experiment(tr.problem, n_runs=args.runs, methods=("rwr",), random_state=0).errors("rwr")
+            before.append(tr.initial_tip_error_pct)
+            after.append(float(e[:, -1].mean()))
+            cells.append(f"{before[-1]:.2f} -> {after[-1]:.3g}")
+        print(f"| {label} | {tr.problem.n_params} | " + " | ".join(cells)
+              + f" | {np.median(before):.2f} -> {np.median(after):.3g} | {max(before):.2f} -> {max(after):.3g} |",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
