@@ -43,17 +43,20 @@ def main():
     ap.add_argument("--tracked", action="store_true", help="the tracker-like variants of the family")
     ap.add_argument("--robot", action="store_true", help="also transfer to the robot and refine")
     ap.add_argument("--runs", type=int, default=30, help="refinement runs per member (default 30)")
+    ap.add_argument("--context-degree", type=int, default=None,
+                    help="DSGMR(context_degree=...) instead of the default")
     args = ap.parse_args()
 
     fam = ds.target_family(tracked=args.tracked)
     chains = [o.decompose(o.smooth(d), base_rotation=fam.base_rotation) for d in fam.demos]
     rows = []
-    for h in leave_one_out(chains, fam.interior):
+    settings = {} if args.context_degree is None else dict(context_degree=args.context_degree)
+    for h in leave_one_out(chains, fam.interior, model=o.DSGMR(**settings)):
         row = {k: getattr(h, k) for k in COLUMNS}
         row.update(member=fam.demos[h.index].name, K=h.n_components, fit_s=h.fit_seconds)
         if args.robot:
             train = [c for k, c in enumerate(chains) if k != h.index]
-            model = o.DSGMR().fit(train, context="target")
+            model = o.DSGMR(**settings).fit(train, context="target")
             tr = o.transfer(model, context=h.target, random_state=0)
             exp = o.run_experiment(tr.problem, n_runs=args.runs, methods=("rwr",), random_state=0)
             row["robot_floor"] = tr.problem.reach_floor_pct()

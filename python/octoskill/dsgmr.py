@@ -16,8 +16,8 @@ Two layouts of the GMM:
     ``(s, t, c)``, the input responsibilities as weights: GMR with a fixed
     partition of the input space, i.e. locally weighted regression written
     as a GMM (so GMR, saving and the robot policy work unchanged). Every
-    component spans all demonstrations, linear in the context, so it
-    interpolates between them.
+    component spans all demonstrations, linear or quadratic in the context
+    (``context_degree``), so it interpolates between them.
 ``"em"``
     EM (scikit-learn's initialisation; E and M steps in Rust,
     :class:`octoskill.mixture.GaussianMixture`) on standardised data, with
@@ -144,9 +144,10 @@ class SurfaceDSGMR(BaseEstimator):
     Attributes
     ----------
     priors_ : ndarray, shape (K,)
-    means_ : ndarray, shape (K, 2 + n_c + d)
-        Over ``[s, t, c..., y...]``, in data units.
-    covariances_ : ndarray, shape (K, 2 + n_c + d, 2 + n_c + d)
+    means_ : ndarray, shape (K, 2 + n_f + d)
+        Over ``[s, t, f..., y...]``, in data units, where ``f`` are the
+        ``n_f`` context inputs (``context_degree``; none without a context).
+    covariances_ : ndarray, shape (K, 2 + n_f + d, 2 + n_f + d)
     n_components_ : int
         K actually used.
     grid_cells_ : tuple of int or None
@@ -177,7 +178,8 @@ class SurfaceDSGMR(BaseEstimator):
     """
 
     def __init__(self, n_components=MODEL["n_components"], kp=MODEL["kp"], kv=None, *,
-                 layout=MODEL["layout"], initial=MODEL["initial"], width=MODEL["width"], n_init=3, selection="reproduction",
+                 layout=MODEL["layout"], initial=MODEL["initial"], width=MODEL["width"], n_init=3,
+                 selection="reproduction",
                  max_components=30, reg_covar=1e-6, em="octoskill", context_degree=2, random_state=None):
         self.n_components = n_components
         self.kp = kp
