@@ -106,8 +106,12 @@ def interrupt(tmp_path: Path, moment: str, signum: int, *, force: bool = False, 
     if force:
         args.append("--force")
     with open(stderr_path, "wb") as err:
+        # The child gets Ctrl-C's default disposition, as in a terminal: a test
+        # run in the background of a shell starts with SIGINT ignored, and
+        # the child would inherit that.
         proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)
+                                start_new_session=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         seen = set()
         try:
             deadline = time.monotonic() + 300
