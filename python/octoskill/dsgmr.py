@@ -136,7 +136,9 @@ class SurfaceDSGMR(BaseEstimator):
         component is linear or quadratic in the context. A reach's link
         variables are not linear in its target (a bend that travels further
         changes every link behind it); on the shipped target family the
-        quadratic inputs halved the held-out error (benches/generalisation.py).
+        quadratic inputs took the held-out end-tip error from 9.7 % to 3.2 %
+        of the arm length, the motion's from 5.5 % to 1.5 % (median,
+        benches/generalisation.py).
     random_state : int, RandomState or None
         Seed of EM's initialisation (scikit-learn's meaning: ``None`` is
         fresh entropy); the grid layout is deterministic.
