@@ -37,15 +37,14 @@ print(f"residual: RMS {arm.residual_rms_pct:.2f} %, max {arm.residual_max_pct:.2
 # %%
 # K and kP by reproduction error
 # ------------------------------
-# One EM run per setting (``n_init=1``) to keep this example short.
+# Grids of cells over (s, t) (the default layout), about K cells each.
 def rms(model):
     e = np.linalg.norm(model.reproduce().positions() - chain.positions(), axis=-1)
     return 100 * np.sqrt((e**2).mean()) / chain.arm_length
 
 
-ks, kps = [3, 6, 15], [100.0, 300.0, 600.0]
-table = np.array([[rms(o.DSGMR(k, kp=kp, n_init=1, random_state=0).fit(chain)) for kp in kps]
-                  for k in ks])
+ks, kps = [24, 96, 448], [100.0, 300.0, 600.0]
+table = np.array([[rms(o.DSGMR(k, kp=kp).fit(chain)) for kp in kps] for k in ks])
 fig, ax = plt.subplots(figsize=(5, 3.5))
 image = ax.imshow(table, cmap="viridis_r")
 ax.set(xticks=range(len(kps)), xticklabels=[f"{kp:g}" for kp in kps], xlabel="kP",
