@@ -1,6 +1,6 @@
 """octoskill against numpy and the `gmr` package, measured in one run.
 
-    python benches/bench.py [--quick] [--em]
+    python benches/bench.py [--quick] [--em] [--fit]
 
 Prints, for the same inputs: throughput of octoskill's GMR kernel, of a
 careful vectorised numpy implementation (chunked, log domain, per-component
@@ -282,16 +282,35 @@ def random_model(rng, k, d):
     return rng.dirichlet(np.ones(k)), rng.normal(size=(k, d)), covs
 
 
+def fit_section(quick: bool):
+    """``DSGMR().fit`` as the pipeline calls it: the default grid layout with its automatic size, and
+    EM with K = 15 (octoskill's E and M steps against scikit-learn's), at 50 x 50 and larger grids."""
+    print("\nDS-GMR fit of the synthetic reach (seconds, fastest of 3; the default: grid, automatic size)")
+    demo = o.synthetic_reach(seed=0)
+    for side in ((50, 100) if quick else (50, 100, 200)):
+        chain = o.decompose(o.smooth(demo, n_s=side, n_t=side))
+        t_grid = best_time(lambda: o.DSGMR().fit(chain), repeat=3, min_time=0.0)
+        t_em = best_time(lambda: o.DSGMR(15, layout="em", n_init=1, random_state=0).fit(chain), repeat=3, min_time=0.0)
+        t_sk = best_time(lambda: o.DSGMR(15, layout="em", em="sklearn", n_init=1, random_state=0).fit(chain),
+                         repeat=3, min_time=0.0)
+        k = o.DSGMR().fit(chain).n_components_
+        print(f"  {side} x {side}: grid, automatic (K = {k}) {t_grid:.3f} s; EM K = 15, one run: octoskill "
+              f"{t_em:.3f} s, scikit-learn {t_sk:.3f} s ({t_sk / t_em:.1f}x)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
     ap.add_argument("--em", action="store_true", help="only the EM section")
+    ap.add_argument("--fit", action="store_true", help="only the DS-GMR fit section")
     ap.add_argument("--em-threads", type=int, help=argparse.SUPPRESS)  # one EM run, in a child process
     args = ap.parse_args()
     if args.em_threads:
         return em_bench(args.quick, args.em_threads)
     if args.em:
         return em_section(args.quick)
+    if args.fit:
+        return fit_section(args.quick)
     rng = np.random.default_rng(0)
     rows = []
 
@@ -352,6 +371,7 @@ def main():
     print(f"  octoskill {t_o:.3f} s, numpy rollouts {t_n:.2f} s: ratio {t_n / t_o:.1f}x "
           f"(largest difference of the error curves: {diff:.1e} %)")
     em_section(args.quick)
+    fit_section(args.quick)
 
 
 def em_section(quick):

@@ -79,13 +79,17 @@ def test_grid_layout_is_exact_on_linear_surfaces():
 
 def test_auto_keeps_the_smallest_candidate_close_to_the_best(chain, model):
     sel = model.selection_
-    assert [tuple(c["cells"]) for c in sel] == list(GRID_SIZES)
-    best = min(c["rms_pct"] for c in sel)
+    cells = [tuple(c["cells"]) for c in sel]
+    # Smallest first, stopping at the first candidate within 0.05 % (or at the last).
+    assert cells == list(GRID_SIZES[:len(cells)])
+    rms = [c["rms_pct"] for c in sel]
+    assert min(rms[:-1]) > 0.05 and (rms[-1] <= 0.05 or len(cells) == len(GRID_SIZES))
+    best = min(rms)
     close = [c for c in sel if c["rms_pct"] <= max(1.1 * best, best + 0.05)]
     chosen = min(close, key=lambda c: c["n_components"])
     assert model.n_components_ == chosen["n_components"] and model.grid_cells_ == tuple(chosen["cells"])
     # More cells did help on the way (the rule is not picking the first blindly).
-    assert sel[0]["rms_pct"] > 2 * best
+    assert rms[0] > 5 * best
 
 
 def test_em_layout_sklearn_is_scikit_learn_on_standardised_data(chain):

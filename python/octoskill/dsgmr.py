@@ -61,6 +61,12 @@ GRID_SIZES = ((4, 6), (6, 10), (8, 14), (12, 20), (16, 28), (20, 36), (24, 44), 
 EM_SIZES = (5, 10, 15, 20, 30, 40)
 
 
+#: ``n_components="auto"``: RMS reproduction error (% of the arm length, or
+#: standardised %) within which a smaller candidate is as good as the best;
+#: the search stops at the first candidate this good.
+_CLOSE_PCT = 0.05
+
+
 class ExtrapolationWarning(UserWarning):
     """A context outside the range of the demonstrated ones: the model extrapolates."""
 
@@ -331,10 +337,11 @@ class SurfaceDSGMR(BaseEstimator):
         :data:`EM_SIZES`, times the kP candidates with ``kp="auto"``) are
         fitted smallest first; each is scored by reproducing every
         demonstration from its own initial state and measuring the 3-D
-        point error (link chains) or the standardised surface error. The
-        smallest candidate whose RMS error is within 10 % (and 0.05 % of
-        the arm length) of the best one found is kept: more components
-        then buy nothing but size.
+        point error (link chains) or the standardised surface error, until
+        one reproduces within 0.05 % of the arm length. The smallest
+        candidate whose RMS error is within 10 % (or 0.05 % of the arm
+        length) of the best one fitted is kept: more components then buy
+        nothing but size.
         """
         self._check_params()
         demos = chain if isinstance(chain, (list, tuple)) else [chain]
@@ -383,6 +390,10 @@ class SurfaceDSGMR(BaseEstimator):
                         rms, mx = self._score(priors, means, covs, kp, xs, x0, v0, c, targets, demos)
                         tried.append(_Candidate(priors, means, covs, k, cells, kp, rms, mx,
                                                 time.perf_counter() - t0))
+                    # A candidate this close is kept by any outcome of the larger
+                    # ones, which cost the most: stop there.
+                    if auto and len(kps) == 1 and min(t.rms_pct for t in tried) <= _CLOSE_PCT:
+                        break
         best = self._choose(tried, auto)
         self._set_fitted(best, (n_t, n_s), x0, v0, c)
         self.n_context_ = raw.shape[1]
@@ -572,7 +583,7 @@ class SurfaceDSGMR(BaseEstimator):
         best = min(tried, key=lambda t: t.rms_pct)
         if not auto:
             return best
-        close = [t for t in tried if t.rms_pct <= max(1.1 * best.rms_pct, best.rms_pct + 0.05)]
+        close = [t for t in tried if t.rms_pct <= max(1.1 * best.rms_pct, best.rms_pct + _CLOSE_PCT)]
         return min(close, key=lambda t: (t.n_components, t.rms_pct))
 
     def _set_fitted(self, best, shape, x0, v0, c):
