@@ -126,6 +126,18 @@ def _plane_view(points, tilt: float = 30.0):
     return elev, azim
 
 
+def _surface_axes(ax, sym: str, unit: str, *, elev: float):
+    """Labels, ticks and view of a 3-D surface over (s, t)."""
+    ax.set_xlabel("s (arm index)", labelpad=-4, fontsize=8)
+    ax.set_ylabel("t (time)", labelpad=-4, fontsize=8)
+    ax.set_zlabel(f"{sym} ({unit})", labelpad=0, fontsize=9)
+    ax.set_xticks([0, 0.5, 1])
+    ax.set_yticks([0, 0.5, 1])
+    ax.zaxis.set_major_locator(plt.MaxNLocator(5))
+    ax.tick_params(labelsize=7, pad=-2)
+    ax.view_init(elev=elev, azim=-125)
+
+
 def _ts_grid(n_t: int, n_links: int):
     s = np.linspace(0.0, 1.0, n_links)
     t = np.linspace(0.0, 1.0, n_t)
@@ -176,14 +188,7 @@ def plot_surfaces(chains: dict, title: str = "Link-chain surfaces x = [θz, θy,
             for ts in time_slices:
                 i = _nearest(chain.t, ts)
                 ax.plot(S[i], T[i], Z[i], color="k", lw=1.6, zorder=10)
-            ax.set_xlabel("s (arm index)", labelpad=-4, fontsize=8)
-            ax.set_ylabel("t (time)", labelpad=-4, fontsize=8)
-            ax.set_zlabel(f"{sym} ({unit})", labelpad=0, fontsize=9)
-            ax.set_xticks([0, 0.5, 1])
-            ax.set_yticks([0, 0.5, 1])
-            ax.zaxis.set_major_locator(plt.MaxNLocator(5))
-            ax.tick_params(labelsize=7, pad=-2)
-            ax.view_init(elev=28, azim=-125)
+            _surface_axes(ax, sym, unit, elev=28)
             ax.set_title(f"{name}: {sym}", fontsize=10, pad=0)
             pad = 0.02 * (vmax - vmin) or 1e-9
             ax.set_zlim(vmin - pad, vmax + pad)  # same scale in every row
@@ -279,14 +284,7 @@ def plot_robot_surfaces(transfer, *, title: str = "Octopus link surfaces (grey) 
             idx = np.flatnonzero(mod == m)
             ax.plot_surface(S_r[:, idx], T_r[:, idx], robot[q][:, idx], color=_module_colour(m),
                             alpha=0.75, linewidth=0, shade=True)
-        ax.set_xlabel("s (arm index)", labelpad=-4, fontsize=8)
-        ax.set_ylabel("t (time)", labelpad=-4, fontsize=8)
-        ax.set_zlabel(f"{sym} ({unit})", labelpad=0, fontsize=9)
-        ax.set_xticks([0, 0.5, 1])
-        ax.set_yticks([0, 0.5, 1])
-        ax.zaxis.set_major_locator(plt.MaxNLocator(5))
-        ax.tick_params(labelsize=7, pad=-2)
-        ax.view_init(elev=26, azim=-125)
+        _surface_axes(ax, sym, unit, elev=26)
         ax.set_title(sym, fontsize=11, pad=0)
     handles = [matplotlib.patches.Patch(color="0.7", label="octopus (robot scale)")]
     handles += [matplotlib.patches.Patch(color=_module_colour(m), label=f"robot module {m + 1}")
