@@ -123,7 +123,7 @@ class NumpyGMR:
 
 # --------------------------------------------------------------------------- numpy rollouts
 class NumpyRollouts:
-    """The rollout of octoskill's RefinementProblem, in numpy, vectorised over the grid."""
+    """The rollout of octoskill's RefinementProblem, in numpy, vectorised over policies and the grid."""
 
     def __init__(self, problem):
         a = dict(priors=problem.priors, residual_cov=problem.residual_cov, s=problem.s,
@@ -142,51 +142,59 @@ class NumpyRollouts:
         for name in ("policy0", "scale", "targets", "arm_length", "n_params", "gamma"):
             setattr(self, name, getattr(problem, name))
 
-    def one(self, policy):
+    def rollouts(self, policies):
+        """Every policy at once: batched GMR over (policy, component, grid point), then the
+        integration, limits and kinematics vectorised over policies."""
         a, k, d = self.a, len(self.a["priors"]), 5
-        means = policy[:k * d].reshape(k, d)
-        w = policy[k * d:].reshape(k, d)
-        cov = a["residual_cov"] + w[:, :, None] * w[:, None, :]
-        y = NumpyGMR(a["priors"], means, cov, [0, 1], [2, 3, 4])(self.q).reshape(a["n_t"], self.n_l, 3)
-        ym = np.stack([y[:, self.mol == m].mean(axis=1) for m in range(self.n_m)], axis=1)
+        p = np.atleast_2d(policies)
+        n_p = len(p)
+        means = p[:, :k * d].reshape(n_p, k, d)
+        w = p[:, k * d:].reshape(n_p, k, d)
+        cov = a["residual_cov"] + w[..., :, None] * w[..., None, :]
+        # Conditional Gaussians of [u, v, e] given (s, t), per policy and component.
+        s_ii, s_oi = cov[..., :2, :2], cov[..., 2:, :2]
+        inv = np.linalg.inv(s_ii)                                           # (P, K, 2, 2)
+        slope = s_oi @ inv                                                  # (P, K, 3, 2)
+        diff = self.q[None, None] - means[..., None, :2]                    # (P, K, G, 2)
+        maha = ((diff @ inv) * diff).sum(axis=-1)                           # (P, K, G)
+        logw = (np.log(a["priors"] / a["priors"].sum())[None, :, None] - 0.5 * maha
+                - 0.5 * np.log(np.linalg.det(s_ii))[..., None])
+        h = np.exp(logw - logw.max(axis=1, keepdims=True))
+        h /= h.sum(axis=1, keepdims=True)                                   # (P, K, G)
+        comp = means[..., None, 2:] + diff @ np.swapaxes(slope, -1, -2)     # (P, K, G, 3)
+        y = (h[..., None] * comp).sum(axis=1).reshape(n_p, a["n_t"], self.n_l, 3)
+        ym = np.stack([y[:, :, self.mol == m].mean(axis=2) for m in range(self.n_m)], axis=2)
         n_t, dt = a["n_t"], 1.0 / (a["n_t"] - 1)
         kp, kv = a["kp"], a["kv"]
         sub = o._core.substeps(kp, kv, dt)
-        h = dt / sub
-        x = np.empty_like(ym)
-        x[0] = ym[0] if a["x0"] is None else a["x0"]
-        v = np.zeros_like(ym[0]) if a["v0"] is None else a["v0"].copy()
+        hh = dt / sub
+        x = np.empty_like(ym)                                               # (P, n_t, n_m, 3)
+        x[:, 0] = ym[:, 0] if a["x0"] is None else a["x0"]
+        v = np.zeros_like(ym[:, 0]) if a["v0"] is None else np.broadcast_to(a["v0"], ym[:, 0].shape).copy()
         for j in range(n_t - 1):
-            xj = x[j].copy()
+            xj = x[:, j].copy()
             for _ in range(sub):
-                v += h * (kp * (ym[j] - xj) - kv * v)
-                xj += h * v
-            x[j + 1] = xj
+                v += hh * (kp * (ym[:, j] - xj) - kv * v)
+                xj += hh * v
+            x[:, j + 1] = xj
         l0 = a["l0"]
         beta = np.hypot(x[..., 0], x[..., 1])
         scale = np.where(beta > a["max_beta"], a["max_beta"] / np.maximum(beta, 1e-300), 1.0)
         u, vv = x[..., 0] * scale, x[..., 1] * scale
         length = np.clip(l0 * (1 + x[..., 2]), l0, a["max_stretch"] * l0)
-        t = np.linspace(0, 1, n_t)
-        tips = []
-        for te in EVAL_TIMES:
-            ui = np.array([np.interp(te, t, u[:, m]) for m in range(self.n_m)])
-            vi = np.array([np.interp(te, t, vv[:, m]) for m in range(self.n_m)])
-            li = np.array([np.interp(te, t, length[:, m]) for m in range(self.n_m)])
-            params = np.stack([np.arctan2(vi, ui), np.hypot(ui, vi), li], axis=-1)
-            tips.append(self.problem.robot.tip(params))
-        tips = np.array(tips)
-        err = np.linalg.norm(tips - a["targets"], axis=1)
-        return np.exp(-a["gamma"] * err).mean(), err.mean(), tips
-
-    def rollouts(self, policies):
-        p = np.atleast_2d(policies)
-        out = [self.one(pol) for pol in p]
-        reward = np.array([r[0] for r in out])
-        error = np.array([r[1] for r in out])
-        return dict(reward=reward, error=error, error_pct=100 * error / self.arm_length,
-                    tips=np.array([r[2] for r in out]), projected=np.zeros(len(p), bool),
-                    violations=np.zeros(len(p), int))
+        # Linear interpolation in (u, v, L) at the evaluation times, then the tips.
+        pos = np.asarray(EVAL_TIMES) * (n_t - 1)
+        j0 = np.minimum(np.floor(pos).astype(int), n_t - 2)
+        f = (pos - j0)[None, :, None]
+        def at(z):
+            return (1 - f) * z[:, j0] + f * z[:, j0 + 1]                    # (P, n_eval, n_m)
+        ui, vi, li = at(u), at(vv), at(length)
+        params = np.stack([np.arctan2(vi, ui), np.hypot(ui, vi), li], axis=-1)
+        tips = self.problem.robot.tip(params)                              # (P, n_eval, 3)
+        err = np.linalg.norm(tips - a["targets"], axis=-1)
+        reward, error = np.exp(-a["gamma"] * err).mean(axis=1), err.mean(axis=1)
+        return dict(reward=reward, error=error, error_pct=100 * error / self.arm_length, tips=tips,
+                    projected=np.zeros(n_p, bool), violations=np.zeros(n_p, int))
 
 
 # --------------------------------------------------------------------------- EM against scikit-learn
@@ -349,9 +357,9 @@ def main():
             print(line)
             rows.append((k, n, t_o, t_n))
 
-    print("\nRollouts (K = 3, 50 x 50 grid, 2 modules)")
     tr = o.transfer(o.decompose(o.smooth(o.synthetic_reach())))
     prob = tr.problem
+    print(f"\nRollouts (the default policy: K = {prob.n_components}, 50 x 50 grid, {prob.n_modules} modules)")
     npr = NumpyRollouts(prob)
     pol = prob.policy0 + rng.normal(0, 0.05, (2000 if not args.quick else 500, prob.n_params)) * prob.scale
     out_o, out_n = prob.rollouts(pol[:50]), npr.rollouts(pol[:50])
