@@ -484,7 +484,10 @@ def plot_errors(experiment, *, title: str = "Self-refinement: tip error per iter
     ax.grid(alpha=0.3, which="both")
     ax.legend(title=f"final mean ± std over {n_runs} runs", fontsize=9, title_fontsize=9)
     ax.set_title(title, fontsize=12)
-    fig.tight_layout()
+    # What each method is told of a rollout: the comparison is not of equals.
+    fig.text(0.5, 0.01, "RWR sees the robot's tips of every rollout (9 numbers) and the octopus's; "
+             "PoWER and CMA-ES see only its reward", ha="center", va="bottom", fontsize=8, color="0.3")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig
 
 

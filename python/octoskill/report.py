@@ -61,7 +61,9 @@ FIGURES = {
     "tip_error.png": (
         "Self-refinement (paper Fig. 6 h): tip error E, the mean distance between the robot's "
         "and the octopus' tips at t = 0.2, 0.5, 1 of the best policy so far, per iteration; "
-        "line: mean over runs, band: ± one standard deviation."),
+        "line: mean over runs, band: ± one standard deviation. RWR regresses the policy on the "
+        "robot's tips of every rollout and conditions on the octopus's; PoWER and CMA-ES see only "
+        "the scalar reward."),
     "animation.gif": (
         "The octopus arm (left) and the robot driven by the best refined policy (right) over "
         "the motion."),
