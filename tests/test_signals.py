@@ -181,3 +181,28 @@ def test_demo_force_replaces_only_its_own_files(tmp_path):
     assert after["report.html"] != before["report.html"] and after["report.html"].startswith(b"<!DOCTYPE")
     assert {"metrics.json", "model.npz", "policy.npz", "tips.png", "animation.gif"} <= set(after)
     assert result["temporaries"] == [] and result["alive"] == []
+
+
+@pytest.mark.parametrize(("interrupt_exc", "code", "message"),
+                         [(KeyboardInterrupt(), 130, "octoskill: interrupted"),
+                          ("terminated", 143, "octoskill: terminated")], ids=["SIGINT", "SIGTERM"])
+def test_interrupt_wrapped_by_an_import_is_still_an_interrupt(tmp_path, monkeypatch, capsys,
+                                                              interrupt_exc, code, message):
+    """A signal during an extension module's initialisation (seen in CI: SIGTERM while
+    matplotlib's Agg backend loaded) arrives as ``ImportError("initialization failed")``
+    caused by the interrupt; the command still exits as interrupted, with one line."""
+    import octoskill.pipeline
+    from octoskill import cli
+    from octoskill._files import Terminated
+
+    cause = Terminated(signal.SIGTERM) if interrupt_exc == "terminated" else interrupt_exc
+
+    def run_demo(*args, **kwargs):
+        try:
+            raise cause
+        except BaseException as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(octoskill.pipeline, "run_demo", run_demo)
+    assert cli.main(["demo", "--out", str(tmp_path / "out"), "--quiet"]) == code
+    assert capsys.readouterr().err.splitlines() == [message]

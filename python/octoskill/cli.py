@@ -331,10 +331,35 @@ def main(argv=None) -> int:
         try:
             with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does (no half-written output)
                 return _main(argv)
-        except Terminated:
+        except BaseException as exc:
+            signal_exc = _interruption(exc)
+            if signal_exc is None:
+                raise
             _clear_progress()
-            print("octoskill: terminated", file=sys.stderr)
-            return 143
+            if isinstance(signal_exc, Terminated):
+                print("octoskill: terminated", file=sys.stderr)
+                return 143
+            print("octoskill: interrupted", file=sys.stderr)
+            return 130
+
+
+def _interruption(exc):
+    """The ``KeyboardInterrupt`` or ``Terminated`` behind ``exc``, or None.
+
+    A signal that arrives while an extension module initialises (matplotlib's
+    backend, imported when the first figure is drawn) reaches us wrapped, as
+    an ``ImportError`` whose cause is the interrupt: it is still the user's
+    interrupt, not an error of ours.
+    """
+    from ._files import Terminated
+
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, (KeyboardInterrupt, Terminated)):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _clear_progress():
@@ -381,14 +406,12 @@ def _main(argv) -> int:
             from .sweeps import run_config
             run_config(args.config, args.out, n_jobs=args.jobs, force=args.force, quiet=args.quiet)
     except (ValueError, TypeError, OSError) as exc:
+        if _interruption(exc) is not None:
+            raise  # an interrupt wrapped on its way up: main() reports it
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         _clear_progress()
         print(f"octoskill: error: {msg}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        _clear_progress()
-        print("octoskill: interrupted", file=sys.stderr)
-        return 130
     return 0
 
 
