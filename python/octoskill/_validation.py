@@ -74,6 +74,11 @@ def _convert(value, name: str) -> np.ndarray:
     return np.asarray(arr, dtype=np.float64, order="C")  # keeps 0-d arrays 0-d
 
 
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (its type's name if it has none), for error messages."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def show(value) -> str:
     """``value`` for a message: numpy scalars as the plain number (``2.5``, not ``np.float64(2.5)``),
     also inside tuples and lists."""

@@ -129,18 +129,6 @@ def _kp(text):
         raise argparse.ArgumentTypeError(f"invalid kP: {text!r} (a positive number or 'auto')") from None
 
 
-def _chain(args):
-    """The smoothed, decomposed recording of ``fit`` / ``transfer`` (demo's settings)."""
-    from .data import load_demonstration, synthetic_reach
-    from .link_chain import decompose
-    from .smoothing import smooth
-
-    if args.synthetic == (args.data is not None):
-        raise ValueError("give a recording DATA or --synthetic (one of them)")
-    demo = synthetic_reach(seed=args.seed) if args.synthetic else load_demonstration(args.data)
-    return decompose(smooth(demo))
-
-
 def _out_file(path, force) -> Path:
     """Check an output model file before the work: .npz, its directory exists, no clobbering."""
     path = Path(path)
@@ -156,16 +144,17 @@ def _out_file(path, force) -> Path:
 
 
 def _chains(args):
-    """The smoothed recordings of ``fit``, decomposed in one base frame: that of all their points."""
+    """The smoothed recordings of ``fit`` / ``transfer``, decomposed in one base frame: that of all their points."""
     import numpy as np
 
     from .data import load_demonstration, synthetic_reach
     from .link_chain import base_frame, decompose
     from .smoothing import smooth
 
-    if args.synthetic == bool(args.data):
-        raise ValueError("give recordings DATA or --synthetic (one of them)")
-    demos = [synthetic_reach(seed=args.seed)] if args.synthetic else [load_demonstration(d) for d in args.data]
+    data = [args.data] if isinstance(args.data, str) else list(args.data or [])
+    if args.synthetic == bool(data):
+        raise ValueError("give a recording DATA or --synthetic (one of them)")
+    demos = [synthetic_reach(seed=args.seed)] if args.synthetic else [load_demonstration(d) for d in data]
     arms = [smooth(d) for d in demos]
     if len({a.positions.shape for a in arms}) > 1:
         raise ValueError("the recordings were smoothed onto different grids")
@@ -208,7 +197,7 @@ def _reach(args):
     import numpy as np
 
     from . import plots
-    from ._files import atomic_savefig, atomic_write, check_out_dir, output_directory
+    from ._files import atomic_write, check_out_dir, output_directory
     from .dsgmr import DSGMR, ExtrapolationWarning
     from .experiment import run_experiment
     from .link_chain import reach_target
@@ -247,9 +236,7 @@ def _reach(args):
                    model.contexts_ @ rb.T, target @ rb.T, reach_target(octopus) @ rb.T, labels=["octopus model"]))]
     with output_directory(out, force=args.force) as tmp:  # out changes only once all is written
         RobotPolicy.from_transfer(tr, best).save(tmp / "policy.npz", overwrite=True)
-        for name, draw in figures:
-            fig = draw()
-            atomic_savefig(fig, tmp / name, plots.figure_dpi(fig))
+        _draw_figures(figures, tmp)
         atomic_write(tmp / "metrics.json", json.dumps(metrics, indent=2).encode())
     if not args.quiet:
         print(f"octopus model ends {metrics['octopus_end_tip_error_pct']:.2f} % of arm length from the target; "
@@ -265,7 +252,7 @@ def _transfer(args):
     out = _out_file(args.out, args.force)
     if args.iterations < 0:
         raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
-    chain = _chain(args)
+    (chain,) = _chains(args)
     tr = transfer(chain, method=args.method, random_state=args.seed)
     result = None
     if args.refine != "none":
@@ -283,9 +270,8 @@ def _plot(args):
     import numpy as np
 
     from . import plots
-    from ._files import atomic_savefig, check_out_dir, output_directory
+    from ._files import check_out_dir, output_directory
     from .dsgmr import DSGMR
-    from .link_chain import LinkChain
     from .persistence import file_kind
     from .policy import RobotPolicy
 
@@ -294,8 +280,6 @@ def _plot(args):
     jobs = []
     if kind == "DSGMR":
         chain = DSGMR.load(args.file).reproduce()
-        if not isinstance(chain, LinkChain):
-            raise ValueError(f"{args.file} holds a DS-GMR model of surfaces, not of an arm: nothing to draw")
         jobs = [("surfaces.png", lambda: plots.plot_surfaces({"reproduction": chain},
                                                              "DS-GMR reproduction over (s, t)")),
                 ("arm_poses.png", lambda: plots.plot_arm_poses(chain))]
@@ -311,11 +295,19 @@ def _plot(args):
     else:
         raise ValueError(f"{args.file} holds a {kind}; plot draws DSGMR models and RobotPolicy files")
     with output_directory(out, force=args.force) as tmp:  # out changes only once all are drawn
-        for name, draw in jobs:
-            fig = draw()
-            atomic_savefig(fig, tmp / name, plots.figure_dpi(fig))
+        _draw_figures(jobs, tmp)
     if not args.quiet:
         print(f"wrote {', '.join(name for name, _ in jobs)} to {out}", file=sys.stderr)
+
+
+def _draw_figures(figures, directory):
+    """Draw each ``(file name, function returning a figure)`` into ``directory``, as wide as the report shows it."""
+    from . import plots
+    from ._files import atomic_savefig
+
+    for name, draw in figures:
+        fig = draw()
+        atomic_savefig(fig, directory / name, plots.figure_dpi(fig))
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):

@@ -26,7 +26,6 @@ import csv
 import errno
 import io
 import os
-import struct
 import warnings
 import zipfile
 import zlib
@@ -35,7 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from ._files import atomic_write
-from ._validation import as_float_array, check_choice, check_float, check_int
+from ._validation import as_float_array, check_choice, check_float, check_int, one_line
+from .persistence import ARCHIVE_ERRORS, check_npz_members
 
 __all__ = [
     "Demonstration",
@@ -366,10 +366,6 @@ def _path_and_suffix(path) -> tuple[Path, str]:
     return path, suffix
 
 
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 def _from_arrays(path: Path, t, points, name, **kwargs) -> Demonstration:
     """Check the ``t`` / ``points`` pair read from ``path`` and build the demo."""
     t = np.asarray(t)
@@ -399,7 +395,7 @@ def _build(path: Path, t, frames, name, **kwargs) -> Demonstration:
         try:
             demo = Demonstration(t, frames, name=name, **kwargs)
         except (ValueError, TypeError) as exc:
-            raise ValueError(f"{path}: {_one_line(exc)}") from None
+            raise ValueError(f"{path}: {one_line(exc)}") from None
     for w in caught:
         if issubclass(w.category, RecordingWarning):
             # stacklevel 4: the caller of load_demonstration.
@@ -410,17 +406,12 @@ def _build(path: Path, t, frames, name, **kwargs) -> Demonstration:
 
 
 def _load_npz(path: Path, name, **kwargs) -> Demonstration:
-    from .persistence import check_npz_members
-
     try:
         if zipfile.is_zipfile(path):
             check_npz_members(path)
         data = np.load(path, allow_pickle=False)
-    except (ValueError, EOFError, OSError, MemoryError, zipfile.BadZipFile, zlib.error, NotImplementedError,
-            KeyError, struct.error) as exc:
-        # (zlib.error, struct.error, NotImplementedError, KeyError: what zipfile
-        # raises on some corrupted archives.)
-        msg = _one_line(exc)
+    except (ValueError, *ARCHIVE_ERRORS) as exc:
+        msg = one_line(exc)
         if msg.startswith(str(path)):
             raise ValueError(msg) from None
         raise ValueError(f"{path}: not a readable .npz archive ({msg})") from None
@@ -435,9 +426,8 @@ def _load_npz(path: Path, name, **kwargs) -> Demonstration:
                 f"'t' and 'points', found {', '.join(map(repr, data.files)) or 'nothing'}")
         try:
             t, points = data["t"], data["points"]
-        except (ValueError, zipfile.BadZipFile, EOFError, OSError, MemoryError, zlib.error,
-                NotImplementedError, struct.error) as exc:
-            raise ValueError(f"{path}: cannot read arrays ({_one_line(exc)})") from None
+        except (ValueError, *ARCHIVE_ERRORS) as exc:
+            raise ValueError(f"{path}: cannot read arrays ({one_line(exc)})") from None
     return _from_arrays(path, t, points, name, **kwargs)
 
 
@@ -451,7 +441,7 @@ def _load_mat(path: Path, name, **kwargs) -> Demonstration:
             KeyError, OverflowError, OSError, MemoryError, zlib.error) as exc:
         # (OSError: scipy's stream reader on a truncated file; MemoryError: a
         # corrupted header that claims a huge array.)
-        raise ValueError(f"{path}: not a readable MATLAB file ({_one_line(exc)})") from None
+        raise ValueError(f"{path}: not a readable MATLAB file ({one_line(exc)})") from None
     found = [k for k in data if not k.startswith("__")]
     missing = [k for k in ("t", "points") if k not in data]
     if missing:
@@ -488,7 +478,7 @@ def _load_csv(path: Path, name, **kwargs) -> Demonstration:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             header = next(csv.reader(fh), None)
     except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not a UTF-8 text file ({_one_line(exc)})") from None
+        raise ValueError(f"{path}: not a UTF-8 text file ({one_line(exc)})") from None
     columns = _csv_columns(path, header)
     try:
         with warnings.catch_warnings():
@@ -537,7 +527,7 @@ def _load_csv_rows(path: Path, columns, name, **kwargs) -> Demonstration:
                     ) from None
                 lines.append(reader.line_num)
     except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not a UTF-8 text file ({_one_line(exc)})") from None
+        raise ValueError(f"{path}: not a UTF-8 text file ({one_line(exc)})") from None
     if not rows:
         raise ValueError(f"{path}: no data rows after the header")
     data = np.array(rows)[:, columns]

@@ -300,18 +300,16 @@ class SurfaceDSGMR(BaseEstimator):
         """
         xs = self._surfaces(x)
         c = self._contexts(context, x if isinstance(x, (list, tuple)) else [x], len(xs))
-        kp = (600.0 if isinstance(self.kp, str) else self.kp) if kp is None else kp
+        kp = (MODEL["kp"] if isinstance(self.kp, str) else self.kp) if kp is None else kp
         n_t, n_s, d = xs[0].shape
         dt = 1.0 / (n_t - 1)
         if v0 is None:
             v0 = (self._initial_states(xs, dt)[1] if self.initial == "demonstration"
                   else np.zeros((len(xs), n_s, d)))
-        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
         rows = []
         for x, ci, vi in zip(xs, c, v0):
             y = attractor_of(x, dt, kp, self._damping(kp), v0=vi)
-            rows.append(np.column_stack([ss.ravel(), tt.ravel(), np.tile(ci, (n_t * n_s, 1)),
-                                         y.reshape(-1, d)]))
+            rows.append(np.column_stack([_grid_inputs((n_t, n_s), ci), y.reshape(-1, d)]))
         return np.concatenate(rows)
 
     # -- fitting -------------------------------------------------------------------
@@ -345,11 +343,13 @@ class SurfaceDSGMR(BaseEstimator):
         """
         self._check_params()
         demos = chain if isinstance(chain, (list, tuple)) else [chain]
-        xs = self._surfaces(chain)
+        if not demos:
+            raise ValueError("chain must hold at least one demonstration")
+        self._check_demos(demos)
+        xs = self._surfaces(demos)
         raw = self._contexts(context, demos, len(xs))
         c_mean, c_scale = _context_scaling(raw)
         c = _feature_map(raw, c_mean, c_scale, self.context_degree)
-        self._check_demos(demos)
         n_t, n_s, d = xs[0].shape
         dt = 1.0 / (n_t - 1)
         x0, v0 = self._initial_states(xs, dt)
@@ -547,11 +547,7 @@ class SurfaceDSGMR(BaseEstimator):
     def _reproduce_surfaces(self, priors, means, covs, kp, shape, x0, v0, c, initial):
         """Integrate the GMR attractor of one model from one initial state."""
         n_t, n_s = shape
-        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
-        q = np.column_stack([ss.ravel(), tt.ravel(), np.tile(c, (n_t * n_s, 1))])
-        dim = means.shape[1]
-        n_in = 2 + len(c)
-        y = gmr(priors, means, covs, q, list(range(n_in)), list(range(n_in, dim))).reshape(n_t, n_s, -1)
+        y = _attractor_on_grid(priors, means, covs, shape, c)
         kv = self._damping(kp)
         if initial == "demonstration":
             start, vel = x0, v0
@@ -736,10 +732,8 @@ class SurfaceDSGMR(BaseEstimator):
 
     def attractor_surfaces(self, context=None) -> np.ndarray:
         """The attractor on the training grid, shape (n_t, n_s, d)."""
-        check_is_fitted(self, "means_")
-        n_t, n_s = self.grid_shape_
-        tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
-        return self.attractor(ss, tt, context)
+        c = self._check_context(context)
+        return _attractor_on_grid(self.priors_, self.means_, self.covariances_, self.grid_shape_, c)
 
     def initial_state(self, context=None):
         """The demonstrations' initial pose and velocity (for a context: their affine fit), (n_s, d) each."""
@@ -917,11 +911,8 @@ class DSGMR(SurfaceDSGMR):
         -------
         self
         """
+        super().fit(chain, context)  # checks the chains (_check_demos)
         demos = chain if isinstance(chain, (list, tuple)) else [chain]
-        if not demos:
-            raise ValueError("chain must hold at least one demonstration")
-        self._check_demos(demos)
-        super().fit(chain, context)
         self.base_rotation_ = demos[0].base_rotation.copy()
         self.duration_ = float(np.mean([d.duration for d in demos]))
         self.arm_length_ = float(np.mean([d.arm_length for d in demos]))
@@ -1019,6 +1010,21 @@ def _context_basis(c):
         return np.zeros((c.shape[1], 0))
     _, sv, vt = np.linalg.svd(c - c.mean(axis=0), full_matrices=False)
     return vt[sv > CONTEXT_RANK_TOL * max(sv[0], 1e-300)].T
+
+
+def _grid_inputs(shape, c):
+    """GMR inputs ``[s, t, c]`` of every node of a grid ``(n_t, n_s)``, t outer: (n_t * n_s, 2 + n_c)."""
+    n_t, n_s = shape
+    tt, ss = np.meshgrid(np.linspace(0, 1, n_t), np.linspace(0, 1, n_s), indexing="ij")
+    return np.column_stack([ss.ravel(), tt.ravel(), np.tile(c, (n_t * n_s, 1))])
+
+
+def _attractor_on_grid(priors, means, covs, shape, c):
+    """GMR of the attractor over a grid ``(n_t, n_s)`` for context features ``c``: (n_t, n_s, d)."""
+    q = _grid_inputs(shape, c)
+    n_in = q.shape[1]
+    return gmr(priors, means, covs, q, list(range(n_in)), list(range(n_in, means.shape[1]))).reshape(
+        *shape, -1)
 
 
 def _chain_points(x, base):

@@ -1,10 +1,12 @@
 """Module extraction: the octopus arm as constant-curvature modules (DESIGN step 10).
 
 The arm's link chain is split into one sub-surface per module; each module's
-``(alpha, beta, L)`` per time step comes either from the frames at its two
-ends (the journal's ``R = R_start^T R_end``, ``alpha = atan2(R_23, R_13)``,
-``beta = arccos(R_33)``, ``L = sum dL``) or from the chord to the arm's point
-at the module boundary (the default: the robot's module ends lie on the arm).
+``(alpha, beta, L)`` per time step comes from the frames at its two ends
+(the journal's ``R = R_start^T R_end``, ``alpha = atan2(R_23, R_13)``,
+``beta = arccos(R_33)``, ``L = sum dL``), from the chord to the arm's point
+at the module boundary (the robot's module ends lie on the arm), or, as
+:func:`octoskill.transfer` does by default, from the configuration within
+the limits whose tip is closest to the arm's (``"tip"``).
 The robot policy is learnt over the singularity-free module parameters
 ``u = beta cos(alpha)``, ``v = beta sin(alpha)``, ``e = L / L0 - 1`` (alpha
 is undefined at beta = 0; u, v are not); the maps both ways are
@@ -29,6 +31,7 @@ __all__ = ["EXTRACTIONS", "module_of_link", "extract_modules", "to_uve", "from_u
 # robot can reach it, large enough to choose among the robot's redundant
 # solutions (six numbers for three coordinates) the one shaped like the arm.
 _SHAPE_WEIGHT = 0.02
+
 
 def module_of_link(n_links: int, n_modules: int) -> np.ndarray:
     """Module index of every link: equal shares of the arm, base to tip."""
@@ -111,13 +114,12 @@ def _tip_first(chain: LinkChain, n_modules: int, robot: StiffFlop) -> np.ndarray
     """The ``"tip"`` extraction of :func:`extract_modules`."""
     from scipy.optimize import least_squares
 
-    pts = chain.positions() @ chain.base_rotation
+    pts = chain.base_positions()
     mol = module_of_link(chain.n_links, n_modules)
     ends = np.array([np.flatnonzero(mol == m)[-1] + 1 for m in range(n_modules - 1)], dtype=int)
     chord = extract_modules(chain, n_modules, "chord", robot)
-    # Bounds in [alpha, beta, L] (alpha free); starts nudged off the bounds.
-    lo = np.tile([-np.inf, 0.0, robot.module_length], n_modules)
-    hi = np.tile([np.inf, robot.max_bending, robot.max_stretch * robot.module_length], n_modules)
+    lo, hi = robot.bounds()
+    # Starts nudged off the bounds.
     inside = (lo + 1e-9, hi - 1e-9)
     out = np.empty_like(chord)
     prev = None

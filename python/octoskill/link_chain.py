@@ -98,6 +98,13 @@ class LinkChain:
         """Tip trajectory, shape (n_t, 3)."""
         return self.positions()[:, -1]
 
+    def base_positions(self) -> np.ndarray:
+        """:meth:`positions` in the base frame (along its axes: z is the base direction), (n_t, n_links + 1, 3).
+
+        The frame of the robot mounted at the base, and of reach targets.
+        """
+        return self.positions() @ self.base_rotation
+
     def __repr__(self) -> str:
         return (f"LinkChain(n_t={self.n_t}, n_links={self.n_links}, "
                 f"arm_length={self.arm_length:.4g} m, frames={self.frames!r})")
@@ -202,4 +209,4 @@ def reach_target(chain: LinkChain) -> np.ndarray:
     """
     if not isinstance(chain, LinkChain):
         raise TypeError(f"chain must be a LinkChain, got {type(chain).__name__}")
-    return chain.positions()[-1, -1] @ chain.base_rotation
+    return chain.base_positions()[-1, -1]

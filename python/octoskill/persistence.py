@@ -25,15 +25,25 @@ import math
 import struct
 import zipfile
 import zlib
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from ._files import atomic_write
+from ._validation import one_line
 
-__all__ = ["FORMAT_VERSION", "save_arrays", "load_arrays", "file_kind", "check_npz_members"]
+__all__ = ["FORMAT_VERSION", "ARCHIVE_ERRORS", "save_arrays", "load_arrays", "file_kind", "check_npz_members"]
 
 FORMAT_VERSION = 1
+
+#: What reading a damaged ``.npz`` archive raises besides ``ValueError``:
+#: zipfile's own error, and on some corruptions zlib's, struct's,
+#: ``NotImplementedError`` (an unknown compression) or ``KeyError`` (a member
+#: the directory names but does not hold); ``MemoryError`` for a header that
+#: slipped past :func:`check_npz_members`.
+ARCHIVE_ERRORS = (zipfile.BadZipFile, OSError, EOFError, MemoryError, zlib.error, NotImplementedError,
+                  KeyError, struct.error)
 
 
 def _path(path) -> Path:
@@ -76,10 +86,6 @@ def check_npz_members(path) -> None:
                                      f"({claimed:,} bytes) but holds {max(held, 0):,} bytes")
 
 
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 def _digest(kind: str, version: int, meta: str, arrays: dict) -> str:
     h = hashlib.sha256()
     h.update(f"{kind}\0{version}\0{meta}\0".encode())
@@ -107,44 +113,38 @@ def save_arrays(path, kind: str, arrays: dict, meta: dict, *, overwrite: bool = 
     return path
 
 
+@contextmanager
+def _archive(path):
+    """The checked archive at ``path``, open; what damage raises becomes a ``ValueError`` naming the file."""
+    path = _path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no model file at {path}")
+    try:
+        check_npz_members(path)
+        with np.load(path, allow_pickle=False) as z:
+            yield z
+    except (ValueError, *ARCHIVE_ERRORS) as exc:
+        if str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path} is not a readable octoskill model file ({one_line(exc)})") from None
+
+
 def file_kind(path) -> str:
     """What an octoskill model file holds (``"DSGMR"``, ``"RobotPolicy"``), without verifying it.
 
     :func:`load_arrays` does the verification when the file is loaded.
     """
-    path = _path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no model file at {path}")
-    try:
-        check_npz_members(path)
-        with np.load(path, allow_pickle=False) as z:
-            if "__format__" not in z.files or str(z["__format__"]) != "octoskill" or "__kind__" not in z.files:
-                raise ValueError(f"{path} is not an octoskill model file")
-            return str(z["__kind__"])
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, MemoryError, zlib.error,
-            NotImplementedError, KeyError, struct.error) as exc:
-        if str(exc).startswith(str(path)):
-            raise
-        raise ValueError(f"{path} is not a readable octoskill model file ({_one_line(exc)})") from None
+    with _archive(path) as z:
+        if "__format__" not in z.files or str(z["__format__"]) != "octoskill" or "__kind__" not in z.files:
+            raise ValueError(f"{_path(path)} is not an octoskill model file")
+        return str(z["__kind__"])
 
 
 def load_arrays(path, kind: str) -> tuple[dict, dict]:
     """Read and verify a model file; returns ``(arrays, meta)``."""
+    with _archive(path) as z:
+        data = {k: z[k] for k in z.files}
     path = _path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no model file at {path}")
-    try:
-        check_npz_members(path)
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, MemoryError, zlib.error,
-            NotImplementedError, KeyError, struct.error) as exc:
-        # (zlib.error, struct.error, NotImplementedError, KeyError: what zipfile
-        # raises on some corrupted archives; MemoryError: a header that slipped
-        # past the size check.)
-        if str(exc).startswith(str(path)):
-            raise
-        raise ValueError(f"{path} is not a readable octoskill model file ({_one_line(exc)})") from None
     fmt = _field(path, data, "__format__", "U")
     got_kind = _field(path, data, "__kind__", "U")
     version = int(_field(path, data, "__version__", "iu"))

@@ -362,11 +362,7 @@ def _motion(transfer, policy):
 
 def _octopus_points(transfer) -> np.ndarray:
     """Octopus arm points in the robot base frame, (n_t, n_links + 1, 3), metres."""
-    octo = transfer.octopus
-    pts = np.asarray(octo.positions())
-    if getattr(octo, "base_rotation", None) is not None:
-        pts = pts @ np.asarray(octo.base_rotation)
-    return pts
+    return transfer.octopus.base_positions()
 
 
 def _draw_robot(ax, backbone, per_module, n_modules, *, lw=3.0, alpha=1.0, ls="-"):

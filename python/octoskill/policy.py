@@ -142,7 +142,7 @@ class RobotPolicy:
         extracted parameters were kept.
         """
         p = self.problem
-        tips = None if self.octopus is None else self.octopus.positions()[:, -1] @ self.octopus.base_rotation
+        tips = None if self.octopus is None else self.octopus.base_positions()[:, -1]
         return Transfer(
             robot=p.robot, problem=p, method=self.meta.get("transfer_method"),
             scale=self.meta.get("transfer_scale"), octopus=self.octopus, context=None, octopus_tips=tips,

@@ -170,12 +170,9 @@ class RefinementProblem:
 
         starts = check_int(starts, "starts", minimum=1)
         robot, n_m = self.robot, self.robot.n_modules
-        lo = np.tile([-np.inf, 0.0, robot.module_length], n_m)
-        hi = np.tile([np.inf, robot.max_bending, robot.max_stretch * robot.module_length], n_m)
+        lo, hi = robot.bounds()
         rng = np.random.default_rng(random_state)
-        x0s = rng.uniform(np.tile([-np.pi, 0.0, robot.module_length], n_m),
-                          np.tile([np.pi, robot.max_bending, robot.max_stretch * robot.module_length], n_m),
-                          (starts, 3 * n_m))
+        x0s = rng.uniform(np.clip(lo, -np.pi, None), np.clip(hi, None, np.pi), (starts, 3 * n_m))
         best = []
         for target in self.targets:
             errs = []

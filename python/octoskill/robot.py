@@ -98,6 +98,16 @@ class StiffFlop:
     def _limits(self) -> tuple[float, float, float]:
         return self.module_length, self.max_stretch, self.max_bending
 
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of a configuration flattened to ``[alpha, beta, L] * n_modules``.
+
+        ``alpha`` is unbounded (+-inf), ``0 <= beta <= max_bending``,
+        ``L0 <= L <= max_stretch L0``: the box of bounded least squares.
+        """
+        lo = np.tile([-np.inf, 0.0, self.module_length], self.n_modules)
+        hi = np.tile([np.inf, self.max_bending, self.max_stretch * self.module_length], self.n_modules)
+        return lo, hi
+
     def _params(self, params) -> np.ndarray:
         p = as_float_array(params, "params")
         if p.ndim < 2 or p.shape[-2:] != (self.n_modules, 3):

@@ -80,6 +80,12 @@ class Transfer:
     initial_tip_error_pct: float
 
 
+def _at_eval_times(tips):
+    """Tips (n_t, 3) over normalised time [0, 1], interpolated at :data:`EVAL_TIMES`: (n_eval, 3)."""
+    t = np.linspace(0, 1, len(tips))
+    return np.stack([np.interp(EVAL_TIMES, t, tips[:, k]) for k in range(3)], axis=1)
+
+
 def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
              method: str = TRANSFER["method"], scale="auto", policy_model=None,
              gamma: float = TRANSFER["gamma"], n_links: int | None = None, random_state=0) -> Transfer:
@@ -100,7 +106,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         (``fit(..., context="target")``) the refinement's goal at t = 1 is
         the target itself, the goals at t = 0.2 and 0.5 the generalised
         motion's tips.
-    method : {"chord", "base", "journal"}
+    method : {"tip", "chord", "base", "journal"}
         Module extraction, see :func:`octoskill.extraction.extract_modules`.
     scale : "auto" or float
         Global rescale of the arm; ``"auto"`` centres the module lengths of
@@ -159,16 +165,16 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     raw = extract_modules(octopus, n_m, method, robot)
     params, moved = robot.project(raw)
     l0 = robot.module_length
-    tips_oct = octopus.positions()[:, -1] @ chain.base_rotation
-    t = np.linspace(0, 1, chain.n_t)
-    targets = np.stack([np.interp(EVAL_TIMES, t, tips_oct[:, k]) for k in range(3)], axis=1)
+    tips_oct = octopus.base_positions()[:, -1]
+    targets = _at_eval_times(tips_oct)
     if goal is not None:  # reach the target asked for, not the model's estimate of it
         targets[-1] = scale * goal
     arm_length = octopus.arm_length
 
     # Robot model: piecewise-constant (u, v, e) surfaces over (t, s).
     mol = module_of_link(n_links, n_m)
-    surfaces = to_uve(params, l0)[:, mol, :]
+    uve = to_uve(params, l0)
+    surfaces = uve[:, mol, :]
     # The robot starts where the transferred motion starts, moving as it does:
     # a reproduction is an initial-value problem (the attractor at t = 0 is
     # the pose only for an arm at rest).
@@ -176,7 +182,6 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     if not isinstance(template, SurfaceDSGMR):
         raise TypeError(f"policy_model must be a SurfaceDSGMR (unfitted settings), got {type(template).__name__}")
     model = clone(template).set_params(initial="demonstration", random_state=random_state).fit(surfaces)
-    uve = to_uve(params, l0)
     x0, v0 = uve[0], initial_velocity(uve, 1.0 / (chain.n_t - 1))
     w, residual = split_covariances(model.covariances_)
     data = model.training_data(surfaces)
@@ -188,8 +193,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
                                 module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
                                 robot=robot, targets=targets, gamma=gamma, policy0=policy0,
                                 scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0)
-    tip_t = robot.tip(params)
-    e = np.linalg.norm(np.stack([np.interp(EVAL_TIMES, t, tip_t[:, k]) for k in range(3)], 1) - targets, axis=1)
+    e = np.linalg.norm(_at_eval_times(robot.tip(params)) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),
                     octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,

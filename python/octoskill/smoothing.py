@@ -1386,15 +1386,6 @@ def _surface(degree, base, t_frame, full):
     return _Surface(degree, base, length_coef / length_coef[0])
 
 
-def _surface(degree, base, t_frame, full):
-    # l(t) for "clamped": a polynomial of the surface's own degree in t.
-    # It must be smooth: a trend that follows the frame-to-frame scatter
-    # of the measured lengths feeds that scatter back into the fit (the
-    # base tangent came out 2-4 deg off instead of 0.1-0.5 deg).
-    length_coef = _leg.legfit(2.0 * t_frame - 1.0, full, degree)
-    return _Surface(degree, base, length_coef / length_coef[0])
-
-
 def _cv_scores(pts, s, full, base, degrees, folds, max_points):
     """Held-out-frame error of each degree, RMS % of the median full length.
 
