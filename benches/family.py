@@ -35,6 +35,9 @@ import octoskill as o
 import octoskill.datasets as ds
 from octoskill.pipeline import imitation_errors
 
+#: A floor below this (% of the arm length) counts as reaching every target.
+REACHED_PCT = 0.01
+
 
 def members(selected=None):
     clean = ds.reaches()
@@ -142,6 +145,20 @@ def main():
     for label, g in groups:
         if g:
             print(f"\n### {label}\n\n" + table(g))
+    # The robot by what it can do: members whose targets it reaches (floor
+    # 0), and the others, whose final error is judged against their floor.
+    robot_rows = [r for r in rows if "robot_floor" in r]
+    reach = [r for r in robot_rows if r["robot_floor"] < REACHED_PCT]
+    beyond = [r for r in robot_rows if r["robot_floor"] >= REACHED_PCT]
+    keep = ("member", "robot_floor", "robot_before", "rwr", "power", "cmaes")
+    for label, g in ((f"robot, floor below {REACHED_PCT} %", reach), (f"robot, floor {REACHED_PCT} % or more", beyond)):
+        if g:
+            print(f"\n### {label} ({len(g)} members)\n\n" + table([{k: r[k] for k in keep} for r in g]))
+    if beyond:
+        gap = [r["rwr"] - r["robot_floor"] for r in beyond]
+        floors = [r["robot_floor"] for r in beyond]
+        print(f"\nfloor {min(floors):.2f}-{max(floors):.2f} %; RWR above the floor: median {np.median(gap):.2f}, "
+              f"worst {max(gap):.2f} %")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
