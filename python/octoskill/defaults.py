@@ -13,7 +13,7 @@ __all__ = ["SMOOTHING", "MODEL", "ROBOT", "TRANSFER", "EXTRACTIONS", "ROBOT_MODE
 
 #: :func:`octoskill.smooth`: the paper's 50 x 50 grid; a cubic B-spline
 #: surface (degree None: 3 for "bspline", 7 for "legendre") on knots from the
-#: data's size, its roughness penalty chosen by cross-validation; the base
+#: data's size, its roughness penalty chosen by REML; the base
 #: clamped (its tangent fixed, as on a robot).
 SMOOTHING = dict(n_s=50, n_t=50, degree=None, basis="bspline", knots="auto", penalty="auto", base="clamped")
 

@@ -78,24 +78,28 @@ def _nearest(grid: np.ndarray, value: float) -> int:
     return int(np.argmin(np.abs(np.asarray(grid) - value)))
 
 
-def _set_equal_3d(ax, points, *, floor: float = 0.2, pad: float = 0.06):
-    """Equal scale on all three axes around ``points`` (any shape (..., 3)).
+def _equal_box(points, *, floor: float = 0.2, pad: float = 0.06):
+    """Centre and side lengths of an equal-scale box around ``points`` (any shape (..., 3)).
 
     A flat dimension is widened to ``floor`` of the largest range so a planar
-    motion does not collapse the box to a sheet; limits and box aspect agree,
-    so one millimetre is as long along every axis.
+    motion does not collapse the box to a sheet.
     """
     p = np.asarray(points, dtype=float).reshape(-1, 3)
     p = p[np.isfinite(p).all(axis=1)]
     lo, hi = p.min(axis=0), p.max(axis=0)
     span = hi - lo
     big = max(float(span.max()), 1e-9)
-    span = np.maximum(span, floor * big) * (1 + 2 * pad)
-    mid = (lo + hi) / 2
+    return (lo + hi) / 2, np.maximum(span, floor * big) * (1 + 2 * pad)
+
+
+def _set_equal_3d(ax, points, *, floor: float = 0.2, pad: float = 0.06):
+    """Equal scale on all three axes around ``points``: limits and box aspect
+    agree, so one millimetre is as long along every axis."""
+    mid, span = _equal_box(points, floor=floor, pad=pad)
     ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
     ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
     ax.set_zlim(mid[2] - span[2] / 2, mid[2] + span[2] / 2)
-    ax.set_box_aspect(tuple(span / big))
+    ax.set_box_aspect(tuple(span / span.max()))
 
 
 def _label_3d(ax, unit: str = "mm", nbins: int = 5):
@@ -747,10 +751,7 @@ def interactive_view(transfer, refined_policy=None, *, per_module: int = 12,
     step = {"mode": "immediate", "frame": {"duration": 0, "redraw": True}, "transition": {"duration": 0}}
     limits = np.concatenate([octo.reshape(-1, 3), *[r[1].reshape(-1, 3) for r in robots],
                              np.zeros((1, 3))])
-    # equal scale on the three axes, a flat one widened (as _set_equal_3d does)
-    lo, hi = limits.min(axis=0), limits.max(axis=0)
-    span = np.maximum(hi - lo, 0.25 * float((hi - lo).max())) * 1.1
-    mid = (lo + hi) / 2
+    mid, span = _equal_box(limits, floor=0.25, pad=0.05)
     ratio = span / span.max()
     elev, azim = np.radians(_plane_view(octo))
     eye = 1.45 * np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
@@ -848,10 +849,10 @@ def plot_workspace(demonstrated, targets, reached=None, *, labels=None,
         New (or held-out) targets.
     reached : array_like, shape (n, 3), optional
         Where each was reached (e.g. the reproduction's tip at the end); a
-        line joins it to its target and the error is written beside it in
-        % of ``labels``' arm length, or in millimetres.
+        line joins it to its target and the distance is written beside it,
+        in millimetres.
     labels : sequence of str, optional
-        One label per new target.
+        One label per new target, written before its distance.
     """
     demonstrated = np.asarray(demonstrated, dtype=float).reshape(-1, 3)
     targets = np.asarray(targets, dtype=float).reshape(-1, 3)

@@ -86,8 +86,7 @@ def gmr(priors, means, covariances, x, in_dims, out_dims, *, return_cov: bool = 
         Only if ``return_cov``.
     """
     check_choice(cov_mode, "cov_mode", ("moment", "weighted"))
-    args = _model(priors, means, covariances, in_dims, out_dims, x)
-    p, m, c, i, o, q = args
+    p, m, c, i, o, q = _model(priors, means, covariances, in_dims, out_dims, x)
     return _core.gmr(p, m, c, q, i, o, bool(return_cov), cov_mode)
 
 

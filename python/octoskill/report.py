@@ -384,7 +384,7 @@ def _job(name: str, objects: dict):
         "module_parameters.png": lambda: ("plot_module_parameters", (o["transfer"], policy)),
         "tips.png": lambda: ("plot_tips", (o["transfer"], policy)),
         "tip_error.png": lambda: ("plot_errors", (o["experiment"],)),
-        "animation.gif": lambda: ("animate", (o["transfer"], None, policy)),
+        "animation.gif": lambda: ("animate", (o["transfer"], policy)),
         _VIEW: lambda: ("interactive_view", (o["transfer"], policy)),
     }
     return jobs[name]()
@@ -638,8 +638,8 @@ def _draw(name: str, function: str, args: tuple, out: str, dpi):
     path = Path(out) / name
     if function == "interactive_view":
         return name, _view_html(plots.interactive_view(*args))
-    if function == "animate":
-        transfer, _, policy = args
+    if function == "animate":  # writes its file itself
+        transfer, policy = args
         plots.animate(transfer, path, policy)
         return name, None
     fig = getattr(plots, function)(*args)

@@ -8,7 +8,7 @@ stage      the call it goes to
 smooth     :func:`octoskill.smooth` (``smooth.degree``, ``smooth.base``, ...)
 dsgmr      :class:`octoskill.DSGMR` (``dsgmr.n_components``, ``dsgmr.kp``, ...)
 transfer   :func:`octoskill.transfer` onto a default :class:`octoskill.StiffFlop`
-           (``transfer.method``, ``transfer.n_components``, ...)
+           (``transfer.method``, ``transfer.gamma``, ...)
 refine     :func:`octoskill.refine` (``refine.method``, ``refine.sigma_init``, ...)
 ========== ================================================================
 
@@ -194,6 +194,7 @@ def _smoothed(spec: str, smooth_items: tuple):
 def _run(spec: str, setting: dict, seed: int, until: str) -> dict:
     """One run of the pipeline; returns its row of the table (without the setting columns)."""
     from . import DSGMR, StiffFlop, refine, transfer
+    from .pipeline import imitation_errors
 
     t0 = time.perf_counter()
     by_stage = {s: {} for s in STAGES}
@@ -205,9 +206,8 @@ def _run(spec: str, setting: dict, seed: int, until: str) -> dict:
     row["smoothing.rms_pct"] = arm.residual_rms_pct
     row["smoothing.degree"] = arm.degree
     model = DSGMR(**{**by_stage["dsgmr"], "random_state": seed}).fit(chain)
-    err = np.linalg.norm(model.reproduce().positions() - chain.positions(), axis=-1)
-    row["imitation.rms_pct"] = float(100 * np.sqrt((err**2).mean()) / chain.arm_length)
-    row["imitation.max_pct"] = float(100 * err.max() / chain.arm_length)
+    imitation = imitation_errors(chain, model.reproduce())
+    row["imitation.rms_pct"], row["imitation.max_pct"] = imitation["rms_pct"], imitation["max_pct"]
     if STAGES.index(until) >= STAGES.index("transfer"):
         tr = transfer(chain, StiffFlop(), **{**by_stage["transfer"], "random_state": seed})
         row["transfer.tip_error_pct"] = float(tr.initial_tip_error_pct)
