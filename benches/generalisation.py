@@ -45,12 +45,16 @@ def main():
     ap.add_argument("--runs", type=int, default=30, help="refinement runs per member (default 30)")
     ap.add_argument("--context-degree", type=int, default=None,
                     help="DSGMR(context_degree=...) instead of the default")
+    ap.add_argument("--context-kernel", default=None, metavar="H|none",
+                    help="DSGMR(context_kernel=H) (metres), or none, instead of the default")
     args = ap.parse_args()
 
     fam = ds.target_family(tracked=args.tracked)
     chains = [o.decompose(o.smooth(d), base_rotation=fam.base_rotation) for d in fam.demos]
     rows = []
     settings = {} if args.context_degree is None else dict(context_degree=args.context_degree)
+    if args.context_kernel is not None:
+        settings["context_kernel"] = None if args.context_kernel == "none" else float(args.context_kernel)
     for h in leave_one_out(chains, fam.interior, model=o.DSGMR(**settings)):
         row = {k: getattr(h, k) for k in COLUMNS}
         row.update(member=fam.demos[h.index].name, K=h.n_components, fit_s=h.fit_seconds)

@@ -171,6 +171,8 @@ def test_from_gmm_reproduces_the_fitted_model(model):
     (dict(layout="lattice"), "layout"),
     (dict(width=0.0), "width"),
     (dict(em="gmr"), "em"),
+    (dict(context_kernel=0.0), "context_kernel"),
+    (dict(context_kernel="wide"), "context_kernel"),
 ])
 def test_bad_parameters(chain, kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -214,16 +216,36 @@ def test_context_model_reproduces_each_demonstration(family):
     np.testing.assert_allclose(m.context_range_, [targets.min(0), targets.max(0)])
     for c, target in zip(family, targets):
         rms, _ = pct_errors(m.reproduce(context=target).positions(), c.positions(), c.arm_length)
-        # Measured 0.77-0.94 %; each cell is linear in the target, fitted on
-        # three demonstrations. The other demonstrations are 7-13 % away, and one
-        # model of all three without the context is 6-15 % off.
-        assert rms < 1.2, rms
+        # Measured 0.19-0.34 %, fitted on three demonstrations. The other
+        # demonstrations are 7-13 % away, and one model of all three without
+        # the context is 6-15 % off.
+        assert rms < 0.5, rms
     with pytest.raises(ValueError, match="context"):
         m.reproduce()
     outside = targets.mean(axis=0)
     outside[0] = targets[:, 0].max() + 1e-3                 # 1 mm beyond the demonstrated targets
     with pytest.warns(ExtrapolationWarning):
         m.reproduce(context=outside)
+
+
+def test_context_kernel_inputs(family):
+    from octoskill.dsgmr import _feature_map
+
+    m = o.DSGMR(n_components=(4, 6)).fit(family, context="target")
+    targets = np.stack([o.reach_target(c) for c in family])
+    # "auto": the median distance to the nearest other target (here 31.7 mm).
+    gaps = [min(np.linalg.norm(a - b) for j, b in enumerate(targets) if j != i) for i, a in enumerate(targets)]
+    assert m.context_width_ == pytest.approx(np.median(gaps), rel=1e-12)
+    # The inputs of a target: z, the 6 products z_i z_j, then one kernel per
+    # demonstration, written out here independently.
+    c = targets.mean(axis=0) + [1e-3, -2e-3, 0.0]
+    z = (c - m.context_mean_) / m.context_scale_
+    kernels = [np.exp(-np.sum((c - cn) ** 2) / (2 * m.context_width_**2)) for cn in targets]
+    want = np.concatenate([z, [z[i] * z[j] for i in range(3) for j in range(i, 3)], kernels])
+    np.testing.assert_allclose(_feature_map(c[None], m.context_mean_, m.context_scale_, 2, m.contexts_,
+                                            m.context_width_)[0], want, rtol=1e-13)
+    assert m.means_.shape[1] == 2 + len(want) + 4
+    assert o.DSGMR(n_components=(4, 6), context_kernel=None).fit(family, context="target").context_width_ is None
 
 
 def test_context_initial_state_is_interpolated(family):

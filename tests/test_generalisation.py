@@ -27,6 +27,16 @@ def test_model_beats_the_nearest_demonstration(held_out):
     assert med["model_rms_pct"] < 0.3 * med["nearest_rms_pct"], med
 
 
+def test_model_beats_the_blend(held_out):
+    # The strong baseline: a blend of the three nearest demonstrations in point
+    # space. Measured end tip 1.48 / 2.53 % against 2.33 / 3.15 %, motion RMS
+    # 0.66 / 1.23 % against 2.41 / 2.24 %; without the kernel inputs
+    # (context_kernel=None) member 6's end tip is 3.26 %, behind the blend.
+    for h in held_out:
+        assert h.model_tip_pct < h.blend_tip_pct, h
+        assert h.model_rms_pct < h.blend_rms_pct, h
+
+
 def test_blend_weights_reproduce_a_target_in_their_plane():
     rng = np.random.default_rng(0)
     t = rng.normal(size=(3, 3))

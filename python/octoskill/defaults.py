@@ -18,8 +18,10 @@ __all__ = ["SMOOTHING", "MODEL", "ROBOT", "TRANSFER", "EXTRACTIONS", "ROBOT_MODE
 SMOOTHING = dict(n_s=50, n_t=50, degree=None, basis="bspline", knots="auto", penalty="auto", base="clamped")
 
 #: :class:`octoskill.DSGMR`: components on a regular (s, t) grid, their number
-#: chosen per demonstration, started from the demonstration's own first state.
-MODEL = dict(n_components="auto", kp=600.0, layout="grid", initial="demonstration", width=0.5)
+#: chosen per demonstration, started from the demonstration's own first state;
+#: with a context, kernel inputs as wide as the demonstrations' spacing.
+MODEL = dict(n_components="auto", kp=600.0, layout="grid", initial="demonstration", width=0.5,
+             context_kernel="auto")
 
 #: :class:`octoskill.StiffFlop`: two 5 cm modules (Bruno et al., ICRA 2014).
 ROBOT = dict(n_modules=2, module_length=0.05)

@@ -17,7 +17,8 @@ Two layouts of the GMM:
     partition of the input space, i.e. locally weighted regression written
     as a GMM (so GMR, saving and the robot policy work unchanged). Every
     component spans all demonstrations, linear or quadratic in the context
-    (``context_degree``), so it interpolates between them.
+    (``context_degree``) with kernels on the demonstrated contexts added
+    (``context_kernel``), so it interpolates between them.
 ``"em"``
     EM (scikit-learn's initialisation; E and M steps in Rust,
     :class:`octoskill.mixture.GaussianMixture`) on standardised data, with
@@ -144,7 +145,18 @@ class SurfaceDSGMR(BaseEstimator):
         changes every link behind it); on the shipped target family the
         quadratic inputs took the held-out end-tip error from 9.7 % to 3.2 %
         of the arm length, the motion's from 5.5 % to 1.5 % (median,
-        benches/generalisation.py).
+        benches/generalisation.py, without the kernel inputs).
+    context_kernel : "auto", float or None
+        Also give the GMM one kernel input per demonstration,
+        ``exp(-|c - c_n|^2 / (2 h^2))`` for its context ``c_n``, so that the
+        polynomial's misfit is interpolated between the demonstrations
+        (universal kriging's trend plus kernel): ``h`` in the context's own
+        units, ``"auto"`` the median distance from a demonstrated context to
+        its nearest other one, None for the polynomial alone. On the shipped
+        target family the kernel inputs took the held-out end tip from 3.2 %
+        to 0.99 % and the motion from 1.5 % to 0.51 % (median); at 0.8 and
+        2 times the spacing, 2.3 % / 1.2 % and 1.5 % / 0.57 %
+        (``benches/generalisation.py --context-kernel H``).
     random_state : int, RandomState or None
         Seed of EM's initialisation (scikit-learn's meaning: ``None`` is
         fresh entropy); the grid layout is deterministic.
@@ -154,7 +166,8 @@ class SurfaceDSGMR(BaseEstimator):
     priors_ : ndarray, shape (K,)
     means_ : ndarray, shape (K, 2 + n_f + d)
         Over ``[s, t, f..., y...]``, in data units, where ``f`` are the
-        ``n_f`` context inputs (``context_degree``; none without a context).
+        ``n_f`` context inputs (``context_degree``, ``context_kernel``; none
+        without a context).
     covariances_ : ndarray, shape (K, 2 + n_f + d, 2 + n_f + d)
     n_components_ : int
         K actually used.
@@ -176,7 +189,9 @@ class SurfaceDSGMR(BaseEstimator):
     context_range_ : ndarray, shape (2, n_c)
         Smallest and largest demonstrated context.
     contexts_ : ndarray, shape (n_demos, n_c)
-        The demonstrated contexts.
+        The demonstrated contexts (the kernel inputs' centres).
+    context_width_ : float or None
+        Width ``h`` of the kernel inputs (None: none).
     selection_ : list of dict
         Every candidate fitted: size, kP, RMS and max error (%), seconds.
     fit_seconds_ : float
@@ -188,7 +203,8 @@ class SurfaceDSGMR(BaseEstimator):
     def __init__(self, n_components=MODEL["n_components"], kp=MODEL["kp"], kv=None, *,
                  layout=MODEL["layout"], initial=MODEL["initial"], width=MODEL["width"], n_init=3,
                  selection="reproduction",
-                 max_components=30, reg_covar=1e-6, em="octoskill", context_degree=2, random_state=None):
+                 max_components=30, reg_covar=1e-6, em="octoskill", context_degree=2,
+                 context_kernel=MODEL["context_kernel"], random_state=None):
         self.n_components = n_components
         self.kp = kp
         self.kv = kv
@@ -201,6 +217,7 @@ class SurfaceDSGMR(BaseEstimator):
         self.reg_covar = reg_covar
         self.em = em
         self.context_degree = context_degree
+        self.context_kernel = context_kernel
         self.random_state = random_state
 
     # -- parameters ----------------------------------------------------------
@@ -239,6 +256,10 @@ class SurfaceDSGMR(BaseEstimator):
         check_float(self.reg_covar, "reg_covar", positive=True)
         check_choice(self.em, "em", ("octoskill", "sklearn"))
         check_int(self.context_degree, "context_degree", minimum=1, maximum=2)
+        if isinstance(self.context_kernel, str):
+            check_choice(self.context_kernel, "context_kernel", ("auto",))
+        elif self.context_kernel is not None:
+            check_float(self.context_kernel, "context_kernel", positive=True)
         rs = self.random_state
         if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (numbers.Integral,
                                                                           np.random.RandomState))):
@@ -349,7 +370,8 @@ class SurfaceDSGMR(BaseEstimator):
         xs = self._surfaces(demos)
         raw = self._contexts(context, demos, len(xs))
         c_mean, c_scale = _context_scaling(raw)
-        c = _feature_map(raw, c_mean, c_scale, self.context_degree)
+        c_width = self._kernel_width(raw)
+        c = _feature_map(raw, c_mean, c_scale, self.context_degree, raw, c_width)
         n_t, n_s, d = xs[0].shape
         dt = 1.0 / (n_t - 1)
         x0, v0 = self._initial_states(xs, dt)
@@ -398,6 +420,7 @@ class SurfaceDSGMR(BaseEstimator):
         self._set_fitted(best, (n_t, n_s), x0, v0, c)
         self.n_context_ = raw.shape[1]
         self.context_mean_, self.context_scale_ = c_mean, c_scale
+        self.context_width_ = c_width
         self.context_range_ = np.stack([raw.min(axis=0), raw.max(axis=0)]) if raw.shape[1] else np.zeros((2, 0))
         self.contexts_ = raw.copy()
         self.context_kind_ = None if context is None else ("target" if isinstance(context, str) else "given")
@@ -410,6 +433,21 @@ class SurfaceDSGMR(BaseEstimator):
 
     def _check_demos(self, demos):
         pass
+
+    def _kernel_width(self, raw):
+        """Width of the kernel inputs (the context's units), or None for none.
+
+        ``"auto"``: the median distance from a demonstrated context to its
+        nearest other one, the spacing of the demonstrations.
+        """
+        if self.context_kernel is None or raw.shape[1] == 0 or len(raw) < 2:
+            return None
+        if not isinstance(self.context_kernel, str):
+            return float(self.context_kernel)
+        dist = np.linalg.norm(raw[:, None, :] - raw[None, :, :], axis=-1)
+        np.fill_diagonal(dist, np.inf)
+        width = float(np.median(dist.min(axis=1)))
+        return width if width > 0 else None
 
     def _targets(self, demos, xs):
         return None
@@ -668,8 +706,9 @@ class SurfaceDSGMR(BaseEstimator):
         m.x0_, m.v0_ = x0, v0
         m.x0_coef_ = m.v0_coef_ = np.zeros((n_context,) + shape)
         # The GMM's context inputs are the context itself.
-        m.set_params(context_degree=1)
+        m.set_params(context_degree=1, context_kernel=None)
         m.context_mean_, m.context_scale_, m.features_mean_ = np.zeros(n_context), 1.0, np.zeros(n_context)
+        m.context_width_ = None
         m.context_range_ = np.full((2, n_context), [[-np.inf], [np.inf]]) if n_context else np.zeros((2, 0))
         m.context_kind_ = "given" if n_context else None
         m.contexts_ = np.zeros((0, n_context))
@@ -691,7 +730,8 @@ class SurfaceDSGMR(BaseEstimator):
             warnings.warn(f"context {np.round(c, 6).tolist()} lies outside the demonstrated range "
                           f"[{np.round(lo, 6).tolist()}, {np.round(hi, 6).tolist()}]: the model extrapolates",
                           ExtrapolationWarning, stacklevel=3)
-        return _feature_map(c[None], self.context_mean_, self.context_scale_, self.context_degree)[0]
+        return _feature_map(c[None], self.context_mean_, self.context_scale_, self.context_degree,
+                            self.contexts_, self.context_width_)[0]
 
     def attractor(self, s, t, context=None, *, return_cov: bool = False, cov_mode: str = "moment"):
         """Attractor ``y(s, t | c)`` by GMR.
@@ -798,7 +838,8 @@ class SurfaceDSGMR(BaseEstimator):
             params["random_state"] = None
         meta = dict(params=params, kp_=self.kp_, kv_=self.kv_, n_components_=self.n_components_,
                     grid_cells_=None if self.grid_cells_ is None else list(self.grid_cells_),
-                    n_context_=self.n_context_, context_kind_=self.context_kind_, **self._meta())
+                    n_context_=self.n_context_, context_kind_=self.context_kind_,
+                    context_width_=self.context_width_, **self._meta())
         return save_arrays(path, type(self).__name__, self._arrays(), meta, overwrite=overwrite)
 
     def _meta(self):
@@ -814,7 +855,8 @@ class SurfaceDSGMR(BaseEstimator):
             params = dict(meta["params"])
             if isinstance(params.get("n_components"), list):
                 params["n_components"] = tuple(params["n_components"])
-            given = {k: params.pop(k) for k in ("n_components", "kp", "kv", "context_degree")}
+            given = {k: params.pop(k) for k in ("n_components", "kp", "kv", "context_degree", "context_kernel")
+                     if k in params}
             m = cls.from_gmm(a["priors"], a["means"], a["covariances"], kp=meta["kp_"], kv=meta["kv_"],
                              grid_shape=tuple(int(v) for v in a["grid_shape"]), x0=a["x0"], v0=a["v0"],
                              n_context=a["features_mean"].shape[0], **cls._load_kwargs(meta, a), **params)
@@ -828,6 +870,8 @@ class SurfaceDSGMR(BaseEstimator):
             m.context_scale_, m.features_mean_ = float(a["context_scale"]), a["features_mean"]
             m.context_kind_ = meta["context_kind_"]
             m.contexts_ = a["contexts"]
+            # Files from before the kernel inputs have none.
+            m.context_width_ = meta.get("context_width_")
             m._restore(meta, a)
             m._check_params()
         except (KeyError, TypeError) as exc:
@@ -995,13 +1039,23 @@ def _context_scaling(c):
     return mean, scale if scale > 0 else 1.0
 
 
-def _feature_map(c, mean, scale, degree):
-    """The GMM's context inputs of contexts ``c`` (n, n_c): ``z = (c - mean) / scale`` [, ``z_i z_j``]."""
+def _feature_map(c, mean, scale, degree, centres=None, width=None):
+    """The GMM's context inputs of contexts ``c`` (n, n_c).
+
+    ``z = (c - mean) / scale`` [, the products ``z_i z_j``] [, the kernels
+    ``exp(-|c - c_n|^2 / (2 width^2))`` of the demonstrated contexts ``c_n``].
+    """
     z = (c - mean) / scale
-    if degree == 1 or c.shape[1] == 0:
+    if c.shape[1] == 0:
         return z
-    i, j = np.triu_indices(c.shape[1])
-    return np.concatenate([z, z[:, i] * z[:, j]], axis=1)
+    parts = [z]
+    if degree == 2:
+        i, j = np.triu_indices(c.shape[1])
+        parts.append(z[:, i] * z[:, j])
+    if width is not None:
+        sq = ((c[:, None, :] - centres[None, :, :]) ** 2).sum(axis=-1)
+        parts.append(np.exp(-sq / (2.0 * width**2)))
+    return np.concatenate(parts, axis=1)
 
 
 def _context_basis(c):
