@@ -930,10 +930,10 @@ mod tests {
                 continue;
             }
             let got = run(level);
-            // Fused and unfused multiply-adds round differently (5e-16 seen).
-            assert!(worst(&got.0, &want.0) < 1e-13, "{level:?}");
-            assert!(worst(&got.1, &want.1) < 1e-13, "{level:?}");
-            assert!(worst(&got.2, &want.2) < 1e-13, "{level:?}");
+            // Fused and unfused multiply-adds round differently (3.6e-16 measured).
+            assert!(worst(&got.0, &want.0) < 1e-14, "{level:?}");
+            assert!(worst(&got.1, &want.1) < 1e-14, "{level:?}");
+            assert!(worst(&got.2, &want.2) < 1e-14, "{level:?}");
         }
     }
 
