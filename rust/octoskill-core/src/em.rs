@@ -36,6 +36,7 @@
 //! summing into its own slot, and the slots are added in chunk order: the
 //! result does not depend on the number of threads.
 
+use crate::dense::{cholesky, half_log_2pi, lower_inverse};
 use crate::error::{check_finite, check_len, invalid, size, Error, Result};
 use crate::gmr::{exp_nonpositive, madd, simd, simd_variants, transpose, Simd, BLOCK};
 use crate::parallel::for_each_item;
@@ -121,7 +122,7 @@ impl Mixture {
         if !weights.iter().any(|&w| w > 0.0) {
             return Err(invalid("weights", "must not all be zero"));
         }
-        let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let half_log_2pi = half_log_2pi();
         let mut log_norm = Vec::with_capacity(k);
         for (comp, p) in precisions_cholesky.chunks_exact(dd).enumerate() {
             let mut log_det = 0.0;
@@ -324,37 +325,17 @@ impl Mixture {
                     p += 1;
                 }
             }
-            // Cholesky, S = L L^T.
-            for i in 0..d {
-                for j in 0..=i {
-                    let mut v = cov[i * d + j];
-                    for q in 0..j {
-                        v -= l[i * d + q] * l[j * d + q];
-                    }
-                    if i == j {
-                        if !(v > 0.0 && v.is_finite()) {
-                            return Err(Error::NotPositiveDefinite {
-                                name: "covariances",
-                                component: comp,
-                                reason: "the M-step's estimate from its responsibilities, \
-                                         reg_covar included"
-                                    .into(),
-                            });
-                        }
-                        l[i * d + i] = v.sqrt();
-                    } else {
-                        l[i * d + j] = v / l[j * d + j];
-                    }
-                }
+            // S = L L^T, and P = L^-T.
+            if !cholesky(d, |i, j| cov[i * d + j], &mut l) {
+                return Err(Error::NotPositiveDefinite {
+                    name: "covariances",
+                    component: comp,
+                    reason: "the M-step's estimate from its responsibilities, \
+                             reg_covar included"
+                        .into(),
+                });
             }
-            // L^-1 (lower triangular) column by column; P = L^-T.
-            for j in 0..d {
-                li[j * d + j] = 1.0 / l[j * d + j];
-                for i in j + 1..d {
-                    let v: f64 = (j..i).map(|q| l[i * d + q] * li[q * d + j]).sum();
-                    li[i * d + j] = -v / l[i * d + i];
-                }
-            }
+            lower_inverse(d, &l, &mut li);
             let pc = &mut step.precisions_cholesky[comp * d * d..(comp + 1) * d * d];
             for i in 0..d {
                 for j in i..d {

@@ -31,6 +31,7 @@ use std::mem::MaybeUninit;
 
 use crate::parallel::for_each_item;
 
+use crate::dense::{cholesky, half_log_2pi, lower_inverse};
 use crate::error::{check_finite, check_len, invalid, Error, Result};
 
 /// Queries processed together; the inner loops run over this many points.
@@ -151,7 +152,7 @@ impl Conditional {
                 .flat_map(|o1| (o1..d_out).map(move |o2| (o1, o2)))
                 .collect(),
         };
-        let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let half_log_2pi = half_log_2pi();
         // Small dense algebra by hand, in buffers shared by the components:
         // a rollout builds one of these per policy, and nalgebra's dynamic
         // matrices cost dozens of allocations each time.
@@ -177,22 +178,9 @@ impl Conditional {
                     format!("component {comp} is not symmetric"),
                 ));
             }
-            // Cholesky, S_II = L L^T, from the lower triangle.
-            for r in 0..d_in {
-                for q in 0..=r {
-                    let mut v = at(in_dims[r], in_dims[q]);
-                    for p in 0..q {
-                        v -= l[r * d_in + p] * l[q * d_in + p];
-                    }
-                    if r == q {
-                        if !(v > 0.0 && v.is_finite()) {
-                            return Err(not_pd(comp));
-                        }
-                        l[r * d_in + r] = v.sqrt();
-                    } else {
-                        l[r * d_in + q] = v / l[q * d_in + q];
-                    }
-                }
+            // S_II = L L^T, from the lower triangle.
+            if !cholesky(d_in, |r, q| at(in_dims[r], in_dims[q]), &mut l) {
+                return Err(not_pd(comp));
             }
             let log_det_half: f64 = (0..d_in).map(|i| l[i * d_in + i].ln()).sum();
             // A^T = S_II^-1 S_IO: forward, then backward substitution.
@@ -225,17 +213,10 @@ impl Conditional {
             c.log_norm
                 .push((priors[comp] / total).ln() - log_det_half - d_in as f64 * half_log_2pi);
             c.mu_in.extend(in_dims.iter().map(|&i| mu[i]));
-            // L^-1 (lower triangular), row by row.
+            // L^-1 (lower triangular; the upper triangle stays zero).
             let start = c.chol_inv.len();
             c.chol_inv.resize(start + d_in * d_in, 0.0);
-            let li = &mut c.chol_inv[start..];
-            for q in 0..d_in {
-                li[q * d_in + q] = 1.0 / l[q * d_in + q];
-                for r in q + 1..d_in {
-                    let v: f64 = (q..r).map(|p| l[r * d_in + p] * li[p * d_in + q]).sum();
-                    li[r * d_in + q] = -v / l[r * d_in + r];
-                }
-            }
+            lower_inverse(d_in, &l, &mut c.chol_inv[start..]);
             for o in 0..d_out {
                 c.regression.extend((0..d_in).map(|r| a_t[r * d_out + o]));
             }

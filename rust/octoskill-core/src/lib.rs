@@ -13,6 +13,7 @@
 
 pub mod attractor;
 pub mod constant_curvature;
+mod dense;
 pub mod em;
 pub mod error;
 pub mod gmr;
