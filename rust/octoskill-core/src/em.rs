@@ -37,7 +37,7 @@
 //! result does not depend on the number of threads.
 
 use crate::dense::{cholesky, half_log_2pi, lower_inverse};
-use crate::error::{check_finite, check_len, invalid, size, Error, Result};
+use crate::error::{all_finite, check_finite, check_len, invalid, size, Error, Result};
 use crate::gmr::{exp_nonpositive, madd, simd, simd_variants, transpose, Simd, BLOCK};
 use crate::parallel::for_each_item;
 
@@ -181,9 +181,7 @@ impl Mixture {
                 format!("expected N x {} values, got {}", self.d, x.len()),
             ));
         }
-        if !all_finite(x) {
-            return Err(invalid("x", "must be finite (no NaN or inf)"));
-        }
+        check_finite("x", x)?;
         Ok(x.len() / self.d)
     }
 
@@ -343,8 +341,10 @@ impl Mixture {
                 }
             }
         }
-        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-        if !(lower_bound.is_finite() && finite(&step.means) && finite(&step.precisions_cholesky)) {
+        if !(lower_bound.is_finite()
+            && all_finite(&step.means)
+            && all_finite(&step.precisions_cholesky))
+        {
             return Err(invalid(
                 "x",
                 "the EM step overflowed: scale the data to a moderate range",
@@ -352,20 +352,6 @@ impl Mixture {
         }
         Ok(step)
     }
-}
-
-/// Whether every value is finite, in vector-sized steps: `v * 0` is zero
-/// for a finite `v` and NaN otherwise. (A fit checks the same data every
-/// iteration; `check_finite`'s value-by-value test cost a tenth of a step.)
-fn all_finite(values: &[f64]) -> bool {
-    let mut acc = [0.0f64; LANES];
-    let mut chunks = values.chunks_exact(LANES);
-    for c in &mut chunks {
-        for l in 0..LANES {
-            acc[l] += c[l] * 0.0;
-        }
-    }
-    acc.iter().all(|&a| a == 0.0) && chunks.remainder().iter().all(|v| v.is_finite())
 }
 
 /// Per-chunk buffers, rows of [`BLOCK`] lanes.
@@ -992,20 +978,6 @@ mod tests {
             "{err}"
         );
         assert!(m.em_step(&x, 1e-6).is_ok());
-    }
-
-    #[test]
-    fn any_non_finite_value_is_found() {
-        for len in [0, 1, 7, 8, 9, 17, 64] {
-            assert!(all_finite(&vec![-3.5; len]));
-            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-                for at in 0..len {
-                    let mut v = vec![1e300; len];
-                    v[at] = bad;
-                    assert!(!all_finite(&v), "{bad} at {at} of {len}");
-                }
-            }
-        }
     }
 
     #[test]
