@@ -364,7 +364,8 @@ mod tests {
         }
     }
 
-    /// The problem and policy of [`constant_policy_holds_its_pose`].
+    /// Two modules of five links and a policy of one component per module,
+    /// constant in time (targets at the origin).
     fn holding_problem() -> (Problem, Vec<f64>) {
         let n_l = 10;
         let s: Vec<f64> = (0..n_l).map(|i| i as f64 / (n_l - 1) as f64).collect();
@@ -456,36 +457,11 @@ mod tests {
     /// One component per module, constant in time: the robot holds a pose.
     #[test]
     fn constant_policy_holds_its_pose() {
-        let n_l = 10;
-        let s: Vec<f64> = (0..n_l).map(|i| i as f64 / (n_l - 1) as f64).collect();
-        let module_of_link: Vec<usize> = (0..n_l).map(|i| i * 2 / n_l).collect();
-        let mut residual = vec![0.0; 2 * DIM * DIM];
-        for c in 0..2 {
-            for i in 0..DIM {
-                residual[c * DIM * DIM + i * DIM + i] = if i == 0 { 1e-3 } else { 1.0 };
-            }
-        }
+        let (mut prob, mut policy) = holding_problem();
         let cfg = [0.3, 0.5, 0.06, -1.0, 0.8, 0.07];
-        let targets: Vec<f64> = (0..3).flat_map(|_| tip(&cfg)).collect();
-        let prob = Problem {
-            n_components: 2,
-            n_modules: 2,
-            priors: vec![0.5, 0.5],
-            residual_cov: residual,
-            s,
-            module_of_link,
-            n_t: 20,
-            gains: Gains::critical(100.0).unwrap(),
-            limits: limits(),
-            eval_times: vec![0.2, 0.5, 1.0],
-            targets,
-            gamma: 30.0,
-            x0: None,
-            v0: None,
-        };
-        let mut policy = vec![0.0; prob.policy_len()];
+        prob.targets = (0..3).flat_map(|_| tip(&cfg)).collect();
         for (m, c) in cfg.chunks(3).enumerate() {
-            let y = [c[1] * c[0].cos(), c[1] * c[0].sin(), c[2] / 0.05 - 1.0];
+            let y = to_uve([c[0], c[1], c[2]], prob.limits.l0);
             let mean = [0.25 + 0.5 * m as f64, 0.5, y[0], y[1], y[2]];
             policy[m * DIM..(m + 1) * DIM].copy_from_slice(&mean);
         }
