@@ -195,13 +195,15 @@ fn gmr_responsibilities<'py>(
 }
 
 /// A full-covariance GMM's shapes: K and D from weights (K,) and means (K, D),
-/// checked against precisions_cholesky (K, D, D) and x (N, D).
-fn gmm_shapes(
-    weights: &PyReadonlyArray1<'_, f64>,
-    means: &PyReadonlyArray2<'_, f64>,
-    precisions_cholesky: &PyReadonlyArray3<'_, f64>,
-    x: &PyReadonlyArray2<'_, f64>,
-) -> PyResult<(usize, usize, usize)> {
+/// checked against precisions_cholesky (K, D, D) and x (N, D); then (N, K, D)
+/// and the views of x, weights, means and precisions_cholesky.
+#[allow(clippy::type_complexity)]
+fn gmm_args<'a>(
+    weights: &'a PyReadonlyArray1<'_, f64>,
+    means: &'a PyReadonlyArray2<'_, f64>,
+    precisions_cholesky: &'a PyReadonlyArray3<'_, f64>,
+    x: &'a PyReadonlyArray2<'_, f64>,
+) -> PyResult<((usize, usize, usize), [&'a [f64]; 4])> {
     let (k, d) = (weights.len(), means.shape()[1]);
     if means.shape()[0] != k {
         return Err(shape_err("means", "(K, D)", means.shape()));
@@ -216,7 +218,13 @@ fn gmm_shapes(
     if x.shape()[1] != d {
         return Err(shape_err("x", "(N, D)", x.shape()));
     }
-    Ok((x.shape()[0], k, d))
+    let views = [
+        slice(x, "x")?,
+        slice(weights, "weights")?,
+        slice(means, "means")?,
+        slice(precisions_cholesky, "precisions_cholesky")?,
+    ];
+    Ok(((x.shape()[0], k, d), views))
 }
 
 /// One EM iteration of a full-covariance GMM on x (N, D), E and M steps fused:
@@ -237,13 +245,7 @@ fn gmm_em_step<'py>(
     Bound<'py, PyArray3<f64>>,
     Bound<'py, PyArray3<f64>>,
 )> {
-    let (_, k, d) = gmm_shapes(&weights, &means, &precisions_cholesky, &x)?;
-    let (xs, w, m, p) = (
-        slice(&x, "x")?,
-        slice(&weights, "weights")?,
-        slice(&means, "means")?,
-        slice(&precisions_cholesky, "precisions_cholesky")?,
-    );
+    let ((_, k, d), [xs, w, m, p]) = gmm_args(&weights, &means, &precisions_cholesky, &x)?;
     let step = run(py, move || Mixture::new(w, m, p)?.em_step(xs, reg_covar))?;
     let square = |v: Vec<f64>| {
         Array3::from_shape_vec((k, d, d), v)
@@ -272,13 +274,7 @@ fn gmm_log_prob<'py>(
     means: PyReadonlyArray2<'py, f64>,
     precisions_cholesky: PyReadonlyArray3<'py, f64>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
-    let (n, k, _) = gmm_shapes(&weights, &means, &precisions_cholesky, &x)?;
-    let (xs, w, m, p) = (
-        slice(&x, "x")?,
-        slice(&weights, "weights")?,
-        slice(&means, "means")?,
-        slice(&precisions_cholesky, "precisions_cholesky")?,
-    );
+    let ((n, k, _), [xs, w, m, p]) = gmm_args(&weights, &means, &precisions_cholesky, &x)?;
     let mut weighted = zeros(out_size("x", &[n, k])?)?;
     let mut norm = zeros(n)?;
     let (weighted, norm) = run(py, move || {
@@ -291,6 +287,11 @@ fn gmm_log_prob<'py>(
             .into_pyarray(py),
         Array1::from_vec(norm).into_pyarray(py),
     ))
+}
+
+/// `substeps` if given, else the stable count `integrate` chooses.
+fn substeps_or_stable(g: Gains, dt: f64, substeps: Option<usize>) -> Result<usize, Error> {
+    substeps.map_or_else(|| g.substeps(dt), Ok)
 }
 
 /// Attractor of a motion x (n_steps, n_channels) on a uniform grid, for an
@@ -312,10 +313,7 @@ fn attractor<'py>(
     let mut y = zeros(xs.len())?;
     let y = run(py, move || {
         let g = Gains::new(kp, kv)?;
-        let sub = match substeps {
-            Some(n) => n,
-            None => g.substeps(dt)?,
-        };
+        let sub = substeps_or_stable(g, dt, substeps)?;
         dynamics::attractor(xs, n, nc, dt, g, sub, v0s, &mut y)?;
         Ok(y)
     })?;
@@ -343,10 +341,7 @@ fn integrate<'py>(
     let mut x = zeros(ys.len())?;
     let x = run(py, move || {
         let g = Gains::new(kp, kv)?;
-        let sub = match substeps {
-            Some(n) => n,
-            None => g.substeps(dt)?,
-        };
+        let sub = substeps_or_stable(g, dt, substeps)?;
         dynamics::integrate(ys, n, nc, dt, g, sub, x0s, v0s, &mut x)?;
         Ok(x)
     })?;
@@ -435,12 +430,7 @@ fn cc_backbone<'py>(
     params: PyReadonlyArray3<'py, f64>,
     per_module: usize,
 ) -> PyResult<Bound<'py, PyArray3<f64>>> {
-    let s = params.shape();
-    let (n, nm) = (s[0], s[1]);
-    if s[2] != 3 {
-        return Err(shape_err("params", "(n, n_modules, 3)", s));
-    }
-    let ps = slice(&params, "params")?;
+    let (n, nm, ps) = chains(&params)?;
     let n_pts = out_size("per_module", &[nm, per_module])?
         .checked_add(1)
         .ok_or_else(|| PyValueError::new_err("per_module: output size too large"))?;
