@@ -347,3 +347,55 @@ def test_reach_floor(transferred):
     # Nothing refinement finds is below it.
     best = o.refine(far, "rwr", n_iter=10, random_state=0)
     assert best.error_pct[-1] >= floor - 1e-9
+
+
+def test_reachable_goals_are_the_nearest_reachable_points(transferred):
+    prob = transferred.problem
+    # The synthetic reach is within reach at every instant: the goals are the targets.
+    np.testing.assert_array_equal(prob.reachable_goals(), prob.targets)
+    np.testing.assert_array_equal(prob.goals, prob.targets)
+    far = prob._replace(targets=prob.targets * np.array([1.0, 1.0, 1.5]))
+    goals = far.reachable_goals()
+    gap = np.linalg.norm(goals - far.targets, axis=1)
+    # Measured: t = 0.2 still within reach (kept as it is), 3.5 and 42 mm short at t = 0.5 and 1.
+    assert gap[0] == 0.0 and (gap[1:] > 1e-3).all(), gap
+    # Independently: of 200,000 configurations drawn within the limits, none
+    # puts the tip nearer a target than its goal (the closest came 1.7-5.7 mm
+    # farther). A goal from a local minimum of the least squares would fail.
+    robot = far.robot
+    rng = np.random.default_rng(1)
+    n = 200_000
+    cfg = np.stack([rng.uniform(-np.pi, np.pi, (n, 2)), rng.uniform(0, robot.max_bending, (n, 2)),
+                    rng.uniform(robot.module_length, robot.max_stretch * robot.module_length, (n, 2))], axis=-1)
+    tips = robot.tip(cfg)
+    nearest = np.linalg.norm(tips[:, None, :] - far.targets[None], axis=-1).min(axis=0)
+    assert (nearest >= gap - 1e-9).all(), (nearest, gap)
+
+
+def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
+    """Where a target is out of reach, the reward aims at the nearest reachable point; E still
+    measures the distance to the target."""
+    import octoskill.datasets
+
+    named = {d.name: d for d in octoskill.datasets.reaches()}
+    tr = o.transfer(o.decompose(o.smooth(named["sim-12"])), random_state=0)
+    prob = tr.problem
+    floor = prob.reach_floor_pct()
+    assert floor > 0.5 and not np.array_equal(prob.goals, prob.targets)
+    policies = prob.policy0 + 0.05 * np.random.default_rng(0).normal(size=(10, prob.n_params)) * prob.scale
+    out = prob.rollouts(policies)
+    np.testing.assert_allclose(out["error"], np.linalg.norm(out["tips"] - prob.targets, axis=-1).mean(axis=1),
+                               rtol=1e-13)
+    np.testing.assert_allclose(out["reward"], np.exp(-prob.gamma * np.linalg.norm(out["tips"] - prob.goals, axis=-1))
+                               .mean(axis=1), rtol=1e-12)
+    plain = prob._replace(goals=prob.targets)
+    at_targets = o.run_experiment(plain, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
+    at_goals = o.run_experiment(prob, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
+    # Measured (5 runs): 4.56 +- 2.39 % aiming at the targets, 1.10 +- 0.02 % at
+    # the goals, against a floor of 1.04 %.
+    assert at_goals.mean() < floor + 0.3, (at_goals, floor)
+    assert at_goals.mean() < 0.5 * at_targets.mean(), (at_goals, at_targets)
+    # A saved policy keeps both.
+    back = o.RobotPolicy.load(o.RobotPolicy.from_transfer(tr).save(tmp_path / "p.npz")).problem
+    np.testing.assert_array_equal(back.goals, prob.goals)
+    np.testing.assert_array_equal(back.targets, prob.targets)

@@ -160,7 +160,7 @@ class RobotPolicy:
         arrays = dict(policy=self.policy, policy0=p.policy0, scale=p.scale, priors=p.priors,
                       residual_cov=p.residual_cov, s=p.s,
                       module_of_link=np.asarray(p.module_of_link, dtype=np.int64),
-                      targets=p.targets, eval_times=np.asarray(p.eval_times, float))
+                      targets=p.targets, eval_times=np.asarray(p.eval_times, float), goals=p.goals)
         for name in ("x0", "v0"):
             if getattr(p, name) is not None:
                 arrays[name] = getattr(p, name)
@@ -191,7 +191,8 @@ class RobotPolicy:
                 module_of_link=a["module_of_link"].tolist(), n_t=q["n_t"], kp=q["kp"], kv=q["kv"],
                 robot=robot, targets=a["targets"], gamma=q["gamma"], policy0=a["policy0"],
                 scale=a["scale"], arm_length=q["arm_length"],
-                eval_times=[float(v) for v in a["eval_times"]], x0=a.get("x0"), v0=a.get("v0"))
+                eval_times=[float(v) for v in a["eval_times"]], x0=a.get("x0"), v0=a.get("v0"),
+                goals=a.get("goals"))
             if problem.policy0.shape != (problem.n_params,) or problem.scale.shape != (problem.n_params,):
                 raise ValueError("inconsistent shapes")
             octopus = None

@@ -45,7 +45,8 @@ class RefinementProblem:
     robot : StiffFlop
         The robot; its limits hold on every rollout.
     targets : array_like, shape (n_eval, 3)
-        Octopus tips at the evaluation times, robot base frame, metres.
+        Octopus tips at the evaluation times, robot base frame, metres: the
+        tip error E is measured against them.
     gamma : float
         Reward bandwidth, 1/m.
     policy0 : array_like, shape (n_params,)
@@ -64,6 +65,12 @@ class RefinementProblem:
         Initial velocity of ``[u, v, e]`` per unit of normalised time, as the
         integrator's differences ``(x[1] - x[0]) / dt`` measure it
         (:func:`octoskill.dynamics.initial_velocity`); by default at rest.
+    goals : array_like, shape (n_eval, 3), optional
+        What the reward (and RWR's conditioning) aims at; by default the
+        targets. :func:`octoskill.transfer` gives the nearest points the
+        robot's limits let its tip reach (:meth:`reachable_goals`), so that
+        where a target is out of reach refinement pursues the best it can
+        do rather than a pose no rollout comes near.
 
     Attributes
     ----------
@@ -81,20 +88,29 @@ class RefinementProblem:
     The constructor arguments ``priors``, ``residual_cov``, ``s``,
     ``module_of_link``, ``n_t``, ``kp``, ``kv``, ``targets``, ``gamma``,
     ``eval_times``, ``x0`` and ``v0`` read back as properties (copies), and
-    ``n_components``, ``n_modules``.
+    ``n_components``, ``n_modules``; ``goals`` reads back the goals.
     """
 
     def __init__(self, *, priors, residual_cov, s, module_of_link, n_t, kp, kv, robot,
-                 targets, gamma, policy0, scale, arm_length, eval_times=EVAL_TIMES, x0=None, v0=None):
+                 targets, gamma, policy0, scale, arm_length, eval_times=EVAL_TIMES, x0=None, v0=None,
+                 goals=None):
         n_m = robot.n_modules
         x0, v0 = (None if v is None else as_float_array(v, name, shape=(n_m, 3))
                   for v, name in ((x0, "x0"), (v0, "v0")))
         c = np.ascontiguousarray
+        targets = c(targets, dtype=float)
+        if goals is not None:
+            goals = as_float_array(goals, "goals", shape=targets.shape)
+            if np.array_equal(goals, targets):
+                goals = None
+        # The native problem rewards the goals; the error against the
+        # targets is then measured here, from the tips.
         self._core = _core.RolloutProblem(
             c(priors, dtype=float), c(residual_cov, dtype=float), c(s, dtype=float),
             [int(m) for m in module_of_link], int(n_t), float(kp), float(kv), robot.module_length,
             robot.max_stretch, robot.max_bending, [float(t) for t in eval_times],
-            c(targets, dtype=float), float(gamma), x0=x0, v0=v0)
+            targets if goals is None else c(goals), float(gamma), x0=x0, v0=v0)
+        self._targets = None if goals is None else targets.copy()
         self.robot = robot
         self.policy0 = np.asarray(policy0, float)
         self.scale = np.asarray(scale, float)
@@ -110,8 +126,10 @@ class RefinementProblem:
     n_t = property(lambda self: self._core.n_t, doc="Time steps of the grid.")
     kp = property(lambda self: self._core.kp, doc="Stiffness of the robot's dynamical system.")
     kv = property(lambda self: self._core.kv, doc="Damping of the robot's dynamical system.")
-    targets = property(lambda self: self._core.targets,
+    targets = property(lambda self: self._core.targets if self._targets is None else self._targets.copy(),
                        doc="Octopus tips at the evaluation times, (n_eval, 3), robot base frame.")
+    goals = property(lambda self: self._core.targets,
+                     doc="What the reward aims at, (n_eval, 3): the targets, or the nearest reachable points.")
     gamma = property(lambda self: self._core.gamma, doc="Reward bandwidth, 1/m.")
     eval_times = property(lambda self: self._core.eval_times, doc="Evaluation times in [0, 1].")
     x0 = property(lambda self: self._core.x0,
@@ -127,7 +145,7 @@ class RefinementProblem:
                     module_of_link=self.module_of_link, n_t=self.n_t, kp=self.kp, kv=self.kv,
                     robot=self.robot, targets=self.targets, gamma=self.gamma, policy0=self.policy0,
                     scale=self.scale, arm_length=self.arm_length, eval_times=self.eval_times,
-                    x0=self.x0, v0=self.v0)
+                    x0=self.x0, v0=self.v0, goals=self.goals if "targets" not in changes else None)
         return type(self)(**{**args, **changes})
 
     def with_gamma(self, gamma: float) -> "RefinementProblem":
@@ -139,8 +157,9 @@ class RefinementProblem:
 
         Returns
         -------
-        dict with ``reward`` (n,), ``error`` (n,) in metres, ``error_pct`` (n,),
-        ``tips`` (n, 3, 3), ``projected`` (n,) bool and ``violations`` (n,) int.
+        dict with ``reward`` (n,) (towards the goals), ``error`` (n,) in
+        metres and ``error_pct`` (n,) (against the targets), ``tips``
+        (n, 3, 3), ``projected`` (n,) bool and ``violations`` (n,) int.
         """
         p = as_float_array(policies, "policies")
         if p.ndim == 1:
@@ -148,6 +167,8 @@ class RefinementProblem:
         if p.ndim != 2 or p.shape[1] != self.n_params:
             raise ValueError(f"policies must have shape (n, {self.n_params}), got {p.shape}")
         reward, error, tips, projected, violations = self._core.rollouts(p)
+        if self._targets is not None:
+            error = np.linalg.norm(tips - self._targets, axis=2).mean(axis=1)
         return dict(reward=reward, error=error, error_pct=100 * error / self.arm_length,
                     tips=tips, projected=projected, violations=violations)
 
@@ -156,15 +177,14 @@ class RefinementProblem:
         p = as_float_array(policy, "policy", shape=(self.n_params,))
         return self._core.motion(p)[0]
 
-    def reach_floor_pct(self, starts: int = 12, random_state=0) -> float:
-        """The least tip error E any configuration within the limits achieves, % of ``arm_length``.
+    def reachable_goals(self, starts: int = 12, random_state=0) -> np.ndarray:
+        """The point nearest to each target that the robot's tip can reach, (n_eval, 3).
 
         At each evaluation time the robot's tip is brought as close to the
         target as its limits allow (bounded least squares over every
         module's ``[alpha, beta, L]``, from ``starts`` random configurations,
-        keeping the best), and the distances are averaged as E is. No
-        policy can do better: where the arm curls tighter than the modules
-        may bend, this floor is above zero.
+        keeping the best). A target within reach (to 1e-6 of the arm
+        length, where least squares stops) is kept as it is.
         """
         from scipy.optimize import least_squares
 
@@ -173,16 +193,34 @@ class RefinementProblem:
         lo, hi = robot.bounds()
         rng = np.random.default_rng(random_state)
         x0s = rng.uniform(np.clip(lo, -np.pi, None), np.clip(hi, None, np.pi), (starts, 3 * n_m))
-        best = []
-        for target in self.targets:
-            errs = []
+        goals = self.targets
+        for e, target in enumerate(self.targets):
+            best, best_tip = np.inf, target
             for x0 in x0s:
                 r = least_squares(lambda q, t=target: robot.tip(q.reshape(n_m, 3)) - t, x0, bounds=(lo, hi))
-                errs.append(float(np.linalg.norm(robot.tip(r.x.reshape(n_m, 3)) - target)))
-                if errs[-1] < 1e-9 * self.arm_length:
+                tip = robot.tip(r.x.reshape(n_m, 3))
+                d = float(np.linalg.norm(tip - target))
+                if d < best:
+                    best, best_tip = d, tip
+                if d < REACHED * self.arm_length:
                     break
-            best.append(min(errs))
-        return 100 * float(np.mean(best)) / self.arm_length
+            if best >= REACHED * self.arm_length:
+                goals[e] = best_tip
+        return goals
+
+    def reach_floor_pct(self, starts: int = 12, random_state=0) -> float:
+        """The least tip error E any configuration within the limits achieves, % of ``arm_length``.
+
+        The distance of each target from its :meth:`reachable_goals`,
+        averaged as E is. No policy can do better: where the arm curls
+        tighter than the modules may bend, this floor is above zero.
+        """
+        goals = self.reachable_goals(starts, random_state)
+        return 100 * float(np.linalg.norm(goals - self.targets, axis=1).mean()) / self.arm_length
+
+
+#: A target this close to a reachable tip (fraction of the arm length) is reached.
+REACHED = 1e-6
 
 
 def split_covariances(cov: np.ndarray):

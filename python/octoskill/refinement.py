@@ -235,7 +235,7 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
     # One BLAS thread: the batched algebra here is small, and idle BLAS threads
     # spinning between calls would take the cores from the Rust rollouts.
     with threadpool_limits(1):
-        target = problem.targets.ravel() / problem.arm_length
+        target = problem.goals.ravel() / problem.arm_length  # the outcome RWR conditions on
 
         if method == "cmaes":
             _cmaes(runs, rngs, sigma_init, budget, progress)

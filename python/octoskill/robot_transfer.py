@@ -61,6 +61,9 @@ class Transfer:
         Tip error E of ``params`` itself (before any model), % of arm length.
     initial_tip_error_pct : float
         Tip error E of the transferred policy rolled out, % of arm length.
+
+    The refinement aims at ``problem.goals``: the targets, or where one is
+    out of reach, the nearest point the robot's tip can reach.
     """
 
     robot: StiffFlop
@@ -193,6 +196,9 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
                                 module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
                                 robot=robot, targets=targets, gamma=gamma, policy0=policy0,
                                 scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0)
+    # Where a target is out of the robot's reach, refinement aims at the
+    # nearest point it can reach; the error is still measured to the target.
+    problem = problem._replace(goals=problem.reachable_goals())
     e = np.linalg.norm(_at_eval_times(robot.tip(params)) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),
