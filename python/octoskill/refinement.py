@@ -8,7 +8,9 @@ policies around the transfer, then one rollout per iteration):
     paper's method): keep the M best rollouts, fit a reward-weighted Gaussian
     to ``[outcome; policy]`` (outcome = robot tips at t = 0.2, 0.5, 1), add a
     minimal exploration covariance ``Sigma_0`` and sample the next policy from
-    the Gaussian conditioned on the octopus tips, ``P(policy | outcome*)``.
+    the Gaussian conditioned on the goals, ``P(policy | outcome*)`` (the
+    octopus tips, or where one is out of reach the nearest reachable point:
+    ``RefinementProblem.goals``).
 ``"power"``
     EM-based stochastic optimisation (PoWER, Kober & Peters):
     ``theta += sum_m r_m (theta_m - theta) / sum_m r_m`` over the M best, the

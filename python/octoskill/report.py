@@ -62,8 +62,8 @@ FIGURES = {
         "Self-refinement (paper Fig. 6 h): tip error E, the mean distance between the robot's "
         "and the octopus' tips at t = 0.2, 0.5, 1 of the best policy so far, per iteration; "
         "line: mean over runs, band: ± one standard deviation. RWR regresses the policy on the "
-        "robot's tips of every rollout and conditions on the octopus's; PoWER and CMA-ES see only "
-        "the scalar reward."),
+        "robot's tips of every rollout and conditions on the octopus's (or, out of reach, the "
+        "nearest reachable points); PoWER and CMA-ES see only the scalar reward."),
     "animation.gif": (
         "The octopus arm (left) and the robot driven by the best refined policy (right) over "
         "the motion."),
