@@ -18,8 +18,9 @@ demonstrations and their targets) and are computed in the same run:
 Printed per member, then the median and the worst: the tip at the end
 against the held-out target, and the RMS 3-D error of the whole motion,
 both in % of the held-out arm's length; the model's K and fit time. With
-``--robot``, also the robot's tip error for the held-out target before and
-after 40 iterations of RWR (mean of ``--runs`` runs), the refinement goal
+``--robot``, also the robot's tip error E for the held-out target before and
+after 40 iterations of RWR (mean of ``--runs`` runs), and after RWR its tip
+at t = 1 against the target alone; the refinement goal
 being the generalised octopus motion's tips at t = 0.2 and 0.5 and the
 target itself at t = 1, and the floor no policy can beat (the closest the
 robot's limits let its tip come to those goals).
@@ -66,10 +67,14 @@ def main():
             row["robot_floor"] = tr.problem.reach_floor_pct()
             row["robot_before"] = tr.initial_tip_error_pct
             row["robot_rwr"] = float(exp.errors("rwr")[:, -1].mean())
+            # The tip at t = 1 alone, against the target asked for.
+            p = tr.problem
+            row["robot_rwr_end"] = float(np.mean([100 * np.linalg.norm(r.tips[-1] - p.targets[-1]) / p.arm_length
+                                                  for r in exp.runs["rwr"]]))
         rows.append(row)
         print(row, flush=True)
 
-    cols = COLUMNS + (["robot_floor", "robot_before", "robot_rwr"] if args.robot else [])
+    cols = COLUMNS + (["robot_floor", "robot_before", "robot_rwr", "robot_rwr_end"] if args.robot else [])
     print("\n| member | K | fit (s) | " + " | ".join(cols) + " |")
     print("|---" * (3 + len(cols)) + "|")
     for r in rows:
