@@ -1,6 +1,6 @@
 """Reaching targets never shown: leave-one-out over the interior of the shipped target family.
 
-    python benches/generalisation.py [--tracked] [--robot] [--runs N]
+    python benches/generalisation.py [--family shipped|validation] [--tracked] [--robot] [--runs N]
 
 For each interior member of ``octoskill.datasets.target_family()`` (one arm,
 16 reaches toward a 4 x 4 grid of targets), a DS-GMR model with the reach
@@ -29,11 +29,41 @@ robot's limits let its tip come to those goals).
 from __future__ import annotations
 
 import argparse
+import math
 
 import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
 from octoskill.generalisation import leave_one_out
+
+#: ``--family validation``: another arm (shorter, stiffer, tapering more,
+#: curling less, elongating less, more out of plane) reaching toward another
+#: 4 x 4 grid of bending plane (degrees) x reach extent, its targets closer
+#: together (23-30 mm): simulated here (PyElastica, about 30 s), never used
+#: to choose a default.
+VALIDATION_ARM = dict(arm_length=0.16, taper=0.3, youngs_modulus=1.5e5, curl=3.0, bend_onset=0.2,
+                      elongation=0.2, out_of_plane=0.12)
+VALIDATION_PLANES = (-50.0, -20.0, 10.0, 40.0)
+VALIDATION_EXTENTS = (0.5, 0.64, 0.78, 0.92)
+VALIDATION_SEED = 300
+
+
+def validation_family(tracked=False) -> ds.TargetFamily:
+    import octoskill.simulate as sim
+    from octoskill.datasets._families import TARGET_ARM
+
+    grid = [(math.radians(p), e) for e in VALIDATION_EXTENTS for p in VALIDATION_PLANES]
+    demos = [sim.reach(VALIDATION_SEED, name=f"validation-{i:02d}",
+                       **{**TARGET_ARM, **VALIDATION_ARM, "plane": p, "reach_extent": e})
+             for i, (p, e) in enumerate(grid)]
+    targets = np.stack([d.frames[-1][-1] for d in demos]) @ sim.BASE_ROTATION    # last tip, base frame
+    if tracked:
+        demos = [ds.track(d, 3000 + i) for i, d in enumerate(demos)]
+    g = np.array(grid)
+    inner = lambda v: (v > v.min()) & (v < v.max())  # noqa: E731
+    return ds.TargetFamily(demos=demos, base_rotation=sim.BASE_ROTATION.copy(), targets=targets, grid=g,
+                           interior=np.flatnonzero(inner(g[:, 0]) & inner(g[:, 1])))
+
 
 COLUMNS = ["model_tip_pct", "model_rms_pct", "nearest_tip_pct", "nearest_rms_pct", "blend_tip_pct",
            "blend_rms_pct"]
@@ -41,6 +71,8 @@ COLUMNS = ["model_tip_pct", "model_rms_pct", "nearest_tip_pct", "nearest_rms_pct
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--family", choices=("shipped", "validation"), default="shipped",
+                    help="datasets.target_family(), or a second family simulated here (needs PyElastica)")
     ap.add_argument("--tracked", action="store_true", help="the tracker-like variants of the family")
     ap.add_argument("--robot", action="store_true", help="also transfer to the robot and refine")
     ap.add_argument("--runs", type=int, default=30, help="refinement runs per member (default 30)")
@@ -50,7 +82,7 @@ def main():
                     help="DSGMR(context_kernel=H) (metres), or none, instead of the default")
     args = ap.parse_args()
 
-    fam = ds.target_family(tracked=args.tracked)
+    fam = (ds.target_family if args.family == "shipped" else validation_family)(tracked=args.tracked)
     chains = [o.decompose(o.smooth(d), base_rotation=fam.base_rotation) for d in fam.demos]
     rows = []
     settings = {} if args.context_degree is None else dict(context_degree=args.context_degree)

@@ -156,7 +156,10 @@ class SurfaceDSGMR(BaseEstimator):
         target family the kernel inputs took the held-out end tip from 3.2 %
         to 0.99 % and the motion from 1.5 % to 0.51 % (median); at 0.8 and
         2 times the spacing, 2.3 % / 1.2 % and 1.5 % / 0.57 %
-        (``benches/generalisation.py --context-kernel H``).
+        (``benches/generalisation.py --context-kernel H``). On a second
+        family, simulated by the same script (``--family validation``)
+        and used for nothing else, they changed little (1.63 -> 1.58 %,
+        0.81 -> 0.80 %).
     random_state : int, RandomState or None
         Seed of EM's initialisation (scikit-learn's meaning: ``None`` is
         fresh entropy); the grid layout is deterministic.
