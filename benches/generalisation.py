@@ -17,7 +17,8 @@ demonstrations and their targets) and are computed in the same run:
 
 Printed per member, then the median and the worst: the tip at the end
 against the held-out target, and the RMS 3-D error of the whole motion,
-both in % of the held-out arm's length; the model's K and fit time. With
+both in % of the held-out arm's length; the model's K and fit time, and
+its end-tip error on the reaches it was fitted on (median; train_tip_pct). With
 ``--robot``, also the robot's tip error E for the held-out target before and
 after 40 iterations of RWR (mean of ``--runs`` runs), and after RWR its tip
 at t = 1 against the target alone; the refinement goal
@@ -66,7 +67,7 @@ def validation_family(tracked=False) -> ds.TargetFamily:
 
 
 COLUMNS = ["model_tip_pct", "model_rms_pct", "nearest_tip_pct", "nearest_rms_pct", "blend_tip_pct",
-           "blend_rms_pct"]
+           "blend_rms_pct", "train_tip_pct"]
 
 
 def main():

@@ -50,6 +50,9 @@ class HeldOut:
         The same for the barycentric blend of the three nearest.
     model_end_tip : ndarray, shape (3,)
         Where the model's reproduction ends (base frame, metres).
+    train_tip_pct : float
+        The model's end-tip error on the reaches it was fitted on (median,
+        % of their arm lengths): what it misses even without generalising.
     """
 
     index: int
@@ -63,6 +66,7 @@ class HeldOut:
     blend_tip_pct: float
     blend_rms_pct: float
     model_end_tip: np.ndarray
+    train_tip_pct: float
 
 
 def blend_weights(targets, target) -> np.ndarray:
@@ -124,6 +128,8 @@ def leave_one_out(chains, held_out=None, model=None) -> list[HeldOut]:
         w = blend_weights(targets[near], target)
         blend = sum(wk * chains[k].positions() for wk, k in zip(w, near))
         end = reach_target(rep)
+        train_tip = [np.linalg.norm(reach_target(m.reproduce(context=targets[k])) - targets[k]) / chains[k].arm_length
+                     for k in train]
         out.append(HeldOut(
             index=i, target=target, n_components=m.n_components_, fit_seconds=seconds,
             model_tip_pct=float(100 * np.linalg.norm(end - target) / length),
@@ -131,5 +137,6 @@ def leave_one_out(chains, held_out=None, model=None) -> list[HeldOut]:
             nearest_tip_pct=float(100 * np.linalg.norm(targets[near[0]] - target) / length),
             nearest_rms_pct=_rms_pct(chains[near[0]].positions(), truth, length),
             blend_tip_pct=float(100 * np.linalg.norm(blend[-1, -1] @ held.base_rotation - target) / length),
-            blend_rms_pct=_rms_pct(blend, truth, length), model_end_tip=end))
+            blend_rms_pct=_rms_pct(blend, truth, length), model_end_tip=end,
+            train_tip_pct=float(100 * np.median(train_tip))))
     return out
