@@ -61,9 +61,11 @@ def validation_family(tracked=False) -> ds.TargetFamily:
     if tracked:
         demos = [ds.track(d, 3000 + i) for i, d in enumerate(demos)]
     g = np.array(grid)
-    inner = lambda v: (v > v.min()) & (v < v.max())  # noqa: E731
+    plane, extent = g[:, 0], g[:, 1]
+    interior = np.flatnonzero((plane > plane.min()) & (plane < plane.max())
+                              & (extent > extent.min()) & (extent < extent.max()))
     return ds.TargetFamily(demos=demos, base_rotation=sim.BASE_ROTATION.copy(), targets=targets, grid=g,
-                           interior=np.flatnonzero(inner(g[:, 0]) & inner(g[:, 1])))
+                           interior=interior)
 
 
 COLUMNS = ["model_tip_pct", "model_rms_pct", "nearest_tip_pct", "nearest_rms_pct", "blend_tip_pct",
