@@ -1489,12 +1489,8 @@ def _penalty_scores(surface, pts, s, full, fit, folds, start):
     n_points = len(s)
     median = float(np.median(full))
     ells = {}
-    scores = {}
 
-    def score(i, j):
-        lam = (float(10.0 ** _LOG_PENALTIES[i]), float(10.0 ** _LOG_PENALTIES[j]))
-        if lam in scores:
-            return scores[lam]
+    def score(lam, j):
         if j not in ells:
             surface.length_coef = _length_coef(surface, pts.t_frame, full, lam[1])
             ell = surface.length(pts.t_frame)
@@ -1510,23 +1506,32 @@ def _penalty_scores(surface, pts, s, full, fit, folds, start):
             coef = _solve_spline(surface, train, lam, fit.scale)
             th = _frame_thetas(surface, coef, fit.t_vals[m], fit.t_first[m], ell[m])
             sse += _held_out_sse(fit.mom, th, m)
-        scores[lam] = 100.0 * np.sqrt(max(sse, 0.0) / n_points) / median
-        return scores[lam]
+        return 100.0 * np.sqrt(max(sse, 0.0) / n_points) / median
 
-    _walk(score, start)
-    return scores
+    return _walk(score, start)
 
 
-def _walk(score, start):
-    """Walk ``score(i, j)`` (indices into ``_LOG_PENALTIES`` for lambda_s, lambda_t) downhill from ``start``.
+def _walk(criterion, start) -> dict:
+    """Walk a penalty criterion downhill over ``_LOG_PENALTIES`` from ``start``; every pair scored.
 
-    From the grid point nearest ``start``, lambda_t and then lambda_s move
-    to the better of their two neighbours while that improves the score,
-    and the two are repeated until neither moves: first by whole decades,
-    then by half decades (the grid's step). Returns the indices of the best
-    point.
+    ``criterion(lam, j)`` scores the pair ``lam = (lambda_s, lambda_t)``,
+    ``j`` the index of lambda_t (what depends on lambda_t alone is cached
+    by it); each pair is scored once. From the grid point nearest
+    ``start``, lambda_t and then lambda_s move to the better of their two
+    neighbours while that improves the score, and the two are repeated
+    until neither moves: first by whole decades, then by half decades (the
+    grid's step). Returns ``(lambda_s, lambda_t) -> score`` of every pair
+    scored.
     """
     grid = _LOG_PENALTIES
+    scores = {}
+
+    def score(i, j):
+        lam = (float(10.0 ** grid[i]), float(10.0 ** grid[j]))
+        if lam not in scores:
+            scores[lam] = criterion(lam, j)
+        return scores[lam]
+
     i = int(np.argmin(np.abs(grid - np.log10(start[0]))))
     j = int(np.argmin(np.abs(grid - np.log10(start[1]))))
     best = score(i, j)
@@ -1543,7 +1548,7 @@ def _walk(score, start):
                     if trial[ab] >= best:
                         break
                     (i, j), best, moved = ab, trial[ab], True
-    return i, j
+    return scores
 
 
 def _penalty_reml(surface, pts, full, fit, start):
@@ -1579,12 +1584,8 @@ def _penalty_reml(surface, pts, full, fit, start):
     n_eff = fit.n_points - (pts.n_frames if surface.base != "free" else 0)
     yy = float(fit.mom.sq.sum())
     borders = {}
-    scores = {}
 
-    def score(i, j):
-        lam = (float(10.0 ** _LOG_PENALTIES[i]), float(10.0 ** _LOG_PENALTIES[j]))
-        if lam in scores:
-            return scores[lam]
+    def score(lam, j):
         if c0 and j not in borders:
             surface.length_coef = _length_coef(surface, pts.t_frame, full, lam[1])
             borders[j] = _border(surface, fit.mom, fit.t_vals, fit.t_first, surface.length(pts.t_frame))
@@ -1597,11 +1598,9 @@ def _penalty_reml(surface, pts, full, fit, start):
         nonzero = eig > 0
         m0 = int((~nonzero).sum()) + c0
         rss = max(yy - bxy, 1e-300 * max(yy, 1.0))
-        scores[lam] = 3.0 * (n_eff - m0) * np.log(rss) + 3.0 * (log_det - float(np.log(eig[nonzero]).sum()))
-        return scores[lam]
+        return 3.0 * (n_eff - m0) * np.log(rss) + 3.0 * (log_det - float(np.log(eig[nonzero]).sum()))
 
-    _walk(score, start)
-    return scores
+    return _walk(score, start)
 
 
 def _subsample(demo):
