@@ -604,6 +604,12 @@ case(E, "per_module 2.5", lambda c: c.robot.backbone(c.params, per_module=2.5), 
 case(E, "per_module 10**30", lambda c: c.robot.backbone(c.params, per_module=10**30), V, "per_module")
 case(E, "per_module 2**62", lambda c: c.robot.backbone(c.params, per_module=2**62), V, "per_module")
 case(E, "per_module 10**11", lambda c: c.robot.backbone(c.params, per_module=10**11), V, "per_module", isolate=True)
+E = "StiffFlop.nearest_reachable"
+for label, bad, exc in [("points 1-D", np.zeros(3), V), ("points (2, 2)", np.zeros((2, 2)), V),
+                        ("points NaN", np.full((1, 3), NAN), V), ("points str", "points", T)]:
+    case(E, label, lambda c, b=bad: c.robot.nearest_reachable(b), exc, "points")
+case(E, "atol -1", lambda c: c.robot.nearest_reachable(np.zeros((1, 3)), atol=-1.0), V, "atol")
+case(E, "starts 0", lambda c: c.robot.nearest_reachable(np.zeros((1, 3)), starts=0), V, "starts")
 
 # transfer -------------------------------------------------------------------
 E = "transfer"

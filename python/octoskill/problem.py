@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_float_array, check_float, check_int
+from ._validation import as_float_array, check_float
 
 __all__ = ["EVAL_TIMES", "RefinementProblem", "split_covariances"]
 
@@ -180,33 +180,12 @@ class RefinementProblem:
     def reachable_goals(self, starts: int = 12, random_state=0) -> np.ndarray:
         """The point nearest to each target that the robot's tip can reach, (n_eval, 3).
 
-        At each evaluation time the robot's tip is brought as close to the
-        target as its limits allow (bounded least squares over every
-        module's ``[alpha, beta, L]``, from ``starts`` random configurations,
-        keeping the best). A target within reach (to 1e-6 of the arm
+        :meth:`StiffFlop.nearest_reachable <octoskill.StiffFlop.nearest_reachable>`
+        of the targets; a target within reach (to :data:`REACHED` of the arm
         length, where least squares stops) is kept as it is.
         """
-        from scipy.optimize import least_squares
-
-        starts = check_int(starts, "starts", minimum=1)
-        robot, n_m = self.robot, self.robot.n_modules
-        lo, hi = robot.bounds()
-        rng = np.random.default_rng(random_state)
-        x0s = rng.uniform(np.clip(lo, -np.pi, None), np.clip(hi, None, np.pi), (starts, 3 * n_m))
-        goals = self.targets
-        for e, target in enumerate(self.targets):
-            best, best_tip = np.inf, target
-            for x0 in x0s:
-                r = least_squares(lambda q, t=target: robot.tip(q.reshape(n_m, 3)) - t, x0, bounds=(lo, hi))
-                tip = robot.tip(r.x.reshape(n_m, 3))
-                d = float(np.linalg.norm(tip - target))
-                if d < best:
-                    best, best_tip = d, tip
-                if d < REACHED * self.arm_length:
-                    break
-            if best >= REACHED * self.arm_length:
-                goals[e] = best_tip
-        return goals
+        return self.robot.nearest_reachable(self.targets, atol=REACHED * self.arm_length, starts=starts,
+                                            random_state=random_state)
 
     def reach_floor_pct(self, starts: int = 12, random_state=0) -> float:
         """The least tip error E any configuration within the limits achieves, % of ``arm_length``.

@@ -155,6 +155,39 @@ class StiffFlop:
         p = self._params(params)
         return _core.cc_tips(p.reshape(-1, self.n_modules, 3)).reshape(p.shape[:-2] + (3,))
 
+    def nearest_reachable(self, points, *, atol: float = 0.0, starts: int = 12, random_state=0) -> np.ndarray:
+        """The tip position within the limits nearest to each point, (n, 3).
+
+        Bounded least squares over every module's ``[alpha, beta, L]``, from
+        ``starts`` random configurations, keeping the best; a point the tip
+        reaches to ``atol`` (metres) is returned as it is.
+        """
+        from scipy.optimize import least_squares
+
+        pts = as_float_array(points, "points", ndim=2)
+        if pts.shape[1] != 3:
+            raise ValueError(f"points must have shape (n, 3), got {pts.shape}")
+        atol = check_float(atol, "atol", nonnegative=True)
+        starts = check_int(starts, "starts", minimum=1)
+        n_m = self.n_modules
+        lo, hi = self.bounds()
+        rng = np.random.default_rng(random_state)
+        x0s = rng.uniform(np.clip(lo, -np.pi, None), np.clip(hi, None, np.pi), (starts, 3 * n_m))
+        out = pts.copy()
+        for e, target in enumerate(pts):
+            best, best_tip = np.inf, target
+            for x0 in x0s:
+                r = least_squares(lambda q, t=target: self.tip(q.reshape(n_m, 3)) - t, x0, bounds=(lo, hi))
+                tip = self.tip(r.x.reshape(n_m, 3))
+                d = float(np.linalg.norm(tip - target))
+                if d < best:
+                    best, best_tip = d, tip
+                if d <= atol:
+                    break
+            if best > atol:
+                out[e] = best_tip
+        return out
+
     def backbone(self, params, per_module: int = 20) -> np.ndarray:
         """Points along the backbone, shape params.shape[:-2] + (n_modules * per_module + 1, 3)."""
         p = self._params(params)

@@ -18,7 +18,7 @@ from .defaults import ROBOT_MODEL, TRANSFER
 from .dynamics import initial_velocity
 from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
 from .link_chain import LinkChain
-from .problem import EVAL_TIMES, RefinementProblem, split_covariances
+from .problem import EVAL_TIMES, REACHED, RefinementProblem, split_covariances
 from .robot import StiffFlop
 
 __all__ = ["Transfer", "transfer"]
@@ -192,13 +192,13 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     spread[spread < 1e-9] = 1.0
     policy0 = np.concatenate([model.means_.ravel(), w.ravel()])
     scale_vec = np.tile(spread, 2 * model.n_components_)
+    # Where a target is out of the robot's reach, refinement aims at the
+    # nearest point it can reach; the error is still measured to the target.
+    goals = robot.nearest_reachable(targets, atol=REACHED * arm_length)
     problem = RefinementProblem(priors=model.priors_, residual_cov=residual, s=np.linspace(0, 1, n_links),
                                 module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
                                 robot=robot, targets=targets, gamma=gamma, policy0=policy0,
-                                scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0)
-    # Where a target is out of the robot's reach, refinement aims at the
-    # nearest point it can reach; the error is still measured to the target.
-    problem = problem._replace(goals=problem.reachable_goals())
+                                scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0, goals=goals)
     e = np.linalg.norm(_at_eval_times(robot.tip(params)) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),
