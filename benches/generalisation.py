@@ -95,9 +95,7 @@ def main():
         row = {k: getattr(h, k) for k in COLUMNS}
         row.update(member=fam.demos[h.index].name, K=h.n_components, fit_s=h.fit_seconds)
         if args.robot:
-            train = [c for k, c in enumerate(chains) if k != h.index]
-            model = o.DSGMR(**settings).fit(train, context="target")
-            tr = o.transfer(model, context=h.target, random_state=0)
+            tr = o.transfer(h.model, context=h.target, random_state=0)
             exp = o.run_experiment(tr.problem, n_runs=args.runs, methods=("rwr",), random_state=0)
             row["robot_floor"] = tr.problem.reach_floor_pct()
             row["robot_before"] = tr.initial_tip_error_pct

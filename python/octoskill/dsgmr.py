@@ -316,6 +316,8 @@ class SurfaceDSGMR(BaseEstimator):
         x : ndarray, shape (n_t, n_s, d), LinkChain, or a list of them
             Demonstrations on one grid.
         context : ndarray, shape (n_demos, n_c), optional
+            The context inputs ``c`` as they are (:meth:`fit` gives the
+            features of ``context_degree`` and ``context_kernel``).
         kp : float, optional
             Stiffness of the attractor; the estimator's ``kp`` by default.
         v0 : ndarray, shape (n_demos, n_s, d), optional

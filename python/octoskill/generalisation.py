@@ -53,6 +53,8 @@ class HeldOut:
     train_tip_pct : float
         The model's end-tip error on the reaches it was fitted on (median,
         % of their arm lengths): what it misses even without generalising.
+    model : DSGMR
+        The model fitted on the others (to transfer it to the robot, say).
     """
 
     index: int
@@ -67,6 +69,7 @@ class HeldOut:
     blend_rms_pct: float
     model_end_tip: np.ndarray
     train_tip_pct: float
+    model: object
 
 
 def blend_weights(targets, target) -> np.ndarray:
@@ -120,7 +123,7 @@ def leave_one_out(chains, held_out=None, model=None) -> list[HeldOut]:
         held, target = chains[i], targets[i]
         length = held.arm_length
         start = time.perf_counter()
-        m = clone(template).fit([chains[k] for k in train], context=targets[train])
+        m = clone(template).fit([chains[k] for k in train], context="target")  # the targets above
         seconds = time.perf_counter() - start
         rep = m.reproduce(context=target)
         truth = held.positions()
@@ -138,5 +141,5 @@ def leave_one_out(chains, held_out=None, model=None) -> list[HeldOut]:
             nearest_rms_pct=_rms_pct(chains[near[0]].positions(), truth, length),
             blend_tip_pct=float(100 * np.linalg.norm(blend[-1, -1] @ held.base_rotation - target) / length),
             blend_rms_pct=_rms_pct(blend, truth, length), model_end_tip=end,
-            train_tip_pct=float(100 * np.median(train_tip))))
+            train_tip_pct=float(100 * np.median(train_tip)), model=m))
     return out
