@@ -202,10 +202,9 @@ def em_data(n_side):
     """DS-GMR training data (6-D) of the synthetic reach on an n_side x n_side grid, standardised
     as DSGMR.fit does."""
     chain = o.decompose(o.smooth(o.synthetic_reach(), n_side, n_side))
-    data = o.DSGMR().training_data(chain.x)
-    centre, scale = data.mean(axis=0), data.std(axis=0)
-    scale[scale < 1e-12 * max(1.0, np.abs(centre).max())] = 1.0
-    return (data - centre) / scale
+    from octoskill.dsgmr import _standardise
+
+    return _standardise(o.DSGMR().training_data(chain.x))[0]
 
 
 def best_cpu_time(fn, calls):

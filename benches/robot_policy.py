@@ -18,6 +18,7 @@ import argparse
 import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
+from octoskill.defaults import ROBOT_MODEL
 
 MODELS = {
     "EM, K = 3": dict(n_components=3, layout="em"),
@@ -40,7 +41,7 @@ def main():
     for label, kw in MODELS.items():
         cells, before, after = [], [], []
         for _, chain in chains:
-            tr = o.transfer(chain, policy_model=o.SurfaceDSGMR(kp=400.0, **kw), random_state=0)
+            tr = o.transfer(chain, policy_model=o.SurfaceDSGMR(**{**ROBOT_MODEL, **kw}), random_state=0)
             e = o.run_experiment(tr.problem, n_runs=args.runs, methods=("rwr",), random_state=0).errors("rwr")
             before.append(tr.initial_tip_error_pct)
             after.append(float(e[:, -1].mean()))

@@ -54,11 +54,10 @@ def one_blas_thread():
 @pytest.fixture(scope="module")
 def dsgmr_data():
     """DS-GMR training data of the synthetic reach, standardised as DSGMR.fit does."""
+    from octoskill.dsgmr import _standardise
+
     chain = o.decompose(o.smooth(o.synthetic_reach()))
-    data = o.DSGMR().training_data(chain.x)
-    centre, scale = data.mean(axis=0), data.std(axis=0)
-    scale[scale < 1e-12 * max(1.0, np.abs(centre).max())] = 1.0
-    return (data - centre) / scale
+    return _standardise(o.DSGMR().training_data(chain.x))[0]
 
 
 def fit_both(x, k, n_iter, seed, **params):

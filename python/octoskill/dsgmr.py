@@ -562,12 +562,7 @@ class SurfaceDSGMR(BaseEstimator):
 
     def _fit_em(self, data, k, rng, bic):
         """EM fits on standardised data, back in data units: [(priors, means, covs, K, tag), ...]."""
-        centre = data.mean(axis=0)
-        scale = data.std(axis=0)
-        # EM works in standardised units: angles (~0.01 rad), lengths (~mm)
-        # and s, t in [0, 1] would otherwise differ by orders of magnitude.
-        scale[scale < 1e-12 * max(1.0, np.abs(centre).max())] = 1.0
-        z = (data - centre) / scale
+        z, centre, scale = _standardise(data)
 
         def back(gm):
             cov = gm.covariances_ * np.outer(scale, scale)
@@ -1033,6 +1028,18 @@ class DSGMR(SurfaceDSGMR):
 #: with all 15 other reaches, cutting at 0.05 instead of 0.02 lost directions
 #: that mattered (held-out motion RMS 2.1 % instead of 1.5 %).
 CONTEXT_RANK_TOL = 0.02
+
+
+def _standardise(data):
+    """``(data - centre) / scale`` per column, a constant column left unscaled: (z, centre, scale).
+
+    EM works in standardised units: angles (~0.01 rad), lengths (~mm) and
+    s, t in [0, 1] would otherwise differ by orders of magnitude.
+    """
+    centre = data.mean(axis=0)
+    scale = data.std(axis=0)
+    scale[scale < 1e-12 * max(1.0, np.abs(centre).max())] = 1.0
+    return (data - centre) / scale, centre, scale
 
 
 def _context_scaling(c):
