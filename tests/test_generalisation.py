@@ -19,7 +19,7 @@ def held_out():
 
 
 def test_model_beats_the_nearest_demonstration(held_out):
-    # Measured (median of the two): end tip 2.5 % against 15.9 %, motion RMS 0.9 % against 6.8 %
+    # Measured (median of the two): end tip 2.0 % against 15.9 %, motion RMS 0.95 % against 6.8 %
     # (benches/generalisation.py: the whole family's interior).
     med = {k: np.median([getattr(h, k) for h in held_out]) for k in
            ("model_tip_pct", "model_rms_pct", "nearest_tip_pct", "nearest_rms_pct")}
