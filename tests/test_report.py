@@ -144,3 +144,16 @@ def test_interactive_view(run):
     tip = last[-1]
     robot_tip = tr.robot.tip(tr.problem.motion(best))[-1] * 1e3
     np.testing.assert_allclose([tip["x"][0], tip["y"][0], tip["z"][0]], robot_tip, atol=0.006)
+
+
+def test_figure_processes():
+    import joblib
+    from octoskill.report import _COST, FigureWork, _processes
+
+    # One process per core, never more than there are files; joblib's -1 is every core.
+    assert _processes(None) == min(len(_COST), joblib.cpu_count()) == _processes(-1)
+    assert _processes(1) == 1 and _processes(10**6) == len(_COST)
+    with pytest.raises(ValueError, match="n_jobs"):
+        FigureWork(n_jobs=0)
+    with pytest.raises(TypeError, match="n_jobs"):
+        FigureWork(n_jobs="2")

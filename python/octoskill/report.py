@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ._files import atomic_savefig, atomic_write, signals_deferred
+from ._validation import check_int
 
 __all__ = ["FIGURES", "VIEW_CAPTION", "FigureWork", "write_report"]
 
@@ -447,11 +448,10 @@ class FigureWork:
         ``experiment``). Without workers (one process) nothing is handed out
         early: :meth:`finish` draws everything.
         """
-        if self._executor is None:
-            self._objects.update({k: v for k, v in objects.items() if v is not None})
-            return []
         with self._lock:
             self._objects.update({k: v for k, v in objects.items() if v is not None})
+            if self._executor is None:
+                return []
             ready = [name for name in sorted(_COST, key=lambda n: -_COST[n])
                      if name not in self._futures and name not in self._waiting
                      and all(k in self._objects for k in _INPUTS[name])]
@@ -500,17 +500,15 @@ class FigureWork:
         out.mkdir(parents=True, exist_ok=True)
         with self._lock:
             self._objects.update(objects)
-        policy, best_method = _best_policy(self._objects.get("experiment"))
-        names = [n for n in _ORDER if n in _COST and (n != "primitives.png" or self._objects.get("primitives"))]
+        best_method = _best_policy(self._objects.get("experiment"))[1]
+        names = [n for n in _ORDER if n != "primitives.png" or self._objects.get("primitives")]
         try:
             done = self._draw_rest(names, progress)
             for name in names:
                 if name != _VIEW:
                     shutil.move(self._staging / name, out / name)
-        except BaseException:
+        finally:
             self._stop()
-            raise
-        self._stop()
         written = [out / name for name in names if name != _VIEW]
         text = _html(metrics, written, best_method, self._objects.get("experiment"), view=done[_VIEW])
         written.append(atomic_write(out / "report.html", text))
@@ -574,10 +572,18 @@ def _remove(executor, staging: str) -> None:
 
 
 def _processes(n_jobs) -> int:
-    """Processes that draw, this one included: one per core by default."""
+    """Processes that draw, this one included: one per core by default (joblib's
+    meaning of ``n_jobs``: -1 is every core), never more than there are files."""
     import joblib
 
-    return max(1, joblib.cpu_count() if n_jobs is None else int(n_jobs))
+    if n_jobs is None:
+        n = joblib.cpu_count()
+    else:
+        n = check_int(n_jobs, "n_jobs")
+        if n == 0:
+            raise ValueError("n_jobs must be a number of processes, or negative (-1: every core), got 0")
+        n = joblib.effective_n_jobs(n)
+    return max(1, min(len(_COST), n))
 
 
 def _executor(workers: int):
