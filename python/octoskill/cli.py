@@ -155,9 +155,7 @@ def _chains(args):
     if args.synthetic == bool(data):
         raise ValueError("give a recording DATA or --synthetic (one of them)")
     demos = [synthetic_reach(seed=args.seed)] if args.synthetic else [load_demonstration(d) for d in data]
-    arms = [smooth(d) for d in demos]
-    if len({a.positions.shape for a in arms}) > 1:
-        raise ValueError("the recordings were smoothed onto different grids")
+    arms = [smooth(d) for d in demos]  # one grid: smooth's defaults
     frame = base_frame(np.concatenate([a.positions for a in arms]))
     return [decompose(a, base_rotation=frame) for a in arms]
 
@@ -213,27 +211,30 @@ def _reach(args):
                          "(fit it with octoskill fit A B ...)")
     # The context is the target in the base frame; users give it in their recordings' axes.
     rb = model.base_rotation_
-    target = np.array(args.target) @ rb
+    target_axes = np.array(args.target, dtype=float)
+    target = target_axes @ rb
     octopus = model.reproduce(context=target)
+    end = reach_target(octopus)
+    demonstrated = model.contexts_ @ rb.T
     with warnings.catch_warnings():  # said once, just above
         warnings.simplefilter("ignore", ExtrapolationWarning)
         tr = transfer(model, context=target, random_state=args.seed)
     exp = run_experiment(tr.problem, n_runs=args.runs, n_iter=args.iterations, methods=("rwr",),
                          random_state=args.seed)
-    best = min(exp.runs["rwr"], key=lambda r: r.error_pct[-1])
-    length = octopus.arm_length
+    final = exp.errors("rwr")[:, -1]
+    best = exp.runs["rwr"][int(np.argmin(final))]
     metrics = dict(target_m=args.target, target_base_frame_m=target.tolist(),
-                   demonstrated_targets_m=(model.contexts_ @ rb.T).tolist(),
-                   octopus_end_tip_error_pct=float(100 * np.linalg.norm(reach_target(octopus) - target) / length),
+                   demonstrated_targets_m=demonstrated.tolist(),
+                   octopus_end_tip_error_pct=float(100 * np.linalg.norm(end - target) / octopus.arm_length),
                    robot_tip_error_pct_before=tr.initial_tip_error_pct,
-                   robot_tip_error_pct_after=float(best.error_pct[-1]),
-                   robot_tip_error_pct_mean=float(np.mean([r.error_pct[-1] for r in exp.runs["rwr"]])),
+                   robot_tip_error_pct_after=float(final.min()),
+                   robot_tip_error_pct_mean=float(final.mean()),
                    n_runs=args.runs, n_iterations=args.iterations, seed=args.seed)
     figures = [("arm_poses.png", lambda: plots.plot_arm_poses(octopus)),
                ("tips.png", lambda: plots.plot_tips(tr, best.policy)),
                ("tip_error.png", lambda: plots.plot_errors(exp)),
                ("workspace.png", lambda: plots.plot_workspace(
-                   model.contexts_ @ rb.T, target @ rb.T, reach_target(octopus) @ rb.T, labels=["octopus model"]))]
+                   demonstrated, target_axes[None], end @ rb.T, labels=["octopus model"]))]
     with output_directory(out, force=args.force) as tmp:  # out changes only once all is written
         RobotPolicy.from_transfer(tr, best).save(tmp / "policy.npz", overwrite=True)
         _draw_figures(figures, tmp)
@@ -312,7 +313,9 @@ def _draw_figures(figures, directory):
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):
     """Warnings as one line on stderr, like the errors (no source line)."""
-    print(f"octoskill: warning: {' '.join(str(message).split())}", file=sys.stderr)
+    from ._validation import one_line
+
+    print(f"octoskill: warning: {one_line(message)}", file=sys.stderr)
 
 
 def main(argv=None) -> int:

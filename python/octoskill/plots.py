@@ -484,10 +484,15 @@ def plot_errors(experiment, *, title: str = "Self-refinement: tip error per iter
     ax.grid(alpha=0.3, which="both")
     ax.legend(title=f"final mean ± std over {n_runs} runs", fontsize=9, title_fontsize=9)
     ax.set_title(title, fontsize=12)
-    # What each method is told of a rollout: the comparison is not of equals.
-    fig.text(0.5, 0.01, "RWR sees the robot's tips of every rollout (9 numbers) and the octopus's; "
-             "PoWER and CMA-ES see only its reward", ha="center", va="bottom", fontsize=8, color="0.3")
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    # What each method is told of a rollout, where methods are compared: not as equals.
+    others = [METHOD_LABELS.get(m, m) for m in experiment.runs if m != "rwr"]
+    if "rwr" in experiment.runs and others:
+        fig.text(0.5, 0.01, "RWR sees the robot's tips of every rollout and the goals; "
+                 f"{' and '.join(others)} see only its reward", ha="center", va="bottom", fontsize=8,
+                 color="0.3")
+        fig.tight_layout(rect=(0, 0.04, 1, 1))
+    else:
+        fig.tight_layout()
     return fig
 
 
@@ -844,7 +849,8 @@ def plot_workspace(demonstrated, targets, reached=None, *, labels=None,
     Parameters
     ----------
     demonstrated : array_like, shape (n_demos, 3)
-        Targets of the demonstrations (base frame, metres).
+        Targets of the demonstrations (metres; all three arguments in one
+        frame, e.g. the base frame or the recordings' axes).
     targets : array_like, shape (n, 3)
         New (or held-out) targets.
     reached : array_like, shape (n, 3), optional

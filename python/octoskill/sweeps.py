@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validation import check_choice, check_int, show
+from ._validation import check_choice, check_int, one_line, show
 
 __all__ = ["sweep", "SweepResult", "SOURCES", "METRICS", "STAGES", "load_config"]
 
@@ -493,7 +493,7 @@ def load_config(path) -> dict:
         raise ValueError(f"{path}: line {exc.lineno}: not valid JSON ({exc.msg})") from None
     except Exception as exc:
         if type(exc).__name__ == "TOMLDecodeError":
-            raise ValueError(f"{path}: not valid TOML ({' '.join(str(exc).split())})") from None
+            raise ValueError(f"{path}: not valid TOML ({one_line(exc)})") from None
         raise
     if not isinstance(config, dict):
         raise ValueError(f"{path}: the configuration must be an object with a 'grid'")
