@@ -180,7 +180,7 @@ def test_clean_recordings_raise_nothing():
     """The checks stay quiet on recordings that are right, noisy or not, with tracker losses or not."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        for seed in range(2):
+        for seed in range(3):
             o.synthetic_reach(seed=seed)
             o.synthetic_reach(seed=seed, noise=0.003)
             o.synthetic_reach(seed=seed, noise=0.0, dropout=False)

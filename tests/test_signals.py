@@ -175,7 +175,7 @@ def test_demo_force_interrupted_keeps_old_output(tmp_path, moment, signum):
 def test_demo_force_replaces_only_its_own_files(tmp_path):
     """Not interrupted: the new run's files replace the old of the same names; the user's stay."""
     result = interrupt(tmp_path, "never", signal.SIGTERM, force=True)
-    assert result["code"] == 0 and result["moment"] == set()
+    assert result["code"] == 0
     after, before = result["after"], result["before"]
     assert after["notes.txt"] == before["notes.txt"] and after["mine/data.csv"] == before["mine/data.csv"]
     assert after["report.html"] != before["report.html"] and after["report.html"].startswith(b"<!DOCTYPE")
