@@ -579,7 +579,6 @@ class _SplineSurface:
     def __init__(self, knots, degree, base):
         self.degree = degree
         self.base = base
-        self.knots = knots
         self.s_knots = _knot_vector(knots[0], degree)
         self.t_knots = _knot_vector(knots[1], degree)
         self.drop = _DROP[base]
@@ -707,10 +706,6 @@ class _Normal:
     def __add__(self, other):
         border = None if self.border is None else tuple(a + b for a, b in zip(self.border, other.border))
         return _Normal(self.blocks + other.blocks, self.rhs + other.rhs, border)
-
-    def __sub__(self, other):
-        border = None if self.border is None else tuple(a - b for a, b in zip(self.border, other.border))
-        return _Normal(self.blocks - other.blocks, self.rhs - other.rhs, border)
 
 
 def _normal_equations(surface, mom, t_vals, t_first, ell, frames=None):
@@ -1012,7 +1007,8 @@ def _short_frames(t, lengths):
         if np.array_equal(new, out) or new.sum() > n // 2:
             break
         out = new
-    resid, sigma = residuals(out)
+    else:  # twenty rounds without settling: the residuals of the last set
+        resid, sigma = residuals(out)
     short = resid < -max(_SHORT_SIGMAS * sigma, floor)
     return short if short.sum() <= n // 2 else np.zeros(n, dtype=bool)
 
@@ -1456,7 +1452,7 @@ def _cv_scores(pts, s, full, base, degrees, folds, max_points):
     return scores
 
 
-def _penalty_scores(surface, pts, s, full, fit, folds, start):
+def _penalty_scores(surface, pts, full, fit, folds, start):
     """Held-out-frame error of penalty pairs, RMS % of the median full length.
 
     Frames go to ``folds`` folds in turn (frame i to fold i mod folds), so
@@ -1486,7 +1482,7 @@ def _penalty_scores(surface, pts, s, full, fit, folds, start):
     total = parts[0]
     for p in parts[1:]:
         total = total + p
-    n_points = len(s)
+    n_points = fit.n_points
     median = float(np.median(full))
     ells = {}
 
@@ -1616,14 +1612,15 @@ def _subsample(demo):
 
 
 def _smooth_spline(demo, n_s, n_t, degree, knots, penalty, arm_length, base):
-    cv_scores = reml_scores = cv_ratio = None
+    cv_scores = reml_scores = cv_ratio = sub = None
     if isinstance(penalty, str):
         # The pilot passes and the choice look at every m-th frame of a large
         # recording, so that their cost stays that of _CV_MAX_POINTS points.
-        sub_pts = _Points(_subsample(demo))
+        sub = _subsample(demo)
+        sub_pts = _Points(sub)
         surface, s, _, full, fit = _spline_passes(sub_pts, knots, degree, base, _PILOT_PENALTY, values=False)
         if penalty == "cv":
-            cv_scores = _penalty_scores(surface, sub_pts, s, full, fit, _CV_FOLDS, _PILOT_PENALTY)
+            cv_scores = _penalty_scores(surface, sub_pts, full, fit, _CV_FOLDS, _PILOT_PENALTY)
             penalty = min(cv_scores, key=cv_scores.get)
             cv_ratio = float(np.median(full))
         else:
@@ -1631,7 +1628,8 @@ def _smooth_spline(demo, n_s, n_t, degree, knots, penalty, arm_length, base):
             penalty = min(reml_scores, key=reml_scores.get)
             best = reml_scores[penalty]
             reml_scores = {lam: v - best for lam, v in reml_scores.items()}
-    pts = _Points(demo)
+    # The same points when the choice looked at every frame.
+    pts = sub_pts if sub is demo else _Points(demo)
     surface, s, model, full, fit = _spline_passes(pts, knots, degree, base, penalty)
 
     s_dense = np.linspace(0.0, 1.0, _GRID_DENSE)
@@ -1649,9 +1647,8 @@ def _finish(demo, pts, positions, tangents, model, arm_length, base, cv_scores, 
     if base == "free":
         # Subtracting the value at s = 0 itself makes the base exactly 0.0.
         positions -= positions[:, :1]
-    else:
-        # The surface is 0 at s = 0 by construction; the resampling keeps it.
-        positions[:, 0] = 0.0
+    # Otherwise the surface is 0 at s = 0 by construction and the resampling
+    # keeps it (ArmMotion refuses a base that is not exactly at the origin).
     resid = np.linalg.norm(pts.y - model, axis=1)
     length0 = float(np.linalg.norm(np.diff(positions[0], axis=0), axis=1).sum())
     scale = 1.0 if arm_length is None else arm_length / length0
@@ -1668,7 +1665,7 @@ def _finish(demo, pts, positions, tangents, model, arm_length, base, cv_scores, 
 
 
 def _smooth(demo, n_s, n_t, degree, arm_length, base):
-    cv_scores = cv_ratio = None
+    cv_scores = cv_ratio = sub = None
     if degree == "auto":
         # The pilot passes and the CV look at every m-th frame (and the last)
         # of a recording of more than _CV_MAX_POINTS points, so that their
@@ -1682,7 +1679,7 @@ def _smooth(demo, n_s, n_t, degree, arm_length, base):
         cv_scores = _cv_scores(sub_pts, s, full, base, degrees, _CV_FOLDS, _CV_MAX_POINTS)
         degree = min(cv_scores, key=cv_scores.get)
         cv_ratio = float(np.median(full))
-    pts = _Points(demo)
+    pts = sub_pts if sub is demo else _Points(demo)  # the same points when the CV saw every frame
     surface, s, model, full = _passes(pts, degree, base)
 
     s_dense = np.linspace(0.0, 1.0, _GRID_DENSE)
