@@ -588,7 +588,7 @@ def test_spline_sums_by_runs_of_frames(small_reach, monkeypatch):
     from octoskill import smoothing
     whole = smooth(small_reach, penalty=0.01)
     monkeypatch.setattr(smoothing, "_CHUNK_POINTS", 100)
-    assert len(smoothing._chunks(small_reach.n_points, 100)) > 5
+    assert len(smoothing._chunks(small_reach.n_points)) > 5  # the patched size is the one used
     np.testing.assert_allclose(smooth(small_reach, penalty=0.01).positions, whole.positions, rtol=0, atol=1e-13)
 
 
@@ -658,7 +658,7 @@ def test_penalty_chosen_by_the_data(reach, motions):
     assert 0.9 < min(cv.cv_scores.values()) < 1.3
     np.testing.assert_array_equal(smooth(reach, penalty=cv.penalty).positions, cv.positions)
     # On this reach both choose (0.1, 1): 0.265 % from the truth.
-    assert _truth_rms_pct(m) < 0.3 and _truth_rms_pct(cv) < 0.35
+    assert _truth_rms_pct(m) < 0.3 and _truth_rms_pct(cv) < 0.3
 
 
 def test_penalty_follows_the_noise():
