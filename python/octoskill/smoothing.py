@@ -1175,8 +1175,8 @@ def smooth(demo, n_s: int = SMOOTHING["n_s"], n_t: int = SMOOTHING["n_t"], degre
         a Gaussian prior on the coefficients, the noise variance profiled
         out), "cv" by cross-validation on held-out frames (every fifth frame
         held out in turn, judged with its base at its first tracked point).
-        Both walk a grid of powers of 10 in steps of half a decade (10^-8 to
-        10^2) from ``(1e-2, 1e-2)``, after pilot passes at that penalty that
+        Both walk a grid of powers of 10 (10^-8 to 10^2), by whole decades
+        and then by half decades, from ``(1e-2, 1e-2)``, after pilot passes at that penalty that
         fix the points' s; the chosen pair is kept in
         :attr:`ArmMotion.penalty` and every pair tried in
         :attr:`ArmMotion.reml_scores` or :attr:`ArmMotion.cv_scores`, and
@@ -1470,11 +1470,8 @@ def _penalty_scores(surface, pts, full, fit, folds, start):
     amount to every pair's score. The t-penalty also smooths l(t), so the
     row of ``c`` is rebuilt for each lambda_t.
 
-    The pairs are powers of 10 on ``_LOG_PENALTIES``; from ``start`` the
-    search moves lambda_t, then lambda_s, to the best neighbour by half a
-    decade while that improves, and repeats until neither moves.
-
-    Returns a dict ``(lambda_s, lambda_t) -> score``.
+    The pairs are those :func:`_walk` visits from ``start``. Returns a dict
+    ``(lambda_s, lambda_t) -> score``.
     """
     fold_of = np.arange(pts.n_frames) % folds
     members = [np.flatnonzero(fold_of == f) for f in range(folds)]
