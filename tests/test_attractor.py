@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from octoskill.dynamics import attractor, critical_damping, integrate
 from reference import attractor_reference, default_substeps, integrate_reference
@@ -159,6 +159,8 @@ def test_exact_attractor_reproduces_motion(seed, shape):
 @given(seed=st.integers(0, 2**32 - 1), n_t=st.integers(2, 40),
        kp=st.floats(1.0, 3000.0), zeta=st.floats(0.0, 1.25),
        shape=st.sampled_from(SHAPES))
+# kv dt = 1 exactly, computed as 1 + 2e-16: one sub-step, as the reference takes.
+@example(seed=0, n_t=2, kp=1.375, zeta=1.25, shape=())
 def test_round_trip_hypothesis(seed, n_t, kp, zeta, shape):
     # kv dt <= 1 (zeta <= 1.25 at sqrt(kp) dt = 0.4): beyond kv dt = 2 the
     # velocity update v <- (1 - kv dt) v + ... amplifies round-off; see

@@ -73,10 +73,12 @@ impl Gains {
     ///
     /// The fastest rate of the system is `sqrt(kP)`, or `kV / 2` when it is
     /// over-damped; either must stay within [`MAX_STEP`] per sub-step. More
-    /// than [`MAX_SUBSTEPS`] is an error: the gains do not fit the grid.
+    /// than [`MAX_SUBSTEPS`] is an error: the gains do not fit the grid. A
+    /// step at the limit up to round-off counts as within it (`kv dt = 1`
+    /// computed as `1 + 2e-16` is one sub-step, not two).
     pub fn substeps(&self, dt: f64) -> Result<usize> {
         let rate = self.kp.sqrt().max(0.5 * self.kv);
-        let n = ((rate * dt) / MAX_STEP).ceil().max(1.0);
+        let n = ((rate * dt) / MAX_STEP * (1.0 - 1e-12)).ceil().max(1.0);
         if n.is_finite() && n <= MAX_SUBSTEPS as f64 {
             Ok(n as usize)
         } else {
@@ -264,6 +266,16 @@ pub(crate) fn integrate_unchecked(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_step_at_the_limit_up_to_round_off_is_one_substep() {
+        // kv dt = 2 * 1.25 * 0.4 = 1 exactly, computed as 1 + 2.2e-16.
+        let kp: f64 = 1.375;
+        let (kv, dt) = (2.0 * 1.25 * kp.sqrt(), 0.4 / kp.sqrt());
+        assert!(0.5 * kv * dt > MAX_STEP);
+        assert_eq!(Gains::new(kp, kv).unwrap().substeps(dt).unwrap(), 1);
+        assert_eq!(Gains::new(kp, 1.01 * kv).unwrap().substeps(dt).unwrap(), 2);
+    }
 
     #[test]
     fn exact_attractor_reproduces_motion() {
