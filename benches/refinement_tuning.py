@@ -2,8 +2,10 @@
 
     python benches/refinement_tuning.py [--runs 30] [--members sim-02,sim-05,...]
 
-Each method gets six settings of its own exploration (the same number for
-each), and every setting runs the paper's experiment (``--runs`` independent
+Each method gets twelve settings of its own exploration (the same number
+for each): six spreads, each with the policy's eigencomponents explored on
+the data's scale or on their own component's
+(``RefinementProblem.exploration_scale``); every setting runs the paper's experiment (``--runs`` independent
 runs of 20 initial rollouts and 40 iterations) on the same transferred
 policies: ``synthetic_reach`` seeds 0 and 1 and simulated reaches of the
 shipped family whose targets the robot can reach. Printed: the final tip
@@ -23,12 +25,15 @@ import argparse
 import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
+from octoskill.defaults import EIGEN_SCALES
 
-GRIDS = {
+SIGMAS = {
     "rwr": [dict(sigma_init=a, sigma0=b) for a in (0.02, 0.05, 0.1) for b in (0.005, 0.01)],
     "power": [dict(sigma_init=a, sigma0=b) for a in (0.02, 0.05, 0.1) for b in (0.005, 0.01)],
     "cmaes": [dict(sigma_init=a) for a in (0.01, 0.02, 0.05, 0.1, 0.2, 0.4)],
 }
+#: Every method's six exploration settings, with its eigencomponents on either scale.
+GRIDS = {m: [dict(eigen_scale=e, **g) for e in EIGEN_SCALES for g in grid] for m, grid in SIGMAS.items()}
 
 #: Simulated reaches whose three targets the two-module robot reaches exactly
 #: (benches/family.py, "robot floor" 0).

@@ -678,12 +678,15 @@ case(E, "problem str", lambda c: o.refine("problem"), T, "problem")
 for arg, bad, exc in [("method", "x", V), ("method", None, V), ("n_init", 1, V), ("n_init", 0, V),
                       ("n_init", True, T), ("n_init", 2.5, T), ("n_iter", -1, V), ("n_iter", True, T),
                       ("n_best", 1, V), ("n_best", 2.0, T), ("sigma_init", 0.0, V), ("sigma_init", -0.1, V),
-                      ("sigma_init", NAN, V), ("sigma_init", "0.1", T), ("sigma0", -0.01, V), ("sigma0", INF, V)]:
+                      ("sigma_init", NAN, V), ("sigma_init", "0.1", T), ("sigma0", -0.01, V), ("sigma0", INF, V),
+                      ("eigen_scale", "own", V), ("eigen_scale", 1, V)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.refine(c.problem, **{a: b}), exc, arg)
 for bad in ("x", -1, 1.5):
     case(E, f"random_state={bad!r}", lambda c, b=bad: o.refine(c.problem, n_init=2, n_iter=0, random_state=b),
          VT, "random_state")
 case(E, "anneal='no'", lambda c: o.refine(c.problem, n_init=2, n_iter=0, anneal="no"), T, "anneal")
+case("RefinementProblem.exploration_scale", "eigen_scale='own'", lambda c: c.problem.exploration_scale("own"), V,
+     "eigen_scale")
 E = "run_experiment"
 case(E, "problem str", lambda c: o.run_experiment("problem", n_runs=1), T, "problem")
 for arg, bad, exc in [("n_runs", 0, V), ("n_runs", True, T), ("n_runs", 2.5, T), ("methods", ["x"], V),

@@ -302,6 +302,24 @@ def test_refine_single_run(transferred):
     np.testing.assert_array_equal(r.error_pct, again.error_pct)
 
 
+def test_exploration_scale_is_each_components_own_spread(transferred):
+    prob, model = transferred.problem, transferred.model
+    k, d = model.covariances_.shape[:2]
+    np.testing.assert_array_equal(prob.exploration_scale("data"), prob.scale)
+    got = prob.exploration_scale("component")
+    np.testing.assert_array_equal(got[:k * d], prob.scale[:k * d])  # the centres keep the data's scale
+    # The model's own covariances, not the problem's split of them; the split's
+    # remainder carries a ridge of 1e-9 of the trace (relative shift <= 1e-6 here).
+    want = np.sqrt(np.diagonal(model.covariances_, axis1=1, axis2=2)).ravel()
+    np.testing.assert_allclose(got[k * d:], want, rtol=1e-5)
+    assert (want < 0.5 * prob.scale[k * d:]).any()  # the two scales differ, so the choice matters
+    a = o.refine(prob, "rwr", n_iter=5, random_state=0, eigen_scale="data")
+    b = o.refine(prob, "rwr", n_iter=5, random_state=0, eigen_scale="component")
+    assert not np.array_equal(a.rollout_error_pct, b.rollout_error_pct)
+    for r in (a, b):  # the policy reported is the one rolled out, on either scale
+        np.testing.assert_allclose(prob.rollouts(r.policy)["error_pct"][0], r.error_pct[-1], rtol=1e-12)
+
+
 @pytest.mark.parametrize("kwargs, exc, match", [
     (dict(method="sgd"), ValueError, "method"),
     (dict(n_init=1), ValueError, "n_init"),

@@ -9,7 +9,8 @@ imports nothing heavy, so that ``octoskill --help`` stays fast.
 
 from __future__ import annotations
 
-__all__ = ["SMOOTHING", "MODEL", "ROBOT", "TRANSFER", "EXTRACTIONS", "ROBOT_MODEL", "REFINEMENT", "EXPERIMENT", "METHODS"]
+__all__ = ["SMOOTHING", "MODEL", "ROBOT", "TRANSFER", "EXTRACTIONS", "ROBOT_MODEL", "REFINEMENT", "EXPERIMENT", "METHODS",
+           "EIGEN_SCALES"]
 
 #: :func:`octoskill.smooth`: the paper's 50 x 50 grid; a cubic B-spline
 #: surface (degree None: 3 for "bspline", 7 for "legendre") on knots from the
@@ -40,15 +41,22 @@ ROBOT_MODEL = dict(n_components=6, layout="em", kp=400.0)
 #: Refinement methods, in report order.
 METHODS = ("rwr", "power", "cmaes")
 
+#: What the policy's eigencomponents are explored in units of
+#: (:meth:`octoskill.RefinementProblem.exploration_scale`): the spread of
+#: their dimension in the robot data, or within their own component.
+EIGEN_SCALES = ("data", "component")
+
 #: :func:`octoskill.refine`: the paper's 20 initial rollouts and 40
 #: iterations; M best rollouts kept; exploration annealed with the error.
-#: The initial spread and the minimal exploration (normalised policy units)
-#: are each method's own best of six settings tried with the same budget on
-#: the same reaches (benches/refinement_tuning.py; CMA-ES has no minimal
-#: exploration, its step size is sigma_init).
+#: The initial spread, the minimal exploration (normalised policy units)
+#: and the scale of the eigencomponents are each method's own best of twelve
+#: settings tried with the same budget on the same reaches
+#: (benches/refinement_tuning.py; CMA-ES has no minimal exploration, its
+#: step size is sigma_init).
 REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, anneal=True,
                   sigma_init=dict(rwr=0.02, power=0.05, cmaes=0.02),
-                  sigma0=dict(rwr=0.01, power=0.01, cmaes=0.0))
+                  sigma0=dict(rwr=0.005, power=0.01, cmaes=0.0),
+                  eigen_scale=dict(rwr="component", power="data", cmaes="data"))
 
 #: :func:`octoskill.run_experiment`: independent runs per method (the paper's 30).
 EXPERIMENT = dict(n_runs=30, methods=METHODS)

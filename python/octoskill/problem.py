@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_float_array, check_float
+from ._validation import as_float_array, check_choice, check_float
+from .defaults import EIGEN_SCALES
 
 __all__ = ["EVAL_TIMES", "RefinementProblem", "split_covariances"]
 
@@ -138,6 +139,25 @@ class RefinementProblem:
                   doc="Initial velocity of [u, v, e], (n_modules, 3), or None (at rest).")
     n_components = property(lambda self: self._core.n_components, doc="K of the policy GMM.")
     n_modules = property(lambda self: self._core.n_modules, doc="Number of modules.")
+
+    def exploration_scale(self, eigen_scale: str = "data") -> np.ndarray:
+        """The scale of every policy entry that exploration is expressed in, (n_params,).
+
+        The centres keep :attr:`scale`. The eigencomponents ``sqrt(lambda_1) v_1``
+        take, with ``eigen_scale="data"``, :attr:`scale` too (the spread of
+        their dimension in the data) and, with ``"component"``, the spread of
+        their dimension within their own component,
+        ``sqrt(diag(residual_cov + w w^T))``: a narrow component explored on
+        the data's scale changes shape entirely with every step.
+        """
+        check_choice(eigen_scale, "eigen_scale", EIGEN_SCALES)
+        if eigen_scale == "data":
+            return self.scale.copy()
+        k, d = self.residual_cov.shape[:2]
+        w = self.policy0[k * d:].reshape(k, d)
+        own = np.sqrt(np.diagonal(self.residual_cov, axis1=1, axis2=2) + w**2).ravel()
+        data = self.scale[k * d:]
+        return np.concatenate([self.scale[:k * d], np.where(own > 1e-9 * data, own, data)])
 
     def _replace(self, **changes) -> "RefinementProblem":
         """The same problem rebuilt with some constructor arguments changed."""

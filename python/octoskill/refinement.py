@@ -19,8 +19,11 @@ policies around the transfer, then one rollout per iteration):
     CMA-ES from the ``cma`` package, minimising the tip error.
 
 All methods work in normalised policy coordinates ``z = (theta - theta_0) /
-scale`` (``scale``: the spread of each dimension of the robot data), so one
-``sigma`` means the same for centres in s, t and in module parameters.
+scale`` (``scale``: for the centres the spread of each dimension of the
+robot data, so one ``sigma`` means the same for centres in s, t and in
+module parameters; for the eigencomponents the same, or the spread within
+their own component, each method's choice:
+:meth:`RefinementProblem.exploration_scale`).
 Runs are vectorised: many independent runs step together, and each step's
 rollouts of all runs go to Rust in one call. A run's numbers depend only on
 its own seed, never on which other runs share its batch.
@@ -34,7 +37,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ._validation import check_choice, check_float, check_int, show
-from .defaults import METHODS, REFINEMENT
+from .defaults import EIGEN_SCALES, METHODS, REFINEMENT
 
 __all__ = ["refine", "RefinementResult", "METHODS", "run_seeds"]
 
@@ -95,8 +98,9 @@ def run_seeds(random_state, n_runs: int, first: int = 0) -> list[np.random.SeedS
 class _Runs:
     """Book-keeping of a batch of runs: every rollout, in z coordinates."""
 
-    def __init__(self, problem, n_runs, budget):
+    def __init__(self, problem, n_runs, budget, scale):
         self.problem = problem
+        self.scale = scale
         self.n = n_runs
         self.z = np.zeros((n_runs, budget, problem.n_params))
         self.tips = np.zeros((n_runs, budget, 9))
@@ -112,7 +116,7 @@ class _Runs:
         z = z[:, None] if z.ndim == 2 else z
         n_steps = z.shape[1]
         p = self.problem
-        out = p.rollouts((p.policy0 + z * p.scale).reshape(-1, z.shape[2]))
+        out = p.rollouts((p.policy0 + z * self.scale).reshape(-1, z.shape[2]))
         i = slice(self.count, self.count + n_steps)
         self.z[:, i] = z
         self.tips[:, i] = out["tips"].reshape(self.n, n_steps, 9)
@@ -170,8 +174,8 @@ def _conditioned(y, z, w, target):
 def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT["n_init"],
            n_iter: int = REFINEMENT["n_iter"], random_state=None, *, run: int = 0,
            n_best: int = REFINEMENT["n_best"], sigma_init: float | None = None,
-           sigma0: float | None = None, anneal: bool = REFINEMENT["anneal"], seeds=None,
-           progress=None):
+           sigma0: float | None = None, eigen_scale: str | None = None,
+           anneal: bool = REFINEMENT["anneal"], seeds=None, progress=None):
     """Refine a transferred policy by policy search.
 
     Parameters
@@ -202,6 +206,15 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
     sigma0 : float, optional
         Minimal exploration ``Sigma_0 = sigma0^2 I`` of RWR and PoWER
         (normalised units); by default the method's own.
+    eigen_scale : {"data", "component"}, optional
+        The unit of the eigencomponents in the normalised policy
+        coordinates (:meth:`RefinementProblem.exploration_scale`); by
+        default the method's own. Exploring a narrow component on the
+        data's scale reshapes it at every step: RWR's regression on the
+        outcomes suffers from that (on the shipped family, the final error
+        on reaches beyond the robot's reach went from 4.1 to 3.1 % median
+        with ``"component"``), PoWER and CMA-ES do slightly better with
+        ``"data"`` (benches/refinement_tuning.py).
     anneal : bool
         Shrink ``Sigma_0`` with the best error so far relative to the first
         (RWR and PoWER): a fixed ``Sigma_0`` sets the error floor.
@@ -223,6 +236,8 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
     sigma_init = check_float(REFINEMENT["sigma_init"][method] if sigma_init is None else sigma_init,
                              "sigma_init", positive=True)
     sigma0 = check_float(REFINEMENT["sigma0"][method] if sigma0 is None else sigma0, "sigma0", nonnegative=True)
+    eigen_scale = check_choice(REFINEMENT["eigen_scale"][method] if eigen_scale is None else eigen_scale,
+                               "eigen_scale", EIGEN_SCALES)
     if not isinstance(anneal, bool):
         raise TypeError(f"anneal must be True or False, got {show(anneal)}")
     run = check_int(run, "run", minimum=0)
@@ -233,7 +248,7 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         seeds = run_seeds(random_state, 1, first=run)
     rngs = [np.random.default_rng(s) for s in seeds]
     n_runs, n_par, budget = len(seeds), problem.n_params, n_init + n_iter
-    runs = _Runs(problem, n_runs, budget)
+    runs = _Runs(problem, n_runs, budget, problem.exploration_scale(eigen_scale))
     # One BLAS thread: the batched algebra here is small, and idle BLAS threads
     # spinning between calls would take the cores from the Rust rollouts.
     with threadpool_limits(1):
@@ -287,7 +302,7 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         b = int(np.argmin(err))
         results.append(RefinementResult(
             method=method, error_pct=best_so_far, rollout_error_pct=err.copy(),
-            rewards=runs.reward[r].copy(), policy=problem.policy0 + runs.z[r, b] * problem.scale,
+            rewards=runs.reward[r].copy(), policy=problem.policy0 + runs.z[r, b] * runs.scale,
             tips=runs.tips[r, b].reshape(3, 3), n_projected=int(runs.projected[r]),
             n_violations=int(runs.violations[r]),
             random_state=int(seeds[r].entropy), run=int(seeds[r].spawn_key[0])))
