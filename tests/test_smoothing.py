@@ -233,10 +233,25 @@ def test_penalised_fit_and_reml_match_dense_algebra(base):
     pts, s = _spline_points(rng)
     pts.y = np.column_stack([np.sin(3 * s + pts.t_frame[pts.frame_of]), s**2, np.cos(2 * s)])
     pts.y = pts.y + rng.normal(0, 0.05, pts.y.shape)
-    full = np.full(pts.n_frames, 0.2)
+    # The full length varies from frame to frame, so that l(t) depends on lambda_t.
+    full = 0.2 * (1 + 0.1 * np.sin(2 * np.pi * pts.t_frame)) + rng.normal(0, 0.004, pts.n_frames)
     lam = (0.1, 0.01)   # on the grid the REML search walks
     surface = _SplineSurface((6, 7), 3, base)
     fit = _SplineFit(surface, pts, s, full, lam, True)
+
+    # l(t): the relative lengths fitted in the t-basis with penalty lambda_t on their
+    # second differences (scipy's basis, numpy's differences), relative to the
+    # basis' mean diagonal as the fit's own penalty, with the fit's ridge.
+    from scipy.interpolate import BSpline
+
+    from octoskill.smoothing import _RIDGE
+    b = BSpline.design_matrix(pts.t_frame, surface.t_knots, surface.degree).toarray()
+    d2 = np.diff(np.eye(b.shape[1]), 2, axis=0)
+    g = b.T @ b
+    unit = np.mean(np.diag(g))
+    ell = b @ np.linalg.solve(g + unit * (lam[1] * d2.T @ d2 + _RIDGE * np.eye(len(g))), b.T @ (full / full.mean()))
+    np.testing.assert_allclose(surface.length(pts.t_frame), ell, rtol=1e-10)
+    assert np.ptp(ell) > 0.1  # it does vary
 
     x = _spline_design(surface, pts, s)
     # Each frame's translation eliminated by centring rows and columns per frame.
