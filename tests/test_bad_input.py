@@ -648,6 +648,11 @@ case(E, "gamma 0", lambda c: c.problem.with_gamma(0.0), V, "gamma")
 case(E, "gamma NaN", lambda c: c.problem.with_gamma(NAN), V, "gamma")
 case(E, "gamma None", lambda c: c.problem.with_gamma(None), T, "gamma")
 case(E, "gamma 'x'", lambda c: c.problem.with_gamma("x"), T, "gamma")
+E = "RefinementProblem"
+for label, bad in [("refined too short", lambda p: np.ones(3, bool)),
+                   ("refined not boolean", lambda p: np.ones(p.n_params)),
+                   ("refined marks nothing", lambda p: np.zeros(p.n_params, bool))]:
+    case(E, label, lambda c, b=bad: c.problem._replace(refined=b(c.problem)), V, "refined")
 
 E = "RobotPolicy"
 case(E, "problem None", lambda c: o.RobotPolicy(None), T, "problem")

@@ -5,6 +5,7 @@ import pickle
 import numpy as np
 import octoskill as o
 import pytest
+from octoskill.defaults import ROBOT_MODEL
 from octoskill.extraction import extract_modules, from_uve, to_uve
 from octoskill.problem import EVAL_TIMES, RefinementProblem
 from reference import from_uve_reference, rollout_motion_reference, to_uve_reference
@@ -164,10 +165,13 @@ def test_rollout_problem_exposes_and_pickles_what_it_holds(transferred):
     prob = transferred.problem._replace(x0=np.full((2, 3), 0.1), v0=np.full((2, 3), -0.2))
     assert not hasattr(prob, "_args")
     core = prob._core
-    assert core.n_components == prob.n_components == 6 and core.n_modules == prob.n_modules == 2
+    k = 2 * ROBOT_MODEL["n_components"]  # one cell per module in s, n_components in t
+    assert core.n_components == prob.n_components == k and core.n_modules == prob.n_modules == 2
     assert core.limits == (0.05, 1.8, 2 * np.pi / 3) == (core.l0, core.max_stretch, core.max_beta)
     assert core.eval_times == list(EVAL_TIMES) and core.gamma == prob.gamma
-    assert prob.residual_cov.shape == (6, 5, 5) and prob.targets.shape == (3, 3)
+    assert prob.residual_cov.shape == (k, 5, 5) and prob.targets.shape == (3, 3)
+    np.testing.assert_array_equal(prob.refined, transferred.problem.refined)  # _replace keeps it
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(prob)).refined, prob.refined)
     assert len(prob.module_of_link) == len(prob.s) == 49 and prob.n_t == 50
     np.testing.assert_array_equal(prob.x0, np.full((2, 3), 0.1))
     back = pickle.loads(pickle.dumps(core))
@@ -207,6 +211,25 @@ def test_policy_saves_and_loads_its_initial_state(tmp_path, transferred):
     old = o.RobotPolicy.load(o.RobotPolicy.from_transfer(plain).save(tmp_path / "old.npz"))
     assert old.problem.x0 is None and old.problem.v0 is None
     np.testing.assert_array_equal(old.motion(), plain.problem.motion(plain.problem.policy0))
+
+
+def test_grid_policy_refines_what_its_cells_output(tmp_path, transferred):
+    """One cell per module in s; refinement moves the cells' (u, v, e) and nothing else."""
+    prob, model = transferred.problem, transferred.model
+    assert tuple(model.grid_cells_) == (prob.n_modules, ROBOT_MODEL["n_components"])
+    k = prob.n_components
+    want = np.zeros((2, k, 5), dtype=bool)
+    want[0, :, 2:] = True  # the centres' outputs; not their (s, t), not the eigencomponents
+    np.testing.assert_array_equal(prob.refined, want.ravel())
+    for method in ("rwr", "cmaes"):
+        r = o.refine(prob, method, n_iter=5, random_state=0)
+        np.testing.assert_array_equal(r.policy[~prob.refined], prob.policy0[~prob.refined])
+        assert not np.array_equal(r.policy[prob.refined], prob.policy0[prob.refined])
+        np.testing.assert_allclose(prob.rollouts(r.policy)["error_pct"][0], r.error_pct[-1], rtol=1e-12)
+    # Saved and loaded with the policy; a file written before (no mask) refines everything.
+    pol = o.RobotPolicy.from_transfer(transferred)
+    np.testing.assert_array_equal(o.RobotPolicy.load(pol.save(tmp_path / "p.npz")).problem.refined, prob.refined)
+    assert prob._replace(refined=None).refined.all()
 
 
 def test_policy_rollout_matches_python_kinematics(transferred):
@@ -302,8 +325,11 @@ def test_refine_single_run(transferred):
     np.testing.assert_array_equal(r.error_pct, again.error_pct)
 
 
-def test_exploration_scale_is_each_components_own_spread(transferred):
-    prob, model = transferred.problem, transferred.model
+def test_exploration_scale_is_each_components_own_spread(chain):
+    # A policy of EM components: refinement changes their covariances (a grid's only its outputs).
+    em = o.transfer(chain, policy_model=o.SurfaceDSGMR(n_components=6, layout="em", kp=400.0), random_state=0)
+    prob, model = em.problem, em.model
+    assert prob.refined.all()
     k, d = model.covariances_.shape[:2]
     np.testing.assert_array_equal(prob.exploration_scale("data"), prob.scale)
     got = prob.exploration_scale("component")
@@ -409,10 +435,12 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     plain = prob._replace(goals=prob.targets)
     at_targets = o.run_experiment(plain, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
     at_goals = o.run_experiment(prob, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
-    # Measured (5 runs): 4.56 +- 2.39 % aiming at the targets, 1.10 +- 0.02 % at
-    # the goals, against a floor of 1.04 %.
-    assert at_goals.mean() < floor + 0.3, (at_goals, floor)
-    assert at_goals.mean() < 0.5 * at_targets.mean(), (at_goals, at_targets)
+    # Measured (5 runs): 1.36 +- 0.27 % aiming at the targets, 1.064 +- 0.012 % at
+    # the goals, against a floor of 1.04 % (with the paper's kind of policy, K = 6 by
+    # EM: 4.56 +- 2.39 % and 1.10 +- 0.02 %). Aiming at the targets, every run
+    # lands above the floor by more than the bound below.
+    assert at_goals.mean() < floor + 0.1, (at_goals, floor)
+    assert at_goals.max() < at_targets.mean() - 0.1, (at_goals, at_targets)
     # A saved policy keeps both.
     back = o.RobotPolicy.load(o.RobotPolicy.from_transfer(tr).save(tmp_path / "p.npz")).problem
     np.testing.assert_array_equal(back.goals, prob.goals)

@@ -35,8 +35,11 @@ TRANSFER = dict(method="tip", gamma=30.0)
 EXTRACTIONS = ("tip", "chord", "base", "journal")
 
 #: The robot's DS-GMR model (:class:`octoskill.SurfaceDSGMR`), whose GMM is the
-#: policy that refinement changes: K components by EM, stiffness kP.
-ROBOT_MODEL = dict(n_components=6, layout="em", kp=400.0)
+#: policy that refinement changes: a grid of cells, one per module in s and
+#: ``n_components`` in t (:func:`octoskill.transfer`), narrow in s so that each
+#: cell covers its own module; refinement changes what the cells output.
+#: Stiffness kP.
+ROBOT_MODEL = dict(n_components=16, layout="grid", width=(0.05, 0.5), kp=400.0)
 
 #: Refinement methods, in report order.
 METHODS = ("rwr", "power", "cmaes")
@@ -48,14 +51,15 @@ EIGEN_SCALES = ("data", "component")
 
 #: :func:`octoskill.refine`: the paper's 20 initial rollouts and 40
 #: iterations; M best rollouts kept; exploration annealed with the error.
-#: The initial spread, the minimal exploration (normalised policy units)
-#: and the scale of the eigencomponents are each method's own best of twelve
-#: settings tried with the same budget on the same reaches
-#: (benches/refinement_tuning.py; CMA-ES has no minimal exploration, its
-#: step size is sigma_init).
+#: The initial spread and the minimal exploration (normalised policy units)
+#: are each method's own best of six settings tried with the same budget on
+#: the same reaches (benches/refinement_tuning.py; CMA-ES has no minimal
+#: exploration, its step size is sigma_init); the scale of the
+#: eigencomponents, which only a policy of EM components refines, each
+#: method's best of twelve settings (the same, ``--policy em``).
 REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, anneal=True,
-                  sigma_init=dict(rwr=0.02, power=0.05, cmaes=0.02),
-                  sigma0=dict(rwr=0.005, power=0.01, cmaes=0.0),
+                  sigma_init=dict(rwr=0.05, power=0.05, cmaes=0.02),
+                  sigma0=dict(rwr=0.005, power=0.005, cmaes=0.0),
                   eigen_scale=dict(rwr="component", power="data", cmaes="data"))
 
 #: :func:`octoskill.run_experiment`: independent runs per method (the paper's 30).

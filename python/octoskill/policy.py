@@ -160,7 +160,8 @@ class RobotPolicy:
         arrays = dict(policy=self.policy, policy0=p.policy0, scale=p.scale, priors=p.priors,
                       residual_cov=p.residual_cov, s=p.s,
                       module_of_link=np.asarray(p.module_of_link, dtype=np.int64),
-                      targets=p.targets, eval_times=np.asarray(p.eval_times, float), goals=p.goals)
+                      targets=p.targets, eval_times=np.asarray(p.eval_times, float), goals=p.goals,
+                      refined=p.refined)
         for name in ("x0", "v0"):
             if getattr(p, name) is not None:
                 arrays[name] = getattr(p, name)
@@ -192,7 +193,7 @@ class RobotPolicy:
                 robot=robot, targets=a["targets"], gamma=q["gamma"], policy0=a["policy0"],
                 scale=a["scale"], arm_length=q["arm_length"],
                 eval_times=[float(v) for v in a["eval_times"]], x0=a.get("x0"), v0=a.get("v0"),
-                goals=a.get("goals"))
+                goals=a.get("goals"), refined=a.get("refined"))
             if problem.policy0.shape != (problem.n_params,) or problem.scale.shape != (problem.n_params,):
                 raise ValueError("inconsistent shapes")
             octopus = None

@@ -72,6 +72,11 @@ class RefinementProblem:
         robot's limits let its tip reach (:meth:`reachable_goals`), so that
         where a target is out of reach refinement pursues the best it can
         do rather than a pose no rollout comes near.
+    refined : array_like of bool, shape (n_params,), optional
+        The policy entries refinement changes; by default all. A policy on
+        a grid of cells refines what its cells output, the centres' (u, v, e),
+        and keeps where the cells sit and their shapes, which are the
+        layout's (:func:`octoskill.transfer` sets this).
 
     Attributes
     ----------
@@ -85,6 +90,8 @@ class RefinementProblem:
         Arm length the tip errors are expressed in, metres.
     n_params : int
         Length of a policy vector.
+    refined : ndarray of bool, shape (n_params,)
+        The entries refinement changes.
 
     The constructor arguments ``priors``, ``residual_cov``, ``s``,
     ``module_of_link``, ``n_t``, ``kp``, ``kv``, ``targets``, ``gamma``,
@@ -94,7 +101,7 @@ class RefinementProblem:
 
     def __init__(self, *, priors, residual_cov, s, module_of_link, n_t, kp, kv, robot,
                  targets, gamma, policy0, scale, arm_length, eval_times=EVAL_TIMES, x0=None, v0=None,
-                 goals=None):
+                 goals=None, refined=None):
         n_m = robot.n_modules
         x0, v0 = (None if v is None else as_float_array(v, name, shape=(n_m, 3))
                   for v, name in ((x0, "x0"), (v0, "v0")))
@@ -117,6 +124,16 @@ class RefinementProblem:
         self.scale = np.asarray(scale, float)
         self.arm_length = float(arm_length)
         self.n_params = self._core.policy_len
+        if refined is None:
+            self.refined = np.ones(self.n_params, dtype=bool)
+        else:
+            r = np.asarray(refined)
+            if r.dtype != bool or r.shape != (self.n_params,):
+                raise ValueError(f"refined must be a boolean array of shape ({self.n_params},), "
+                                 f"got {r.dtype} {r.shape}")
+            if not r.any():
+                raise ValueError("refined must mark at least one policy entry")
+            self.refined = r.copy()
 
     # Read-only views of what the native problem holds.
     priors = property(lambda self: self._core.priors, doc="Priors of the policy GMM, (K,).")
@@ -165,7 +182,8 @@ class RefinementProblem:
                     module_of_link=self.module_of_link, n_t=self.n_t, kp=self.kp, kv=self.kv,
                     robot=self.robot, targets=self.targets, gamma=self.gamma, policy0=self.policy0,
                     scale=self.scale, arm_length=self.arm_length, eval_times=self.eval_times,
-                    x0=self.x0, v0=self.v0, goals=self.goals if "targets" not in changes else None)
+                    x0=self.x0, v0=self.v0, goals=self.goals if "targets" not in changes else None,
+                    refined=self.refined)
         return type(self)(**{**args, **changes})
 
     def with_gamma(self, gamma: float) -> "RefinementProblem":

@@ -18,7 +18,8 @@ policies around the transfer, then one rollout per iteration):
 ``"cmaes"``
     CMA-ES from the ``cma`` package, minimising the tip error.
 
-All methods work in normalised policy coordinates ``z = (theta - theta_0) /
+All methods work in normalised coordinates of the policy entries the
+problem refines (``RefinementProblem.refined``), ``z = (theta - theta_0) /
 scale`` (``scale``: for the centres the spread of each dimension of the
 robot data, so one ``sigma`` means the same for centres in s, t and in
 module parameters; for the eigencomponents the same, or the spread within
@@ -96,13 +97,15 @@ def run_seeds(random_state, n_runs: int, first: int = 0) -> list[np.random.SeedS
 
 
 class _Runs:
-    """Book-keeping of a batch of runs: every rollout, in z coordinates."""
+    """Book-keeping of a batch of runs: every rollout, in z coordinates of the refined entries."""
 
     def __init__(self, problem, n_runs, budget, scale):
         self.problem = problem
-        self.scale = scale
+        self.index = np.flatnonzero(problem.refined)
+        self.scale = scale[self.index]
+        self.n_free = len(self.index)
         self.n = n_runs
-        self.z = np.zeros((n_runs, budget, problem.n_params))
+        self.z = np.zeros((n_runs, budget, self.n_free))
         self.tips = np.zeros((n_runs, budget, 9))
         self.reward = np.zeros((n_runs, budget))
         self.error = np.zeros((n_runs, budget))
@@ -116,7 +119,7 @@ class _Runs:
         z = z[:, None] if z.ndim == 2 else z
         n_steps = z.shape[1]
         p = self.problem
-        out = p.rollouts((p.policy0 + z * self.scale).reshape(-1, z.shape[2]))
+        out = p.rollouts(self.policies(z).reshape(-1, p.n_params))
         i = slice(self.count, self.count + n_steps)
         self.z[:, i] = z
         self.tips[:, i] = out["tips"].reshape(self.n, n_steps, 9)
@@ -125,6 +128,13 @@ class _Runs:
         self.projected += out["projected"].reshape(self.n, n_steps).sum(axis=1)
         self.violations += out["violations"].reshape(self.n, n_steps).sum(axis=1).astype(int)
         self.count += n_steps
+
+
+    def policies(self, z):
+        """Policy vectors of z coordinates (..., n_free): the transfer with the refined entries moved."""
+        theta = np.broadcast_to(self.problem.policy0, z.shape[:-1] + (self.problem.n_params,)).copy()
+        theta[..., self.index] += z * self.scale
+        return theta
 
 
 def _weighted_deviations(x, w):
@@ -247,8 +257,9 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
     if single:
         seeds = run_seeds(random_state, 1, first=run)
     rngs = [np.random.default_rng(s) for s in seeds]
-    n_runs, n_par, budget = len(seeds), problem.n_params, n_init + n_iter
+    n_runs, budget = len(seeds), n_init + n_iter
     runs = _Runs(problem, n_runs, budget, problem.exploration_scale(eigen_scale))
+    n_par = runs.n_free
     # One BLAS thread: the batched algebra here is small, and idle BLAS threads
     # spinning between calls would take the cores from the Rust rollouts.
     with threadpool_limits(1):
@@ -302,7 +313,7 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         b = int(np.argmin(err))
         results.append(RefinementResult(
             method=method, error_pct=best_so_far, rollout_error_pct=err.copy(),
-            rewards=runs.reward[r].copy(), policy=problem.policy0 + runs.z[r, b] * runs.scale,
+            rewards=runs.reward[r].copy(), policy=runs.policies(runs.z[r, b]),
             tips=runs.tips[r, b].reshape(3, 3), n_projected=int(runs.projected[r]),
             n_violations=int(runs.violations[r]),
             random_state=int(seeds[r].entropy), run=int(seeds[r].spawn_key[0])))
@@ -312,7 +323,7 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
 def _cmaes(runs, rngs, sigma_init, budget, progress):
     import cma
 
-    n_par = runs.problem.n_params
+    n_par = runs.n_free
     # Each run's strategy samples from the run's own generator (cma's
     # ``randn`` option; ``seed=nan`` keeps cma from seeding NumPy's global
     # one), so runs sharing a batch never change each other's numbers.

@@ -9,6 +9,7 @@ model's GMM. The result is a :class:`Transfer` record.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -118,7 +119,12 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         The robot's DS-GMR model over ``[s, t, u, v, e]``, unfitted: its
         settings are used (it is cloned, and given ``random_state``). By
         default ``SurfaceDSGMR(**octoskill.defaults.ROBOT_MODEL)``; its GMM is
-        the policy that refinement changes.
+        the policy that refinement changes. With ``layout="grid"`` an int
+        ``n_components`` is the number of cells in t, with one cell per
+        module in s, and refinement changes only what the cells output (the
+        centres' u, v, e: ``problem.refined``); their place and shape are
+        the layout's. With ``layout="em"`` it changes the centres and the
+        first eigencomponents of the covariances (the paper's policy).
     gamma : float
         Reward bandwidth, 1/m.
     n_links : int, optional
@@ -184,7 +190,11 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     template = SurfaceDSGMR(**ROBOT_MODEL) if policy_model is None else policy_model
     if not isinstance(template, SurfaceDSGMR):
         raise TypeError(f"policy_model must be a SurfaceDSGMR (unfitted settings), got {type(template).__name__}")
-    model = clone(template).set_params(initial="demonstration", random_state=random_state).fit(surfaces)
+    model = clone(template).set_params(initial="demonstration", random_state=random_state)
+    if (model.layout == "grid" and isinstance(model.n_components, numbers.Integral)
+            and not isinstance(model.n_components, bool)):
+        model.set_params(n_components=(n_m, int(model.n_components)))  # one cell per module in s
+    model.fit(surfaces)
     x0, v0 = uve[0], initial_velocity(uve, 1.0 / (chain.n_t - 1))
     w, residual = split_covariances(model.covariances_)
     data = model.training_data(surfaces)
@@ -195,10 +205,17 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     # Where a target is out of the robot's reach, refinement aims at the
     # nearest point it can reach; the error is still measured to the target.
     goals = robot.nearest_reachable(targets, atol=REACHED * arm_length)
+    refined = None
+    if model.layout == "grid":
+        # The cells' place and shape are the layout; refinement changes what they output.
+        refined = np.zeros((2, model.n_components_, 5), dtype=bool)
+        refined[0, :, 2:] = True
+        refined = refined.ravel()
     problem = RefinementProblem(priors=model.priors_, residual_cov=residual, s=np.linspace(0, 1, n_links),
                                 module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
                                 robot=robot, targets=targets, gamma=gamma, policy0=policy0,
-                                scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0, goals=goals)
+                                scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0, goals=goals,
+                                refined=refined)
     e = np.linalg.norm(_at_eval_times(robot.tip(params)) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),
