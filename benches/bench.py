@@ -139,8 +139,9 @@ class NumpyRollouts:
         self.mol = np.asarray(a["module_of_link"])
         self.n_m = self.mol.max() + 1
         self.n_l = n_l
-        for name in ("policy0", "scale", "targets", "arm_length", "n_params", "gamma"):
+        for name in ("policy0", "scale", "targets", "goals", "arm_length", "n_params", "gamma", "refined"):
             setattr(self, name, getattr(problem, name))
+        self.exploration_scale = problem.exploration_scale
 
     def rollouts(self, policies):
         """Every policy at once: batched GMR over (policy, component, grid point), then the
@@ -356,27 +357,30 @@ def main():
             print(line)
             rows.append((k, n, t_o, t_n))
 
-    tr = o.transfer(o.decompose(o.smooth(o.synthetic_reach())))
-    prob = tr.problem
-    print(f"\nRollouts (the default policy: K = {prob.n_components}, 50 x 50 grid, {prob.n_modules} modules)")
-    npr = NumpyRollouts(prob)
-    pol = prob.policy0 + rng.normal(0, 0.05, (2000 if not args.quick else 500, prob.n_params)) * prob.scale
-    out_o, out_n = prob.rollouts(pol[:50]), npr.rollouts(pol[:50])
-    assert np.allclose(out_o["error"], out_n["error"], rtol=1e-9, atol=1e-12)
-    t_o = best_time(lambda: prob.rollouts(pol), repeat=3)
-    t_n1 = best_time(lambda: npr.rollouts(pol[:20]), repeat=2) / 20
-    print(f"  octoskill {len(pol) / t_o:9.0f} rollouts/s ({1e6 * t_o / len(pol):.1f} us each); "
-          f"numpy {1 / t_n1:7.0f} rollouts/s ({1e3 * t_n1:.2f} ms each); ratio {t_n1 * len(pol) / t_o:.0f}x")
+    chain = o.decompose(o.smooth(o.synthetic_reach()))
+    policies = [("the default policy, a grid", None),
+                ("the paper's kind, EM", o.SurfaceDSGMR(n_components=6, layout="em", kp=400.0))]
+    for label, model in policies:
+        prob = o.transfer(chain, policy_model=model).problem
+        print(f"\nRollouts ({label}: K = {prob.n_components}, 50 x 50 grid, {prob.n_modules} modules)")
+        npr = NumpyRollouts(prob)
+        pol = prob.policy0 + rng.normal(0, 0.05, (2000 if not args.quick else 500, prob.n_params)) * prob.scale
+        out_o, out_n = prob.rollouts(pol[:50]), npr.rollouts(pol[:50])
+        assert np.allclose(out_o["error"], out_n["error"], rtol=1e-9, atol=1e-12)
+        t_o = best_time(lambda: prob.rollouts(pol), repeat=3)
+        t_n1 = best_time(lambda: npr.rollouts(pol[:20]), repeat=2) / 20
+        print(f"  octoskill {len(pol) / t_o:9.0f} rollouts/s ({1e6 * t_o / len(pol):.1f} us each); "
+              f"numpy {1 / t_n1:7.0f} rollouts/s ({1e3 * t_n1:.2f} ms each); ratio {t_n1 * len(pol) / t_o:.0f}x")
 
-    print("\nRWR experiment, 30 runs x 60 rollouts (20 initial + 40 iterations)")
-    seeds = run_seeds(0, 30)
-    res_o = refine(prob, "rwr", seeds=seeds)
-    res_n = refine(npr, "rwr", seeds=seeds)
-    diff = max(np.abs(a.error_pct - b.error_pct).max() for a, b in zip(res_o, res_n))
-    t_o = best_time(lambda: refine(prob, "rwr", seeds=seeds), repeat=3, min_time=0)
-    t_n = best_time(lambda: refine(npr, "rwr", seeds=seeds), repeat=1, min_time=0)
-    print(f"  octoskill {t_o:.3f} s, numpy rollouts {t_n:.2f} s: ratio {t_n / t_o:.1f}x "
-          f"(largest difference of the error curves: {diff:.1e} %)")
+        print("RWR experiment, 30 runs x 60 rollouts (20 initial + 40 iterations)")
+        seeds = run_seeds(0, 30)
+        res_o = refine(prob, "rwr", seeds=seeds)
+        res_n = refine(npr, "rwr", seeds=seeds)
+        diff = max(np.abs(a.error_pct - b.error_pct).max() for a, b in zip(res_o, res_n))
+        t_o = best_time(lambda: refine(prob, "rwr", seeds=seeds), repeat=3, min_time=0)
+        t_n = best_time(lambda: refine(npr, "rwr", seeds=seeds), repeat=1, min_time=0)
+        print(f"  octoskill {t_o:.3f} s, numpy rollouts {t_n:.2f} s: ratio {t_n / t_o:.1f}x "
+              f"(largest difference of the error curves: {diff:.1e} %)")
     em_section(args.quick)
     fit_section(args.quick)
 

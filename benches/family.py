@@ -1,6 +1,7 @@
 """The pipeline with every default across the shipped family of simulated reaches.
 
     python benches/family.py [--members sim-00,sim-03] [--runs 30] [--no-robot] [--json FILE]
+                             [--robot-model '{"n_components": 8}']
 
 For every member of ``octoskill.datasets.reaches()`` and of its tracker-like
 variants (``reaches(tracked=True)``), and for ``synthetic_reach(seed)``,
@@ -21,7 +22,9 @@ member of each column (all errors in % of the arm length):
 * robot (unless ``--no-robot``): the floor no policy can beat
   (``RefinementProblem.reach_floor_pct``: the closest the robot's limits let
   its tip come to the targets), the transferred policy before refinement,
-  and after 40 iterations of RWR, PoWER and CMA-ES, mean of ``--runs`` runs.
+  and after 40 iterations of RWR, PoWER and CMA-ES, mean of ``--runs`` runs;
+  ``--robot-model`` changes settings of the robot's model
+  (``octoskill.defaults.ROBOT_MODEL``, given as JSON).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import time
 import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
+from octoskill.defaults import ROBOT_MODEL
 from octoskill.pipeline import imitation_errors
 
 #: A floor below this (% of the arm length) counts as reaching every target.
@@ -71,7 +75,7 @@ def end_to_end_pct(demo, rep, length):
     return 100 * np.sqrt(np.concatenate(sq).mean()) / length
 
 
-def evaluate(name, demo, twin, *, robot=True, runs=30):
+def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None):
     row = dict(member=name)
     arm = o.smooth(demo)
     row["smooth_rms"], row["smooth_max"] = arm.residual_rms_pct, arm.residual_max_pct
@@ -94,7 +98,8 @@ def evaluate(name, demo, twin, *, robot=True, runs=30):
     except ValueError:
         row["end_to_end"] = np.nan
     if robot:
-        tr = o.transfer(chain, random_state=0)
+        policy_model = None if not robot_model else o.SurfaceDSGMR(**{**ROBOT_MODEL, **robot_model})
+        tr = o.transfer(chain, policy_model=policy_model, random_state=0)
         row["robot_floor"] = tr.problem.reach_floor_pct()
         row["robot_before"] = tr.initial_tip_error_pct
         exp = o.run_experiment(tr.problem, n_runs=runs, random_state=0)
@@ -133,11 +138,14 @@ def main():
     ap.add_argument("--runs", type=int, default=30, help="refinement runs per method (default 30)")
     ap.add_argument("--no-robot", action="store_true", help="only smoothing and imitation")
     ap.add_argument("--json", help="also write the rows to this JSON file")
+    ap.add_argument("--robot-model", type=json.loads, default=None, metavar="JSON",
+                    help="settings of the robot's model, e.g. '{\"n_components\": 8, \"kp\": 200}'")
     args = ap.parse_args()
+    robot_model = {k: tuple(v) if isinstance(v, list) else v for k, v in (args.robot_model or {}).items()}
     rows = []
     selected = None if not args.members else set(args.members.split(","))
     for name, demo, twin in members(selected):
-        rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs))
+        rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs, robot_model=robot_model))
         print(json.dumps(rows[-1]), flush=True)
     groups = [("clean", [r for r in rows if r["member"].startswith("sim") and "tracked" not in r["member"]]),
               ("tracked", [r for r in rows if "tracked" in r["member"]]),
@@ -157,8 +165,8 @@ def main():
     if beyond:
         gap = [r["rwr"] - r["robot_floor"] for r in beyond]
         floors = [r["robot_floor"] for r in beyond]
-        print(f"\nfloor {min(floors):.2f}-{max(floors):.2f} %; RWR above the floor: median {np.median(gap):.2f}, "
-              f"worst {max(gap):.2f} %")
+        print(f"\nfloor {min(floors):.2f}-{max(floors):.2f} %; RWR above the floor: median {np.median(gap):.3g}, "
+              f"worst {max(gap):.3g} %")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

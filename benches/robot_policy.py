@@ -5,10 +5,13 @@
 On the reaches whose targets the two-module robot can reach (the synthetic
 reach, seeds 0 and 1, and the simulated sim-02, 05, 11, 14 and 15), the
 transfer is run with robot models of K = 3 (the paper's), 6 and 12
-components by EM, and with a grid layout of one cell per module in s and
-20 in t; printed: the policy's length, the transferred policy's tip error
-before refinement and the mean final tip error of ``--runs`` runs of RWR
-(40 iterations), per reach, then the median and the worst (%).
+components by EM (refinement changes their centres and the first
+eigencomponents of their covariances), and with grids of one cell per
+module in s and 8, 16 (the default) and 24 in t (refinement changes what
+the cells output); printed: the number of policy entries refined, the
+transferred policy's tip error before refinement and the mean final tip
+error of ``--runs`` runs of RWR (40 iterations), per reach, then the median
+and the worst (%).
 """
 
 from __future__ import annotations
@@ -24,7 +27,9 @@ MODELS = {
     "EM, K = 3": dict(n_components=3, layout="em"),
     "EM, K = 6": dict(n_components=6, layout="em"),
     "EM, K = 12": dict(n_components=12, layout="em"),
-    "grid, 2 x 20": dict(n_components=(2, 20), layout="grid", width=(0.05, 0.5)),
+    "grid, 2 x 8": dict(n_components=8),
+    "grid, 2 x 16 (default)": dict(n_components=16),
+    "grid, 2 x 24": dict(n_components=24),
 }
 REACHABLE = ("sim-02", "sim-05", "sim-11", "sim-14", "sim-15")
 
@@ -36,7 +41,7 @@ def main():
     named = {d.name: d for d in ds.reaches()}
     recs = [(f"synthetic {s}", o.synthetic_reach(seed=s)) for s in (0, 1)] + [(n, named[n]) for n in REACHABLE]
     chains = [(name, o.decompose(o.smooth(d))) for name, d in recs]
-    print("| robot model | policy length | " + " | ".join(n for n, _ in chains) + " | median | worst |")
+    print("| robot model | entries refined | " + " | ".join(n for n, _ in chains) + " | median | worst |")
     print("|---" * (len(chains) + 4) + "|")
     for label, kw in MODELS.items():
         cells, before, after = [], [], []
@@ -46,7 +51,7 @@ def main():
             before.append(tr.initial_tip_error_pct)
             after.append(float(e[:, -1].mean()))
             cells.append(f"{before[-1]:.2f} -> {after[-1]:.3g}")
-        print(f"| {label} | {tr.problem.n_params} | " + " | ".join(cells)
+        print(f"| {label} | {int(tr.problem.refined.sum())} | " + " | ".join(cells)
               + f" | {np.median(before):.2f} -> {np.median(after):.3g} | {max(before):.2f} -> {max(after):.3g} |",
               flush=True)
 

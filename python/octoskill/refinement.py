@@ -218,13 +218,15 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         (normalised units); by default the method's own.
     eigen_scale : {"data", "component"}, optional
         The unit of the eigencomponents in the normalised policy
-        coordinates (:meth:`RefinementProblem.exploration_scale`); by
-        default the method's own. Exploring a narrow component on the
-        data's scale reshapes it at every step: RWR's regression on the
-        outcomes suffers from that (on the shipped family, the final error
-        on reaches beyond the robot's reach went from 4.1 to 3.1 % median
-        with ``"component"``), PoWER and CMA-ES do slightly better with
-        ``"data"`` (benches/refinement_tuning.py).
+        coordinates (:meth:`RefinementProblem.exploration_scale`), for a
+        policy that refines them (EM components; a grid policy refines only
+        its cells' outputs); by default the method's own. Exploring a narrow
+        component on the data's scale reshapes it at every step: RWR's
+        regression on the outcomes suffers from that (K = 6 by EM, on the
+        shipped family: the final error on reaches beyond the robot's reach
+        went from 4.1 to 3.1 % median with ``"component"``), PoWER and
+        CMA-ES do slightly better with ``"data"``
+        (``benches/refinement_tuning.py --policy em``).
     anneal : bool
         Shrink ``Sigma_0`` with the best error so far relative to the first
         (RWR and PoWER): a fixed ``Sigma_0`` sets the error floor.
