@@ -266,3 +266,53 @@ def test_fit_several_reaches_then_reach_a_new_target(tmp_path):
     assert one.returncode == 0, one.stderr
     bad = cli("reach", "one.npz", "--target", "0", "0", "0.1", "--out", "x", cwd=tmp_path)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "several reaches" in bad.stderr
+
+
+def test_heldout_command(tmp_path):
+    """Leave-one-out from the command line: the table, the figure and the report, in the recordings' axes."""
+    import octoskill.datasets
+    from octoskill.generalisation import interior
+
+    fam = octoskill.datasets.target_family()
+    members = (1, 4, 5, 6, 9)  # a cross on the family's grid: only reach 5 is surrounded
+    files = [str(o.save_demonstration(fam.demos[i], tmp_path / f"reach{i}.npz")) for i in members]
+    r = cli("heldout", *files, "--out", "ho", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "1 held out of 5" in r.stderr.strip().splitlines()[-1] and "warning" not in r.stderr
+    out = tmp_path / "ho"
+    assert {p.name for p in out.iterdir()} == {"metrics.json", "workspace.png", "report.html"}
+    m = json.loads((out / "metrics.json").read_text())
+    (row,) = m["held_out"]
+    assert row["recording"] == "reach5.npz" and m["recordings"] == [f"reach{i}.npz" for i in members]
+    # The target in the recordings' own axes: the recorded tip at the end relative to the base,
+    # up to the smoothing (0.7 % of the 0.2 m arm at most on this family, measured 0.3 mm here).
+    demo = fam.demos[5]
+    np.testing.assert_allclose(row["target_m"], demo.frames[-1][-1] - demo.frames[-1][0], atol=3e-3)
+    # The model beats the nearest demonstration on both figures, as leave_one_out measures it.
+    assert row["model_tip_pct"] < row["nearest_tip_pct"] and row["model_rms_pct"] < row["nearest_rms_pct"]
+    assert m["median"]["model_tip_pct"] == m["worst"]["model_tip_pct"] == row["model_tip_pct"]
+    page = (out / "report.html").read_text()
+    assert "reach5.npz" in page and page.count("<tr>") == 1 + 1 + 2 and "data:image/png;base64," in page
+    # Refused: a non-empty directory, too few recordings, a position out of range; one line each.
+    for argv in (["heldout", *files, "--out", "ho"], ["heldout", *files[:3], "--out", "few"],
+                 ["heldout", *files[:4], "--out", "bad"],  # none surrounded by the others
+                 ["heldout", *files, "--out", "bad", "--held-out", "7"],
+                 ["heldout", *files, "--out", "bad", "--held-out", "x"]):
+        bad = cli(*argv, cwd=tmp_path)
+        assert bad.returncode == 2 and one_error_line(bad.stderr), (argv, bad.stderr)
+    assert not (tmp_path / "few").exists() and not (tmp_path / "bad").exists()
+    # Which recordings are held out by default: those the others' targets surround, on the
+    # whole family its four interior members (its targets lie on a curved patch).
+    targets = np.stack([d.frames[-1][-1] - d.frames[-1][0] for d in fam.demos])
+    np.testing.assert_array_equal(interior(targets), fam.interior)
+
+
+def test_interior_of_a_planar_grid():
+    from octoskill.generalisation import interior
+
+    g = np.stack(np.meshgrid(np.arange(4.0), np.arange(4.0), indexing="ij"), axis=-1).reshape(-1, 2)
+    rot = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))[0]
+    targets = np.column_stack([g, np.zeros(16)]) @ rot.T + 5.0  # the plane turned and moved in space
+    np.testing.assert_array_equal(interior(targets), [5, 6, 9, 10])
+    with pytest.raises(ValueError, match="targets"):
+        interior(targets[:3])

@@ -1,8 +1,10 @@
 """Command line: ``octoskill demo`` and friends.
 
 ``demo`` runs everything; ``fit`` saves the octopus DS-GMR model of a
-recording, ``transfer`` saves the (refined) robot policy and ``plot`` draws
-either saved file. Errors in what the user gave (a missing file, bad data, a
+recording (or of several, with their targets as context), ``transfer`` saves
+the (refined) robot policy, ``reach`` takes a model of several reaches to a
+new target, ``heldout`` judges one on reaches it did not see, and ``plot``
+draws a saved file. Errors in what the user gave (a missing file, bad data, a
 non-empty output directory, an existing output file without ``--force``)
 print one line on stderr and exit with code 2; no traceback.
 """
@@ -89,6 +91,19 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random step (default 0)")
     r.add_argument("--force", action="store_true", help="write into a non-empty output directory")
     r.add_argument("--quiet", action="store_true", help="no summary line")
+
+    h = sub.add_parser("heldout", help="hold each reach out in turn: fit on the others, reproduce for its "
+                       "target, compare with two baselines; write metrics, a workspace figure and a report")
+    h.add_argument("data", nargs="+", metavar="DATA",
+                   help="recordings (.npz, .csv, .mat) of one skill toward different targets, in one frame")
+    h.add_argument("--out", required=True, metavar="DIR", help="directory of the metrics, figure and report")
+    h.add_argument("--held-out", type=_indices, default=None, metavar="I,J,...",
+                   help="which recordings to hold out, by position from 0 (default: those whose target lies "
+                        "inside the others')")
+    h.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the models (default 0)")
+    h.add_argument("--force", action="store_true", help="write into a non-empty output directory")
+    h.add_argument("--quiet", action="store_true", help="no progress bar or summary line")
+    h.set_defaults(synthetic=False)
 
     g = sub.add_parser("plot", help="draw a saved model (fit, demo) or robot policy (transfer, demo)")
     g.add_argument("file", metavar="MODEL_OR_POLICY.npz")
@@ -245,6 +260,71 @@ def _reach(args):
               f"{args.iterations} iterations of RWR (best of {args.runs} runs); written to {out}", file=sys.stderr)
 
 
+def _indices(text):
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated positions like 1,4,7, got {text!r}") from None
+
+
+def _heldout(args):
+    import json
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from . import plots
+    from ._files import atomic_write, check_out_dir, output_directory
+    from .dsgmr import DSGMR
+    from .generalisation import interior, leave_one_out
+    from .link_chain import reach_target
+    from .report import HELD_OUT_COLUMNS, held_out_html
+
+    out = check_out_dir(args.out, args.force)
+    if len(args.data) < 4:
+        raise ValueError(f"heldout needs at least 4 recordings (3 to blend, 1 to hold out), got {len(args.data)}")
+    chains = _chains(args)
+    names = [Path(d).name for d in args.data]
+    targets = np.stack([reach_target(c) for c in chains])
+    if args.held_out is None:
+        held = [int(i) for i in interior(targets)]
+        if not held:
+            raise ValueError("no recording's target lies inside the others': name the ones to hold out "
+                             "with --held-out")
+    else:
+        held = list(dict.fromkeys(args.held_out))
+        bad = [i for i in held if not 0 <= i < len(chains)]
+        if bad:
+            raise ValueError(f"--held-out positions must be in 0..{len(chains) - 1}, got {bad}")
+    results = []
+    with tqdm(total=len(held), desc="held out", unit="reach", leave=False, disable=args.quiet) as bar:
+        for i in held:  # one at a time, for the bar: each is a fit on all the others
+            results += leave_one_out(chains, [i], model=DSGMR(random_state=args.seed))
+            bar.update()
+    rb = chains[0].base_rotation  # base frame -> the recordings' axes: x @ rb.T
+    rows = [dict(recording=names[r.index], target_m=(r.target @ rb.T).tolist(), n_components=r.n_components,
+                 fit_seconds=r.fit_seconds, **{k: getattr(r, k) for k, _ in HELD_OUT_COLUMNS})
+            for r in results]
+    metrics = dict(recordings=names, held_out=rows, seed=args.seed,
+                   median={k: float(np.median([r[k] for r in rows])) for k, _ in HELD_OUT_COLUMNS},
+                   worst={k: float(np.max([r[k] for r in rows])) for k, _ in HELD_OUT_COLUMNS})
+    figure = ("workspace.png", lambda: plots.plot_workspace(
+        targets @ rb.T, np.stack([r.target for r in results]) @ rb.T,
+        np.stack([r.model_end_tip for r in results]) @ rb.T, labels=[names[r.index] for r in results],
+        title="Held-out targets: where the model of the other reaches ends"))
+    with output_directory(out, force=args.force) as tmp:  # out changes only once all is written
+        _draw_figures([figure], tmp)
+        atomic_write(tmp / "metrics.json", json.dumps(metrics, indent=2).encode())
+        atomic_write(tmp / "report.html", held_out_html(metrics, tmp / "workspace.png").encode())
+    if not args.quiet:
+        med, worst = metrics["median"], metrics["worst"]
+        print(f"{len(rows)} held out of {len(chains)}: end tip {med['model_tip_pct']:.2f} % median, "
+              f"{worst['model_tip_pct']:.2f} % worst (nearest {med['nearest_tip_pct']:.2f}, blend "
+              f"{med['blend_tip_pct']:.2f}); motion RMS {med['model_rms_pct']:.2f} / {worst['model_rms_pct']:.2f} % "
+              f"(nearest {med['nearest_rms_pct']:.2f}, blend {med['blend_rms_pct']:.2f}); written to {out}",
+              file=sys.stderr)
+
+
 def _transfer(args):
     from .policy import RobotPolicy
     from .refinement import refine
@@ -395,6 +475,8 @@ def _main(argv) -> int:
             _transfer(args)
         elif args.command == "reach":
             _reach(args)
+        elif args.command == "heldout":
+            _heldout(args)
         elif args.command == "plot":
             _plot(args)
         elif args.command == "sweep":

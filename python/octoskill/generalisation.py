@@ -25,7 +25,7 @@ import numpy as np
 
 from .link_chain import LinkChain, reach_target
 
-__all__ = ["HeldOut", "leave_one_out", "blend_weights"]
+__all__ = ["HeldOut", "leave_one_out", "blend_weights", "interior"]
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,45 @@ def blend_weights(targets, target) -> np.ndarray:
     d = targets[1:] - targets[0]
     w, *_ = np.linalg.lstsq(d.T, np.asarray(target, dtype=float) - targets[0], rcond=None)
     return np.concatenate([[1.0 - w.sum()], w])
+
+
+def interior(targets) -> np.ndarray:
+    """Indices of the targets that the other targets surround.
+
+    A target is interior when it lies inside the convex hull of the others
+    by at least half their spacing (the median distance from a target to its
+    nearest other one), in the targets' principal plane (their two leading
+    principal axes), as reach targets spread over a patch of the workspace:
+    such a reach can be held out without asking the model to extrapolate.
+    On a grid of targets these are the ones off its edge.
+
+    Parameters
+    ----------
+    targets : array_like, shape (n, 3)
+
+    Returns
+    -------
+    ndarray of int
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    t = np.asarray(targets, dtype=float)
+    if t.ndim != 2 or t.shape[1] != 3 or len(t) < 4:
+        raise ValueError(f"targets must have shape (n, 3) with n >= 4, got {t.shape}")
+    t = t - t.mean(axis=0)
+    p = t @ np.linalg.svd(t, full_matrices=False)[2][:2].T
+    dist = np.linalg.norm(p[:, None] - p[None], axis=-1)
+    np.fill_diagonal(dist, np.inf)
+    spacing = float(np.median(dist.min(axis=1)))
+    inside = []
+    for i in range(len(p)):
+        try:
+            eq = ConvexHull(np.delete(p, i, axis=0)).equations  # inside: normal . x + offset <= 0
+        except QhullError:  # the others on a line: no hull to be inside
+            continue
+        if (eq[:, :2] @ p[i] + eq[:, 2]).max() < -0.5 * spacing:
+            inside.append(i)
+    return np.array(inside, dtype=int)
 
 
 def _rms_pct(a, b, length):

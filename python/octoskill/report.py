@@ -27,7 +27,7 @@ import numpy as np
 from ._files import atomic_savefig, atomic_write, signals_deferred
 from ._validation import check_int
 
-__all__ = ["FIGURES", "VIEW_CAPTION", "FigureWork", "write_report"]
+__all__ = ["FIGURES", "VIEW_CAPTION", "FigureWork", "write_report", "held_out_html"]
 
 #: File name -> caption of every figure, in report order.
 FIGURES = {
@@ -300,11 +300,61 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
         parts.append("<h2>Versions</h2>")
         parts.append(_kv_table([(str(k), _num(v)) for k, v in versions.items()]))
 
+    return _page("octoskill report", parts)
+
+
+def _page(title: str, parts: list[str]) -> str:
+    """A self-contained HTML page of the report's style."""
     body = "\n".join(parts)
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
-            f"<title>octoskill report</title><style>{_CSS}</style></head>"
+            f"<title>{html.escape(title)}</title><style>{_CSS}</style></head>"
             f"<body>\n{body}\n</body></html>\n")
+
+
+#: Caption of the held-out page's workspace figure.
+HELD_OUT_CAPTION = (
+    "Reach targets in the recordings' coordinates relative to the arm's base: the demonstrated "
+    "ones (grey) and each held-out one (star), joined to where the model fitted on the other "
+    "reaches ends for it, with the distance in millimetres.")
+
+#: Columns of the held-out table: (metrics key, header).
+HELD_OUT_COLUMNS = [("model_tip_pct", "model: end tip"), ("model_rms_pct", "model: motion RMS"),
+                    ("nearest_tip_pct", "nearest: end tip"), ("nearest_rms_pct", "nearest: motion RMS"),
+                    ("blend_tip_pct", "blend: end tip"), ("blend_rms_pct", "blend: motion RMS")]
+
+
+def held_out_html(metrics: dict, figure: Path | None = None) -> str:
+    """The leave-one-out page of ``octoskill heldout``: one row per held-out reach, median, worst, figure.
+
+    ``metrics`` is what the command writes to ``metrics.json``: ``held_out``
+    (one dict per held-out reach with ``recording``, ``target_m``,
+    ``n_components``, ``fit_seconds`` and the :data:`HELD_OUT_COLUMNS`),
+    ``median`` and ``worst`` (the columns' summaries) and ``recordings``.
+    """
+    rows = metrics.get("held_out") or []
+    header = ["held out", "target (mm)", "K", "fit (s)"] + [h for _, h in HELD_OUT_COLUMNS]
+    body = []
+    for r in rows:
+        target = " ".join(_num(1e3 * v, ".1f") for v in r.get("target_m") or [])
+        body.append([_num(r.get("recording")), target, _num(r.get("n_components")),
+                     _num(r.get("fit_seconds"), ".2g")] + [_pct(r.get(k)) for k, _ in HELD_OUT_COLUMNS])
+    for label in ("median", "worst"):
+        summary = metrics.get(label) or {}
+        body.append([f"<b>{label}</b>", "", "", ""] + [_pct(summary.get(k)) for k, _ in HELD_OUT_COLUMNS])
+    parts = ["<h1>octoskill: reaching targets never shown</h1>",
+             '<p class="muted">Each held-out reach is left out in turn: a DS-GMR model with the reach '
+             "targets as context is fitted on the other recordings and reproduced for the held-out "
+             "target, then compared with the held-out recording. The baselines get the same "
+             "information: the recording whose target is nearest, and a blend of the three nearest in "
+             "point space with weights summing to one. End tip: distance from the target at the end; "
+             "motion RMS: 3-D distance over the whole motion; both in percent of the held-out arm's "
+             "length.</p>",
+             f"<p>{len(metrics.get('recordings') or [])} recordings, {len(rows)} held out.</p>",
+             _table(header, body)]
+    if figure is not None:
+        parts.append(_figure(Path(figure), HELD_OUT_CAPTION))
+    return _page("octoskill held-out reaches", parts)
 
 
 def write_report(out, metrics: dict, *, demo, arm, chain, model, reproduction, transfer,
