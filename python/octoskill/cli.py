@@ -311,7 +311,7 @@ def _heldout(args):
     figure = ("workspace.png", lambda: plots.plot_workspace(
         targets @ rb.T, np.stack([r.target for r in results]) @ rb.T,
         np.stack([r.model_end_tip for r in results]) @ rb.T, labels=[names[r.index] for r in results],
-        title="Held-out targets: where the model of the other reaches ends"))
+        kind="held-out", title="Held-out targets: where the model of the other reaches ends"))
     with output_directory(out, force=args.force) as tmp:  # out changes only once all is written
         _draw_figures([figure], tmp)
         atomic_write(tmp / "metrics.json", json.dumps(metrics, indent=2).encode())

@@ -842,7 +842,7 @@ def plot_primitives(models: dict, *, times=(0.0, 0.25, 0.5, 0.75, 1.0)) -> Figur
 # Generalisation to new targets
 
 
-def plot_workspace(demonstrated, targets, reached=None, *, labels=None,
+def plot_workspace(demonstrated, targets, reached=None, *, labels=None, kind: str = "new",
                    title: str = "Workspace: demonstrated targets and new ones") -> Figure:
     """Reach targets in the base frame: the demonstrated ones and new ones with what was reached.
 
@@ -859,6 +859,8 @@ def plot_workspace(demonstrated, targets, reached=None, *, labels=None,
         in millimetres.
     labels : sequence of str, optional
         One label per new target, written before its distance.
+    kind : str
+        What the new targets are, for the legend ("new", "held-out").
     """
     demonstrated = np.asarray(demonstrated, dtype=float).reshape(-1, 3)
     targets = np.asarray(targets, dtype=float).reshape(-1, 3)
@@ -866,7 +868,7 @@ def plot_workspace(demonstrated, targets, reached=None, *, labels=None,
     ax = fig.add_subplot(projection="3d")
     d, t = demonstrated * _MM, targets * _MM
     ax.scatter(*d.T, color="0.45", s=30, depthshade=False, label="demonstrated targets")
-    ax.scatter(*t.T, color="tab:blue", marker="*", s=140, depthshade=False, label="new targets")
+    ax.scatter(*t.T, color="tab:blue", marker="*", s=140, depthshade=False, label=f"{kind} targets")
     pts = [d, t]
     if reached is not None:
         r = np.asarray(reached, dtype=float).reshape(-1, 3) * _MM
