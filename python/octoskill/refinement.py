@@ -188,6 +188,9 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
            anneal: bool = REFINEMENT["anneal"], seeds=None, progress=None):
     """Refine a transferred policy by policy search.
 
+    Only the policy entries ``problem.refined`` marks move (for the default
+    grid policy, what its cells output); the others stay as transferred.
+
     Parameters
     ----------
     problem : RefinementProblem
