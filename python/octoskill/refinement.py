@@ -129,7 +129,6 @@ class _Runs:
         self.violations += out["violations"].reshape(self.n, n_steps).sum(axis=1).astype(int)
         self.count += n_steps
 
-
     def policies(self, z):
         """Policy vectors of z coordinates (..., n_free): the transfer with the refined entries moved."""
         theta = np.broadcast_to(self.problem.policy0, z.shape[:-1] + (self.problem.n_params,)).copy()
@@ -227,7 +226,8 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         component on the data's scale reshapes it at every step: RWR's
         regression on the outcomes suffers from that (K = 6 by EM, on the
         shipped family: the final error on reaches beyond the robot's reach
-        went from 4.1 to 3.1 % median with ``"component"``), PoWER and
+        went from 4.35 to 3.83 % median with ``"component"``,
+        ``benches/family.py`` while that policy was the default), PoWER and
         CMA-ES do slightly better with ``"data"``
         (``benches/refinement_tuning.py --policy em``).
     anneal : bool
