@@ -242,9 +242,8 @@ def test_penalised_fit_and_reml_match_dense_algebra(base):
     # l(t): the relative lengths fitted in the t-basis with penalty lambda_t on their
     # second differences (scipy's basis, numpy's differences), relative to the
     # basis' mean diagonal as the fit's own penalty, with the fit's ridge.
-    from scipy.interpolate import BSpline
-
     from octoskill.smoothing import _RIDGE
+    from scipy.interpolate import BSpline
     b = BSpline.design_matrix(pts.t_frame, surface.t_knots, surface.degree).toarray()
     d2 = np.diff(np.eye(b.shape[1]), 2, axis=0)
     g = b.T @ b
