@@ -60,12 +60,7 @@ def validation_family(tracked=False) -> ds.TargetFamily:
     targets = np.stack([d.frames[-1][-1] for d in demos]) @ sim.BASE_ROTATION    # last tip, base frame
     if tracked:
         demos = [ds.track(d, 3000 + i) for i, d in enumerate(demos)]
-    g = np.array(grid)
-    plane, extent = g[:, 0], g[:, 1]
-    interior = np.flatnonzero((plane > plane.min()) & (plane < plane.max())
-                              & (extent > extent.min()) & (extent < extent.max()))
-    return ds.TargetFamily(demos=demos, base_rotation=sim.BASE_ROTATION.copy(), targets=targets, grid=g,
-                           interior=interior)
+    return ds.TargetFamily(demos=demos, base_rotation=sim.BASE_ROTATION.copy(), targets=targets, grid=np.array(grid))
 
 
 COLUMNS = ["model_tip_pct", "model_rms_pct", "nearest_tip_pct", "nearest_rms_pct", "blend_tip_pct",

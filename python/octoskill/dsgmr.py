@@ -449,9 +449,7 @@ class SurfaceDSGMR(BaseEstimator):
             return None
         if not isinstance(self.context_kernel, str):
             return float(self.context_kernel)
-        dist = np.linalg.norm(raw[:, None, :] - raw[None, :, :], axis=-1)
-        np.fill_diagonal(dist, np.inf)
-        width = float(np.median(dist.min(axis=1)))
+        width = _median_spacing(raw)
         return width if width > 0 else None
 
     def _targets(self, demos, xs):
@@ -1040,6 +1038,13 @@ def _standardise(data):
     scale = data.std(axis=0)
     scale[scale < 1e-12 * max(1.0, np.abs(centre).max())] = 1.0
     return (data - centre) / scale, centre, scale
+
+
+def _median_spacing(points):
+    """The median distance from each of ``points`` (n, d) to its nearest other one."""
+    dist = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
+    np.fill_diagonal(dist, np.inf)
+    return float(np.median(dist.min(axis=1)))
 
 
 def _context_scaling(c):

@@ -100,14 +100,14 @@ def interior(targets) -> np.ndarray:
     """
     from scipy.spatial import ConvexHull, QhullError
 
+    from .dsgmr import _median_spacing
+
     t = np.asarray(targets, dtype=float)
     if t.ndim != 2 or t.shape[1] != 3 or len(t) < 4:
         raise ValueError(f"targets must have shape (n, 3) with n >= 4, got {t.shape}")
     t = t - t.mean(axis=0)
     p = t @ np.linalg.svd(t, full_matrices=False)[2][:2].T
-    dist = np.linalg.norm(p[:, None] - p[None], axis=-1)
-    np.fill_diagonal(dist, np.inf)
-    spacing = float(np.median(dist.min(axis=1)))
+    spacing = _median_spacing(p)
     inside = []
     for i in range(len(p)):
         try:

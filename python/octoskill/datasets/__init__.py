@@ -217,7 +217,12 @@ class TargetFamily:
     base_rotation: np.ndarray
     targets: np.ndarray
     grid: np.ndarray
-    interior: np.ndarray
+
+    @property
+    def interior(self) -> np.ndarray:
+        planes, extents = np.unique(self.grid[:, 0]), np.unique(self.grid[:, 1])
+        return np.flatnonzero((self.grid[:, 0] > planes[0]) & (self.grid[:, 0] < planes[-1])
+                              & (self.grid[:, 1] > extents[0]) & (self.grid[:, 1] < extents[-1]))
 
     def context(self) -> np.ndarray:
         """Targets as the context of each demonstration, shape (n, 3) (the same as ``targets``)."""
@@ -241,10 +246,5 @@ def target_family(tracked: bool = False) -> TargetFamily:
     demos = _clean("targets")
     if _check_tracked(tracked):
         demos = [track(d, _TRACK_SEEDS["targets"] + i) for i, d in enumerate(demos)]
-    grid = np.array(data["grid"], dtype=float)
-    planes, extents = np.unique(grid[:, 0]), np.unique(grid[:, 1])
-    interior = np.flatnonzero(
-        (grid[:, 0] > planes[0]) & (grid[:, 0] < planes[-1])
-        & (grid[:, 1] > extents[0]) & (grid[:, 1] < extents[-1]))
     return TargetFamily(demos=demos, base_rotation=np.array(data["base_rotation"], dtype=float),
-                        targets=np.array(data["targets"], dtype=float), grid=grid, interior=interior)
+                        targets=np.array(data["targets"], dtype=float), grid=np.array(data["grid"], dtype=float))
