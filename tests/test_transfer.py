@@ -436,9 +436,9 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     at_targets = o.run_experiment(plain, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
     at_goals = o.run_experiment(prob, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
     # Measured (5 runs): 1.36 +- 0.27 % aiming at the targets, 1.064 +- 0.012 % at
-    # the goals, against a floor of 1.04 % (with the paper's kind of policy, K = 6 by
-    # EM: 4.56 +- 2.39 % and 1.10 +- 0.02 %). Aiming at the targets, every run
-    # lands above the floor by more than the bound below.
+    # the goals (worst run 1.085 %), against a floor of 1.04 % (with the paper's kind
+    # of policy, K = 6 by EM: 4.56 +- 2.39 % and 1.10 +- 0.02 %). Aiming at the
+    # targets instead, the same seeds give the same runs and the second bound fails.
     assert at_goals.mean() < floor + 0.1, (at_goals, floor)
     assert at_goals.max() < at_targets.mean() - 0.1, (at_goals, at_targets)
     # A saved policy keeps both.
