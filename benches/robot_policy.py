@@ -8,7 +8,8 @@ transfer is run with robot models of K = 3 (the paper's), 6 and 12
 components by EM (refinement changes their centres and the first
 eigencomponents of their covariances), and with grids of one cell per
 module in s and 8, 16 (the default) and 24 in t (refinement changes what
-the cells output); printed: the number of policy entries refined, the
+the cells output; and, for comparison, the 16-cell grid refined in
+everything, as EM components are); printed: the number of policy entries refined, the
 transferred policy's tip error before refinement and the mean final tip
 error of ``--runs`` runs of RWR (40 iterations), per reach, then the median
 and the worst (%).
@@ -30,6 +31,7 @@ MODELS = {
     "grid, 2 x 8": dict(n_components=8),
     "grid, 2 x 16 (default)": dict(n_components=16),
     "grid, 2 x 24": dict(n_components=24),
+    "grid, 2 x 16, refined in everything": dict(n_components=16, refine_all=True),
 }
 REACHABLE = ("sim-02", "sim-05", "sim-11", "sim-14", "sim-15")
 
@@ -45,13 +47,17 @@ def main():
     print("|---" * (len(chains) + 4) + "|")
     for label, kw in MODELS.items():
         cells, before, after = [], [], []
+        settings = dict(kw)
+        refine_all = settings.pop("refine_all", False)
         for _, chain in chains:
-            tr = o.transfer(chain, policy_model=o.SurfaceDSGMR(**{**ROBOT_MODEL, **kw}), random_state=0)
-            e = o.run_experiment(tr.problem, n_runs=args.runs, methods=("rwr",), random_state=0).errors("rwr")
+            tr = o.transfer(chain, policy_model=o.SurfaceDSGMR(**{**ROBOT_MODEL, **settings}), random_state=0)
+            # The grid's cells moved and reshaped too, as EM components are.
+            problem = tr.problem._replace(refined=None) if refine_all else tr.problem
+            e = o.run_experiment(problem, n_runs=args.runs, methods=("rwr",), random_state=0).errors("rwr")
             before.append(tr.initial_tip_error_pct)
             after.append(float(e[:, -1].mean()))
             cells.append(f"{before[-1]:.2f} -> {after[-1]:.3g}")
-        print(f"| {label} | {int(tr.problem.refined.sum())} | " + " | ".join(cells)
+        print(f"| {label} | {int(problem.refined.sum())} | " + " | ".join(cells)
               + f" | {np.median(before):.2f} -> {np.median(after):.3g} | {max(before):.2f} -> {max(after):.3g} |",
               flush=True)
 

@@ -224,12 +224,11 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         policy that refines them (EM components; a grid policy refines only
         its cells' outputs); by default the method's own. Exploring a narrow
         component on the data's scale reshapes it at every step: RWR's
-        regression on the outcomes suffers from that (K = 6 by EM, on the
-        shipped family: the final error on reaches beyond the robot's reach
-        went from 4.35 to 3.83 % median with ``"component"``,
-        ``benches/family.py`` while that policy was the default), PoWER and
-        CMA-ES do slightly better with ``"data"``
-        (``benches/refinement_tuning.py --policy em``).
+        regression on the outcomes suffers from that (K = 6 by EM: 0.024 %
+        with ``"component"`` against 0.067 % with ``"data"``, the median
+        above the floor of ``benches/refinement_tuning.py --policy em``);
+        PoWER and CMA-ES do slightly better with ``"data"`` (1.59 against
+        1.72 %, 1.50 against 1.57 %).
     anneal : bool
         Shrink ``Sigma_0`` with the best error so far relative to the first
         (RWR and PoWER): a fixed ``Sigma_0`` sets the error floor.
