@@ -364,13 +364,17 @@ def main():
         prob = o.transfer(chain, policy_model=model).problem
         print(f"\nRollouts ({label}: K = {prob.n_components}, 50 x 50 grid, {prob.n_modules} modules)")
         npr = NumpyRollouts(prob)
-        pol = prob.policy0 + rng.normal(0, 0.05, (2000 if not args.quick else 500, prob.n_params)) * prob.scale
+        # Policies as refinement explores them: the refined entries moved (for
+        # the grid, the cells' outputs only, so that a batch shares one basis).
+        pol = np.tile(prob.policy0, (2000 if not args.quick else 500, 1))
+        pol[:, prob.refined] += rng.normal(0, 0.05, (len(pol), prob.refined.sum())) * prob.scale[prob.refined]
         out_o, out_n = prob.rollouts(pol[:50]), npr.rollouts(pol[:50])
         assert np.allclose(out_o["error"], out_n["error"], rtol=1e-9, atol=1e-12)
-        t_o = best_time(lambda: prob.rollouts(pol), repeat=3)
         t_n1 = best_time(lambda: npr.rollouts(pol[:20]), repeat=2) / 20
-        print(f"  octoskill {len(pol) / t_o:9.0f} rollouts/s ({1e6 * t_o / len(pol):.1f} us each); "
-              f"numpy {1 / t_n1:7.0f} rollouts/s ({1e3 * t_n1:.2f} ms each); ratio {t_n1 * len(pol) / t_o:.0f}x")
+        for n in (len(pol), 30):
+            t_o = best_time(lambda: prob.rollouts(pol[:n]), repeat=3) / n
+            print(f"  batch of {n:4d}: octoskill {1 / t_o:9.0f} rollouts/s ({1e6 * t_o:.1f} us each); "
+                  f"numpy {1 / t_n1:7.0f} rollouts/s ({1e3 * t_n1:.2f} ms each); ratio {t_n1 / t_o:.0f}x")
 
         print("RWR experiment, 30 runs x 60 rollouts (20 initial + 40 iterations)")
         seeds = run_seeds(0, 30)

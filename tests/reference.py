@@ -358,15 +358,15 @@ def decompose_reference(points, base, frames="parallel"):
 # --------------------------------------------------------------------------
 
 
-def rollout_motion_reference(priors, residual_cov, s, module_of_link, n_t, kp, kv, substeps, l0,
-                             max_stretch, max_bending, policy, x0=None, v0=None):
-    """Module parameters [alpha, beta, L] (n_t, n_modules, 3) of a policy vector.
+def rollout_uve_reference(priors, residual_cov, s, module_of_link, n_t, kp, kv, substeps, policy,
+                          x0=None, v0=None):
+    """Module motion [u, v, e] (n_t, n_modules, 3) of a policy vector, before the limits.
 
     The policy's GMM (centres, then first eigencomponents w added to the
     residual covariances as w w^T) is regressed on the (s, t) grid, averaged
-    over each module's links, integrated (``substeps`` Euler steps per grid
-    step) from x0 (default: the attractor at t = 0) with velocity v0
-    (default: 0), mapped to [alpha, beta, L] and clipped onto the limits.
+    over each module's links and integrated (``substeps`` Euler steps per
+    grid step) from x0 (default: the attractor at t = 0) with velocity v0
+    (default: 0).
     """
     k, d = len(priors), 5
     policy = np.asarray(policy, dtype=float)
@@ -382,6 +382,13 @@ def rollout_motion_reference(priors, residual_cov, s, module_of_link, n_t, kp, k
     n_m = mol.max() + 1
     ym = np.stack([y[:, mol == m].mean(axis=1) for m in range(n_m)], axis=1)
     dt = 1.0 / (n_t - 1)
-    x = integrate_reference(ym, dt, kp, kv, ym[0] if x0 is None else x0,
-                            np.zeros((n_m, 3)) if v0 is None else v0, substeps)
+    return integrate_reference(ym, dt, kp, kv, ym[0] if x0 is None else x0,
+                               np.zeros((n_m, 3)) if v0 is None else v0, substeps)
+
+
+def rollout_motion_reference(priors, residual_cov, s, module_of_link, n_t, kp, kv, substeps, l0,
+                             max_stretch, max_bending, policy, x0=None, v0=None):
+    """Module parameters [alpha, beta, L] (n_t, n_modules, 3) of a policy vector: its
+    :func:`rollout_uve_reference` mapped to [alpha, beta, L] and clipped onto the limits."""
+    x = rollout_uve_reference(priors, residual_cov, s, module_of_link, n_t, kp, kv, substeps, policy, x0, v0)
     return clip_modules_reference(from_uve_reference(x, l0), l0, max_stretch, max_bending)[0]

@@ -194,6 +194,24 @@ fn bench_rollouts(c: &mut Criterion) {
     g.bench_function("k3_50x50_2modules_x1000", |b| {
         b.iter(|| prob.rollouts(black_box(&policies)).unwrap())
     });
+    // As a grid policy is refined: only the centres' outputs (u, v, e)
+    // differ, so the batch shares one basis.
+    let p = prob.policy_len();
+    let outputs_only: Vec<f64> = policies
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let j = i % p;
+            if j < k * DIM && j % DIM >= 2 {
+                *v
+            } else {
+                policies[j]
+            }
+        })
+        .collect();
+    g.bench_function("k3_50x50_2modules_x1000_outputs_only", |b| {
+        b.iter(|| prob.rollouts(black_box(&outputs_only)).unwrap())
+    });
     g.finish();
 }
 

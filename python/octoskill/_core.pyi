@@ -119,6 +119,8 @@ class RolloutProblem:
         """(reward (n,), error (n,), tips (n, n_eval, 3), projected (n,), violations (n,))."""
     def motion(self, policy: F64) -> tuple[F64, bool]:
         """Module parameters (n_t, n_modules, 3) and whether anything was projected."""
+    def basis(self, policy: F64) -> tuple[F64, F64]:
+        """The motion [u, v, e] before the limits, h + g @ outputs: (g (n_t, n_modules, K), h (n_t, n_modules, 3))."""
 
 def gmm_em_step(x: F64, weights: F64, means: F64, precisions_cholesky: F64,
                 reg_covar: float) -> tuple[float, F64, F64, F64, F64]:

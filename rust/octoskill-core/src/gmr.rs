@@ -423,14 +423,14 @@ impl Blocks {
 }
 
 impl Conditional {
-    /// Conditional mean of every block of `q`, handed to
-    /// `f(first_query, n_valid, rows)` with `rows` the d_out output rows of
-    /// [`BLOCK`] lanes (lanes past `n_valid` are padding). Runs on the
-    /// calling thread.
-    pub fn for_each_block_mean(
+    /// Responsibilities and conditional mean of every block of `q`, handed
+    /// to `f(first_query, n_valid, weights, mean)` with `weights` the K rows
+    /// `h_k` and `mean` the d_out output rows of [`BLOCK`] lanes (lanes past
+    /// `n_valid` are padding). Runs on the calling thread.
+    pub fn for_each_block(
         &self,
         q: &Blocks,
-        mut f: impl FnMut(usize, usize, &[[f64; BLOCK]]),
+        mut f: impl FnMut(usize, usize, &[[f64; BLOCK]], &[[f64; BLOCK]]),
     ) -> Result<()> {
         if q.d_in != self.d_in {
             return Err(invalid(
@@ -449,7 +449,7 @@ impl Conditional {
             // checking at run time that the CPU supports those features.
             unsafe { kernel(self, &mut s) };
             let first = i * BLOCK;
-            f(first, BLOCK.min(q.n - first), &s.mean);
+            f(first, BLOCK.min(q.n - first), &s.h, &s.mean);
         }
         Ok(())
     }
@@ -1073,7 +1073,7 @@ mod tests {
     }
 
     #[test]
-    fn blocks_give_the_same_means() {
+    fn blocks_give_the_same_means_and_weights() {
         let (p, m, s) = one_d_model();
         let c = Conditional::new(&p, &m, &s, &[0], &[1]).unwrap();
         let x: Vec<f64> = (0..77).map(|i| i as f64 * 0.1 - 3.0).collect();
@@ -1081,11 +1081,25 @@ mod tests {
         c.predict(&x, &mut want, None).unwrap();
         let blocks = Blocks::new(&x, 1).unwrap();
         let mut got = vec![f64::NAN; x.len()];
-        c.for_each_block_mean(&blocks, |first, nb, rows| {
+        let mut weights = vec![f64::NAN; x.len() * c.n_components()];
+        c.for_each_block(&blocks, |first, nb, h, rows| {
             got[first..first + nb].copy_from_slice(&rows[0][..nb]);
+            for (i, w) in weights[first * c.n_components()..(first + nb) * c.n_components()]
+                .chunks_exact_mut(c.n_components())
+                .enumerate()
+            {
+                for (k, hk) in h.iter().enumerate() {
+                    w[k] = hk[i];
+                }
+            }
         })
         .unwrap();
         assert_eq!(got, want);
+        let mut resp = vec![0.0; weights.len()];
+        c.responsibilities(&x, &mut resp).unwrap();
+        for (a, b) in weights.iter().zip(&resp) {
+            assert!((a - b).abs() < 1e-15, "{a} vs {b}");
+        }
         assert!(Blocks::new(&[], 1).is_err());
     }
 

@@ -16,6 +16,17 @@
 //! Averaging over a module's links commutes with the (linear) integration,
 //! so the attractor is averaged first and only n_modules x 3 channels are
 //! integrated.
+//!
+//! Up to the limits, the motion is affine in the centres' outputs
+//! `mu_k^O = (u, v, e)_k`: the responsibilities and regression slopes of GMR
+//! depend only on the centres' inputs `(s, t)` and the covariances, and the
+//! integration is linear. [`Basis`] holds that affine map. A batch of
+//! policies that differ only in their outputs (a grid policy, whose
+//! refinement moves nothing else) shares one basis, and each of its
+//! rollouts costs `n_t x n_modules x K x 3` multiply-adds instead of a GMR
+//! over the whole grid. Results differ from the direct path at round-off.
+
+use std::collections::HashMap;
 
 use crate::attractor::{integrate_unchecked, Gains};
 pub use crate::constant_curvature::Limits;
@@ -102,6 +113,44 @@ pub struct Outcome {
     /// Executed configurations outside the limits after projection (always 0
     /// unless the projection is broken; counted, not assumed).
     pub violations: usize,
+}
+
+/// The motion of a policy before the limits as an affine function of its
+/// centres' outputs: `x(t_j, m) = h(t_j, m) + sum_k g(t_j, m, k) mu_k^O`, the
+/// same `g` for each of the three channels `(u, v, e)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Basis {
+    /// Number of components K.
+    pub n_components: usize,
+    /// `g`, (n_t, n_modules, K): the motion's response to a unit output of
+    /// component k (the integrated module average of its responsibility).
+    pub g: Vec<f64>,
+    /// `h`, (n_t, n_modules, 3): the motion with every output at zero,
+    /// started from the problem's initial state.
+    pub h: Vec<f64>,
+}
+
+impl Basis {
+    /// The motion `[u, v, e]` before the limits, (n_t, n_modules, 3), for
+    /// the outputs of `policy` (its other entries are the basis's).
+    fn motion(&self, policy: &[f64]) -> Vec<f64> {
+        let k = self.n_components;
+        let mut out = self.h.clone();
+        for (x, g) in out.chunks_exact_mut(3).zip(self.g.chunks_exact(k)) {
+            for (c, gc) in g.iter().enumerate() {
+                let mu = &policy[c * DIM + 2..c * DIM + DIM];
+                x[0] += gc * mu[0];
+                x[1] += gc * mu[1];
+                x[2] += gc * mu[2];
+            }
+        }
+        out
+    }
+}
+
+/// Whether policy entry `i` is a centre's output `(u, v, e)`.
+fn is_output(i: usize, k: usize) -> bool {
+    i < k * DIM && i % DIM >= 2
 }
 
 impl Problem {
@@ -234,37 +283,83 @@ impl Problem {
     /// after projection onto the limits; also whether anything was projected.
     pub fn motion(&self, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
         self.validate()?;
-        self.motion_on(&self.grid()?, policy)
+        let basis = self.basis_on(&self.grid()?, policy)?;
+        Ok(self.motion_on(&basis, policy))
     }
 
-    fn motion_on(&self, grid: &Grid, policy: &[f64]) -> Result<(Vec<f64>, bool)> {
+    /// The affine map from `policy`'s centres' outputs to its motion before
+    /// the limits (see [`Basis`]); the policy's own outputs are not used.
+    pub fn basis(&self, policy: &[f64]) -> Result<Basis> {
+        self.validate()?;
+        self.basis_on(&self.grid()?, policy)
+    }
+
+    fn basis_on(&self, grid: &Grid, policy: &[f64]) -> Result<Basis> {
         check_len("policy", policy.len(), self.policy_len())?;
         check_finite("policy", policy)?;
-        let (means, cov) = self.gmm(policy);
+        let (mut means, cov) = self.gmm(policy);
+        let k = self.n_components;
+        for (i, m) in means.iter_mut().enumerate() {
+            if is_output(i, k) {
+                *m = 0.0;
+            }
+        }
         let cond = Conditional::new(&self.priors, &means, &cov, &[0, 1], &[2, 3, 4])?;
         let (n_t, n_m) = (self.n_t, self.n_modules);
-        // Module sums of the attractor, (n_t, n_modules * 3), straight from
-        // the GMR blocks, one run of lanes at a time: adding lane by lane
-        // into memory chains every add on the one before.
-        let mut ym = vec![0.0; n_t * n_m * 3];
-        cond.for_each_block_mean(&grid.blocks, |first, _, rows| {
+        // Module sums of the responsibilities (n_t, n_m, K) and of the
+        // attractor with zero outputs (n_t, n_m, 3).
+        let mut w = vec![0.0; n_t * n_m * k];
+        let mut y = vec![0.0; n_t * n_m * 3];
+        cond.for_each_block(&grid.blocks, |first, _, h, rows| {
             let b = first / BLOCK;
             for &(row, a, z) in &grid.runs[grid.first_run[b]..grid.first_run[b + 1]] {
+                for (c, lanes) in h.iter().enumerate() {
+                    w[row * k + c] += sum(&lanes[a..z]);
+                }
                 for (o, lanes) in rows.iter().enumerate() {
-                    ym[row * 3 + o] += sum(&lanes[a..z]);
+                    y[row * 3 + o] += sum(&lanes[a..z]);
                 }
             }
         })?;
-        for (k, v) in ym.iter_mut().enumerate() {
-            *v *= grid.inv_links[(k / 3) % n_m];
+        for (row, (wr, yr)) in w.chunks_exact_mut(k).zip(y.chunks_exact_mut(3)).enumerate() {
+            let inv = grid.inv_links[row % n_m];
+            wr.iter_mut().chain(yr.iter_mut()).for_each(|v| *v *= inv);
         }
         let dt = 1.0 / (n_t - 1) as f64;
-        let nc = n_m * 3;
-        let mut x = vec![0.0; ym.len()];
-        let mut v = self.v0.clone().unwrap_or_else(|| vec![0.0; nc]);
-        let x0 = self.x0.as_deref().unwrap_or(&ym[..nc]);
         let substeps = self.gains.substeps(dt)?;
-        integrate_unchecked(&ym, nc, dt, self.gains, substeps, x0, &mut v, &mut x);
+        // The initial state belongs to `h`; `g` starts from rest at zero,
+        // or, when the problem starts on the attractor, on its own share of it.
+        let nw = n_m * k;
+        let mut g = vec![0.0; w.len()];
+        let g0 = if self.x0.is_some() {
+            vec![0.0; nw]
+        } else {
+            w[..nw].to_vec()
+        };
+        integrate_unchecked(
+            &w,
+            nw,
+            dt,
+            self.gains,
+            substeps,
+            &g0,
+            &mut vec![0.0; nw],
+            &mut g,
+        );
+        let nc = n_m * 3;
+        let mut h = vec![0.0; y.len()];
+        let mut v = self.v0.clone().unwrap_or_else(|| vec![0.0; nc]);
+        let h0 = self.x0.as_deref().unwrap_or(&y[..nc]);
+        integrate_unchecked(&y, nc, dt, self.gains, substeps, h0, &mut v, &mut h);
+        Ok(Basis {
+            n_components: k,
+            g,
+            h,
+        })
+    }
+
+    /// The module parameters of a motion `[u, v, e]`, projected onto the limits.
+    fn within_limits(&self, x: &[f64]) -> (Vec<f64>, bool) {
         let mut projected = false;
         let mut params = vec![0.0; x.len()];
         for (xm, pm) in x.chunks_exact(3).zip(params.chunks_exact_mut(3)) {
@@ -272,17 +367,24 @@ impl Problem {
             pm.copy_from_slice(&p);
             projected |= moved;
         }
-        Ok((params, projected))
+        (params, projected)
+    }
+
+    /// Module parameters over the grid (see [`Problem::motion`]) of a policy
+    /// that `basis` was made for.
+    fn motion_on(&self, basis: &Basis, policy: &[f64]) -> (Vec<f64>, bool) {
+        self.within_limits(&basis.motion(policy))
     }
 
     /// One rollout.
     pub fn rollout(&self, policy: &[f64]) -> Result<Outcome> {
         self.validate()?;
-        self.rollout_on(&self.grid()?, policy)
+        let basis = self.basis_on(&self.grid()?, policy)?;
+        Ok(self.rollout_on(&basis, policy))
     }
 
-    fn rollout_on(&self, grid: &Grid, policy: &[f64]) -> Result<Outcome> {
-        let (params, projected) = self.motion_on(grid, policy)?;
+    fn rollout_on(&self, basis: &Basis, policy: &[f64]) -> Outcome {
+        let (params, projected) = self.motion_on(basis, policy);
         let n_m = self.n_modules;
         let violations = params
             .chunks_exact(3)
@@ -317,13 +419,13 @@ impl Problem {
             tips.extend_from_slice(&p);
         }
         let n_eval = self.eval_times.len() as f64;
-        Ok(Outcome {
+        Outcome {
             reward: reward / n_eval,
             error: error / n_eval,
             tips,
             projected,
             violations,
-        })
+        }
     }
 
     /// Rollouts of many policies (n_policies x policy_len, row major), in parallel.
@@ -338,17 +440,56 @@ impl Problem {
         }
         let grid = self.grid()?;
         let n = policies.len() / p;
-        let mut outcomes: Vec<Option<Result<Outcome>>> = (0..n).map(|_| None).collect();
-        // A rollout is about 20 us on one thread: 16 of them pay for waking
-        // the pool.
-        let items: Vec<_> = policies.chunks(p).zip(outcomes.iter_mut()).collect();
-        for_each_item(items, n >= 16, |(policy, slot)| {
-            *slot = Some(self.rollout_on(&grid, policy));
+        check_finite("policies", policies)?;
+        // Policies that differ only in their centres' outputs share a basis.
+        let k = self.n_components;
+        let mut group_of_key: HashMap<Vec<u64>, usize> = HashMap::new();
+        let mut members: Vec<Vec<usize>> = Vec::new();
+        for (i, policy) in policies.chunks(p).enumerate() {
+            let key: Vec<u64> = policy
+                .iter()
+                .enumerate()
+                .filter(|&(j, _)| !is_output(j, k))
+                .map(|(_, v)| v.to_bits())
+                .collect();
+            let g = *group_of_key.entry(key).or_insert_with(|| {
+                members.push(Vec::new());
+                members.len() - 1
+            });
+            members[g].push(i);
+        }
+        // One basis per group (a GMR over the grid each), then every rollout
+        // from its group's; the same policy gives the same numbers in any batch.
+        let mut bases: Vec<Option<Result<Basis>>> = (0..members.len()).map(|_| None).collect();
+        let items: Vec<_> = members.iter().zip(bases.iter_mut()).collect();
+        for_each_item(items, members.len() >= 16, |(m, slot)| {
+            *slot = Some(self.basis_on(&grid, &policies[m[0] * p..(m[0] + 1) * p]));
         });
-        outcomes
+        let bases = bases
+            .into_iter()
+            .map(|b| b.expect("every basis computed"))
+            .collect::<Result<Vec<Basis>>>()?;
+        let mut basis_of: Vec<&Basis> = vec![&bases[0]; n];
+        for (m, b) in members.iter().zip(&bases) {
+            for &i in m {
+                basis_of[i] = b;
+            }
+        }
+        let mut outcomes: Vec<Option<Outcome>> = (0..n).map(|_| None).collect();
+        // A rollout from a basis takes a few microseconds: only a large batch
+        // pays for waking the pool.
+        let items: Vec<_> = policies
+            .chunks(p)
+            .zip(basis_of)
+            .zip(outcomes.iter_mut())
+            .collect();
+        for_each_item(items, n >= 64, |((policy, basis), slot)| {
+            *slot = Some(self.rollout_on(basis, policy));
+        });
+        Ok(outcomes
             .into_iter()
             .map(|o| o.expect("every rollout ran"))
-            .collect()
+            .collect())
     }
 }
 
@@ -452,6 +593,96 @@ mod tests {
         prob.v0 = None;
         prob.x0 = Some(vec![f64::NAN; 6]);
         assert!(prob.validate().unwrap_err().to_string().starts_with("x0:"));
+    }
+
+    /// The motion the straightforward way: GMR of the policy's GMM at every
+    /// link and time, averaged over each module's links, then integrated.
+    fn direct_motion(prob: &Problem, policy: &[f64]) -> Vec<f64> {
+        let (means, cov) = prob.gmm(policy);
+        let cond = Conditional::new(&prob.priors, &means, &cov, &[0, 1], &[2, 3, 4]).unwrap();
+        let (n_t, n_l, n_m) = (prob.n_t, prob.s.len(), prob.n_modules);
+        let q: Vec<f64> = (0..n_t)
+            .flat_map(|j| {
+                let t = j as f64 / (n_t - 1) as f64;
+                prob.s.iter().flat_map(move |&s| [s, t])
+            })
+            .collect();
+        let mut y = vec![0.0; n_t * n_l * 3];
+        cond.predict(&q, &mut y, None).unwrap();
+        let mut ym = vec![0.0; n_t * n_m * 3];
+        for j in 0..n_t {
+            for (i, &m) in prob.module_of_link.iter().enumerate() {
+                let links = prob.module_of_link.iter().filter(|&&x| x == m).count() as f64;
+                for c in 0..3 {
+                    ym[(j * n_m + m) * 3 + c] += y[(j * n_l + i) * 3 + c] / links;
+                }
+            }
+        }
+        let nc = n_m * 3;
+        let dt = 1.0 / (n_t - 1) as f64;
+        let x0 = prob.x0.clone().unwrap_or_else(|| ym[..nc].to_vec());
+        let v0 = prob.v0.clone().unwrap_or_else(|| vec![0.0; nc]);
+        let mut x = vec![0.0; ym.len()];
+        let sub = prob.gains.substeps(dt).unwrap();
+        crate::attractor::integrate(&ym, n_t, nc, dt, prob.gains, sub, &x0, &v0, &mut x).unwrap();
+        x
+    }
+
+    /// The motion through a basis is the direct one for any outputs, from
+    /// rest on the attractor and from a moving state; policies that differ
+    /// only in their outputs, rolled out together, give exactly what each
+    /// gives alone, and a batch of policies that differ elsewhere too.
+    #[test]
+    fn basis_motion_matches_the_direct_motion() {
+        let (mut prob, base) = holding_problem();
+        // Components that overlap in t and in s, so that every output
+        // reaches every module through the responsibilities.
+        let mut base = base;
+        base[DIM..DIM + 2].copy_from_slice(&[0.6, 0.8]);
+        base[2 * DIM..2 * DIM + 5].copy_from_slice(&[0.1, 0.3, 0.05, 0.0, 0.02]);
+        let noise = |i: usize| ((i as f64 * 0.754877666).fract() - 0.5) * 0.4;
+        let batch: Vec<f64> = (0..8)
+            .flat_map(|r| {
+                let mut p = base.clone();
+                for (i, v) in p.iter_mut().enumerate() {
+                    if is_output(i, prob.n_components) {
+                        *v += noise(r * 31 + i);
+                    }
+                }
+                p
+            })
+            .collect();
+        let p = prob.policy_len();
+        for state in [
+            None,
+            Some((
+                vec![0.1, -0.2, 0.3, 0.0, 0.5, 0.1],
+                vec![0.5, 0.25, -0.5, 1.0, 0.0, 0.2],
+            )),
+        ] {
+            (prob.x0, prob.v0) = state.map_or((None, None), |(x, v)| (Some(x), Some(v)));
+            let together = prob.rollouts(&batch).unwrap();
+            let basis = prob.basis(&batch[..p]).unwrap();
+            for (policy, got) in batch.chunks(p).zip(&together) {
+                assert_eq!(got, &prob.rollout(policy).unwrap());
+                let want = direct_motion(&prob, policy);
+                for (a, b) in basis.motion(policy).iter().zip(&want) {
+                    assert!((a - b).abs() < 1e-13, "{a} vs {b}");
+                }
+                let (got, projected) = prob.motion(policy).unwrap();
+                let (want, moved) = prob.within_limits(&want);
+                assert_eq!(projected, moved);
+                for (a, b) in got.iter().zip(&want) {
+                    assert!((a - b).abs() < 1e-13, "{a} vs {b}");
+                }
+            }
+        }
+        // A policy that differs elsewhere gets a basis of its own.
+        let mut mixed = batch.clone();
+        mixed[p] += 0.01;
+        let out = prob.rollouts(&mixed).unwrap();
+        assert_eq!(out[1], prob.rollout(&mixed[p..2 * p]).unwrap());
+        assert_ne!(out[1], prob.rollout(&batch[p..2 * p]).unwrap());
     }
 
     /// One component per module, constant in time: the robot holds a pose.

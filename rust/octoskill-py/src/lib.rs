@@ -906,6 +906,27 @@ impl RolloutProblem {
         Ok((reward, error, tips, projected, violations))
     }
 
+    /// The motion [u, v, e] before the limits as an affine function of the
+    /// centres' outputs: (g (n_t, n_modules, K), h (n_t, n_modules, 3)).
+    #[allow(clippy::type_complexity)]
+    fn basis<'py>(
+        &self,
+        py: Python<'py>,
+        policy: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray3<f64>>)> {
+        let ps = slice(&policy, "policy")?;
+        let prob = &self.inner;
+        let b = run(py, || prob.basis(ps))?;
+        let (n_t, n_m) = (prob.n_t, prob.n_modules);
+        let g = Array3::from_shape_vec((n_t, n_m, b.n_components), b.g)
+            .expect("shape matches length")
+            .into_pyarray(py);
+        let h = Array3::from_shape_vec((n_t, n_m, 3), b.h)
+            .expect("shape matches length")
+            .into_pyarray(py);
+        Ok((g, h))
+    }
+
     /// Module parameters [alpha, beta, L] of one policy over the grid, (n_t, n_modules, 3).
     fn motion<'py>(
         &self,
