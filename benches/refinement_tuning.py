@@ -36,9 +36,9 @@ import octoskill.datasets as ds
 from octoskill.defaults import EIGEN_SCALES
 
 SIGMAS = {
-    "rwr": [dict(sigma_init=a, sigma0=b) for a in (0.02, 0.05, 0.1) for b in (0.005, 0.01)],
-    "power": [dict(sigma_init=a, sigma0=b) for a in (0.02, 0.05, 0.1) for b in (0.005, 0.01)],
-    "cmaes": [dict(sigma_init=a) for a in (0.01, 0.02, 0.05, 0.1, 0.2, 0.4)],
+    "rwr": [dict(sigma_init=a, sigma0=b) for a in (0.02, 0.05) for b in (0.005, 0.01, 0.02)],
+    "power": [dict(sigma_init=a, sigma0=b) for a in (0.02, 0.05) for b in (0.005, 0.01, 0.02)],
+    "cmaes": [dict(sigma_init=a) for a in (0.005, 0.01, 0.02, 0.05, 0.1, 0.2)],
 }
 
 #: Simulated reaches whose three targets the two-module robot reaches exactly

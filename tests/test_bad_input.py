@@ -643,6 +643,17 @@ for label, bad, exc in [("policies wrong width", lambda c: np.zeros((2, c.proble
 E = "RefinementProblem.motion"
 case(E, "policy wrong length", lambda c: c.problem.motion(np.zeros(3)), V, "policy")
 case(E, "policy NaN", lambda c: c.problem.motion(np.full(c.problem.n_params, NAN)), V, "policy")
+E = "RefinementProblem.basis"
+case(E, "policy wrong length", lambda c: c.problem.basis(np.zeros(3)), V, "policy")
+case(E, "policy NaN", lambda c: c.problem.basis(np.full(c.problem.n_params, NAN)), V, "policy")
+case(E, "policy str", lambda c: c.problem.basis("policy"), T, "policy")
+E = "RefinementProblem.imitate"
+case(E, "motion wrong shape", lambda c: c.problem.imitate(np.zeros((3, 2, 3))), V, "motion")
+case(E, "motion NaN", lambda c: c.problem.imitate(np.full((c.problem.n_t, c.problem.n_modules, 3), NAN)), V,
+     "motion")
+case(E, "motion str", lambda c: c.problem.imitate("motion"), T, "motion")
+case(E, "policy wrong length", lambda c: c.problem.imitate(np.zeros((c.problem.n_t, c.problem.n_modules, 3)),
+                                                           np.zeros(3)), V, "policy")
 E = "RefinementProblem.with_gamma"
 case(E, "gamma 0", lambda c: c.problem.with_gamma(0.0), V, "gamma")
 case(E, "gamma NaN", lambda c: c.problem.with_gamma(NAN), V, "gamma")

@@ -8,7 +8,7 @@ import pytest
 from octoskill.defaults import ROBOT_MODEL
 from octoskill.extraction import extract_modules, from_uve, to_uve
 from octoskill.problem import EVAL_TIMES, RefinementProblem
-from reference import from_uve_reference, rollout_motion_reference, to_uve_reference
+from reference import from_uve_reference, rollout_motion_reference, rollout_uve_reference, to_uve_reference
 
 
 def test_chord_extraction_puts_the_tip_on_the_arm(chain):
@@ -132,6 +132,71 @@ def test_transfer_starts_where_the_demonstration_starts(transferred):
     np.testing.assert_allclose(prob.motion(prob.policy0)[0], params[0], rtol=0, atol=1e-12)
 
 
+def _with_outputs(prob, outputs):
+    """prob.policy0 with the centres' (u, v, e) replaced by outputs (K, 3)."""
+    p = prob.policy0.copy()
+    p[:prob.n_components * 5].reshape(-1, 5)[:, 2:] = outputs
+    return p
+
+
+def test_basis_is_the_motion_before_the_limits(transferred):
+    """h + g @ outputs is the numpy reference's motion before the limits, for any outputs, from rest on
+    the attractor and from a moving state; and rollouts of policies that share a basis (one call)
+    give what each gives alone.
+
+    The reference regresses, averages and integrates in numpy; the basis sums the same terms in
+    another order (measured 3e-15 apart at most, for motions of order 1): 1e-12 is round-off
+    through 49 steps. A basis that dropped the attractor's share of the start (x0 = None) is off
+    by the size of the motion."""
+    base = transferred.problem
+    k = base.n_components
+    rng = np.random.default_rng(3)
+    for x0, v0 in [(None, None), (base.x0, base.v0)]:
+        prob = base._replace(x0=x0, v0=v0)
+        assert _one_substep(prob)
+        g, h = prob.basis()
+        assert g.shape == (prob.n_t, prob.n_modules, k) and h.shape == (prob.n_t, prob.n_modules, 3)
+        outputs = prob.policy0[:k * 5].reshape(k, 5)[:, 2:] + rng.normal(0, 0.3, (4, k, 3))
+        policies = np.stack([_with_outputs(prob, y) for y in outputs])
+        for y, pol in zip(outputs, policies):
+            want = rollout_uve_reference(prob.priors, prob.residual_cov, prob.s, prob.module_of_link, prob.n_t,
+                                         prob.kp, prob.kv, 1, pol, x0, v0)
+            np.testing.assert_allclose(h + g @ y, want, rtol=0, atol=1e-12)
+        together = prob.rollouts(policies)
+        for i, pol in enumerate(policies):
+            alone = prob.rollouts(pol)
+            np.testing.assert_allclose(together["tips"][i], alone["tips"][0], rtol=0, atol=1e-14)
+            assert together["projected"][i] == alone["projected"][0]
+    with pytest.raises(ValueError, match="policy"):
+        base.basis(np.zeros(3))
+
+
+def test_transfer_imitates_the_extracted_motion(transferred):
+    """A grid policy's outputs are the least-squares fit of its own motion to the extracted one:
+    the normal equations hold, and the motion follows the extraction more closely than with the
+    cells fitted to the attractor (the model's own outputs)."""
+    prob, model = transferred.problem, transferred.model
+    uve = to_uve(transferred.params, prob.robot.module_length)
+    g, h = prob.basis()
+    k = prob.n_components
+    gm = g.reshape(-1, k)
+
+    def residual(outputs):
+        return (h + g @ outputs - uve).reshape(-1, 3)
+
+    own = prob.policy0[:k * 5].reshape(k, 5)[:, 2:]
+    # Normal equations, relative to their terms' size (round-off of a 98 x 32 least squares).
+    np.testing.assert_allclose(gm.T @ residual(own), 0, atol=1e-10 * np.abs(gm).sum() * np.abs(uve).max())
+    fitted = model.means_[:, 2:]
+    assert not np.allclose(own, fitted)
+    rms = {name: np.sqrt((residual(y) ** 2).mean()) for name, y in (("policy", own), ("attractor fit", fitted))}
+    assert rms["policy"] < 0.7 * rms["attractor fit"], rms
+    # Only the outputs moved; the cells' place and shape are the model's.
+    np.testing.assert_array_equal(prob.policy0[~prob.refined], _with_outputs(prob, fitted)[~prob.refined])
+    np.testing.assert_allclose(transferred.initial_tip_error_pct, prob.rollouts(prob.policy0)["error_pct"][0],
+                               rtol=1e-12)
+
+
 def test_tip_extraction_puts_the_tip_on_the_octopus_where_it_can(transferred, chain):
     """The "tip" extraction (the default) within the limits: the tip lands on the octopus tip at every
     time step of the synthetic reach (measured 2e-9 m at most: the solver's tolerance), where the
@@ -221,11 +286,16 @@ def test_grid_policy_refines_what_its_cells_output(tmp_path, transferred):
     want = np.zeros((2, k, 5), dtype=bool)
     want[0, :, 2:] = True  # the centres' outputs; not their (s, t), not the eigencomponents
     np.testing.assert_array_equal(prob.refined, want.ravel())
+    # From outputs moved off the transfer's, so that five iterations find a better policy.
+    noise = np.random.default_rng(0).normal(0, 0.2, prob.refined.sum()) * prob.scale[prob.refined]
+    start = prob.policy0.copy()
+    start[prob.refined] += noise
+    off = prob._replace(policy0=start)
     for method in ("rwr", "cmaes"):
-        r = o.refine(prob, method, n_iter=5, random_state=0)
+        r = o.refine(off, method, n_iter=5, random_state=0)
         np.testing.assert_array_equal(r.policy[~prob.refined], prob.policy0[~prob.refined])
-        assert not np.array_equal(r.policy[prob.refined], prob.policy0[prob.refined])
-        np.testing.assert_allclose(prob.rollouts(r.policy)["error_pct"][0], r.error_pct[-1], rtol=1e-12)
+        assert not np.array_equal(r.policy[prob.refined], start[prob.refined])
+        np.testing.assert_allclose(off.rollouts(r.policy)["error_pct"][0], r.error_pct[-1], rtol=1e-12)
     # Saved and loaded with the policy; a file written before (no mask) refines everything.
     pol = o.RobotPolicy.from_transfer(transferred)
     np.testing.assert_array_equal(o.RobotPolicy.load(pol.save(tmp_path / "p.npz")).problem.refined, prob.refined)
@@ -292,9 +362,10 @@ def test_rwr_improves_and_beats_cmaes(transferred):
     exp = o.run_experiment(prob, n_runs=8, n_iter=40, random_state=0)
     start = {m: exp.errors(m)[:, 0].mean() for m in exp.runs}
     final = {m: exp.errors(m)[:, -1].mean() for m in exp.runs}
-    # Measured: RWR 1.48 % after the initial rollouts -> 0.0076 % after 40 iterations; CMA-ES
-    # 1.36 -> 0.91 %, PoWER 1.53 -> 1.08 %. The bound asks for a 20-fold improvement.
-    assert final["rwr"] <= start["rwr"] / 20, (start, final)
+    # Measured: RWR 0.0276 % after the initial rollouts (the transfer itself is the best of them)
+    # -> 0.0047 % after 40 iterations; CMA-ES 0.075 -> 0.062 %; PoWER stays at 0.0276 %. The
+    # bound asks for a 4-fold improvement (the spread over 30 runs is 0.0009 %).
+    assert final["rwr"] <= start["rwr"] / 4, (start, final)
     assert final["rwr"] < final["cmaes"] and final["rwr"] < final["power"]
     for runs in exp.runs.values():
         for r in runs:

@@ -50,7 +50,8 @@ METHODS = ("rwr", "power", "cmaes")
 EIGEN_SCALES = ("data", "component")
 
 #: :func:`octoskill.refine`: the paper's 20 initial rollouts and 40
-#: iterations; M best rollouts kept; exploration annealed with the error.
+#: iterations; M best rollouts kept; exploration annealed with the best
+#: rollout's distance from the goals.
 #: The initial spread and the minimal exploration (normalised policy units)
 #: are each method's own best of six settings tried with the same budget on
 #: the same reaches (benches/refinement_tuning.py; CMA-ES has no minimal
@@ -58,7 +59,7 @@ EIGEN_SCALES = ("data", "component")
 #: eigencomponents, which only a policy of EM components refines, each
 #: method's best of twelve settings (the same, ``--policy em``).
 REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, anneal=True,
-                  sigma_init=dict(rwr=0.05, power=0.05, cmaes=0.02),
+                  sigma_init=dict(rwr=0.05, power=0.02, cmaes=0.01),
                   sigma0=dict(rwr=0.005, power=0.005, cmaes=0.0),
                   eigen_scale=dict(rwr="component", power="data", cmaes="data"))
 

@@ -215,6 +215,57 @@ class RefinementProblem:
         p = as_float_array(policy, "policy", shape=(self.n_params,))
         return self._core.motion(p)[0]
 
+    def basis(self, policy=None):
+        r"""The motion of a policy before the limits as an affine function of its centres' outputs.
+
+        GMR's responsibilities and slopes depend only on the centres' inputs
+        ``(s, t)`` and the covariances, and the integration is linear, so
+        the module motion ``[u, v, e]`` over the grid is
+
+        .. math:: x(t_j, m) = h(t_j, m) + \sum_k g(t_j, m, k)\, \mu_k^O,
+
+        with :math:`\mu_k^O` the (u, v, e) of centre k. Rollouts of policies
+        that differ only there share one basis.
+
+        Parameters
+        ----------
+        policy : array_like, shape (n_params,), optional
+            Defaults to :attr:`policy0`; its outputs are not used.
+
+        Returns
+        -------
+        g : ndarray, shape (n_t, n_modules, K)
+        h : ndarray, shape (n_t, n_modules, 3)
+            The motion with every output at zero, from the initial state.
+        """
+        p = self.policy0 if policy is None else as_float_array(policy, "policy", shape=(self.n_params,))
+        return self._core.basis(p)
+
+    def imitate(self, motion, policy=None) -> np.ndarray:
+        """The policy whose centres' outputs make its motion follow ``motion`` best.
+
+        Least squares over every time step and module of the motion before
+        the limits (:meth:`basis`); every other entry stays as in ``policy``.
+
+        Parameters
+        ----------
+        motion : array_like, shape (n_t, n_modules, 3)
+            Module parameters ``[u, v, e]`` (:func:`octoskill.extraction.to_uve`) over the grid.
+        policy : array_like, shape (n_params,), optional
+            Defaults to :attr:`policy0`.
+
+        Returns
+        -------
+        ndarray, shape (n_params,)
+        """
+        target = as_float_array(motion, "motion", shape=(self.n_t, self.n_modules, 3))
+        p = (self.policy0 if policy is None else as_float_array(policy, "policy", shape=(self.n_params,))).copy()
+        g, h = self.basis(p)
+        k = self.n_components
+        outputs, *_ = np.linalg.lstsq(g.reshape(-1, k), (target - h).reshape(-1, 3), rcond=None)
+        p[:k * 5].reshape(k, 5)[:, 2:] = outputs
+        return p
+
     def reachable_goals(self, starts: int = 12, random_state=0) -> np.ndarray:
         """The point nearest to each target that the robot's tip can reach, (n_eval, 3).
 

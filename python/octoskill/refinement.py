@@ -109,6 +109,7 @@ class _Runs:
         self.tips = np.zeros((n_runs, budget, 9))
         self.reward = np.zeros((n_runs, budget))
         self.error = np.zeros((n_runs, budget))
+        self.to_goal = np.zeros((n_runs, budget))
         self.count = 0
         self.projected = np.zeros(n_runs, dtype=int)
         self.violations = np.zeros(n_runs, dtype=int)
@@ -125,6 +126,8 @@ class _Runs:
         self.tips[:, i] = out["tips"].reshape(self.n, n_steps, 9)
         self.reward[:, i] = out["reward"].reshape(self.n, n_steps)
         self.error[:, i] = out["error_pct"].reshape(self.n, n_steps)
+        to_goal = np.linalg.norm(out["tips"] - p.goals, axis=2).mean(axis=1)
+        self.to_goal[:, i] = (100 * to_goal / p.arm_length).reshape(self.n, n_steps)
         self.projected += out["projected"].reshape(self.n, n_steps).sum(axis=1)
         self.violations += out["violations"].reshape(self.n, n_steps).sum(axis=1).astype(int)
         self.count += n_steps
@@ -134,6 +137,11 @@ class _Runs:
         theta = np.broadcast_to(self.problem.policy0, z.shape[:-1] + (self.problem.n_params,)).copy()
         theta[..., self.index] += z * self.scale
         return theta
+
+
+#: The distance from the goals (% of the arm length) at which annealed
+#: exploration is ``sigma0``.
+ANNEAL_PCT = 1.0
 
 
 def _weighted_deviations(x, w):
@@ -230,8 +238,14 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         PoWER and CMA-ES do slightly better with ``"data"`` (1.59 against
         1.72 %, 1.50 against 1.57 %).
     anneal : bool
-        Shrink ``Sigma_0`` with the best error so far relative to the first
-        (RWR and PoWER): a fixed ``Sigma_0`` sets the error floor.
+        Shrink ``Sigma_0`` in proportion to how far the best rollout so far
+        is from the goals (RWR and PoWER), ``sigma0`` being its size at 1 %
+        of the arm length: a fixed ``Sigma_0`` sets the error floor. The
+        distance is to the goals, not to the targets, so that where a
+        target is out of reach exploration still shrinks as the policy
+        nears the best it can do; and it is absolute, not relative to the
+        start, so that a better transferred policy is not refined less
+        finely.
     seeds : list of SeedSequence, optional
         Run a batch of independent runs in lockstep (used by
         :func:`octoskill.run_experiment`; from :func:`run_seeds`); overrides
@@ -292,7 +306,7 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
                 w = w / w.sum(axis=1, keepdims=True)
                 s0 = np.full(n_runs, sigma0)
                 if anneal:
-                    s0 *= runs.error[:, :n].min(axis=1) / runs.error[:, 0]
+                    s0 *= runs.to_goal[:, :n].min(axis=1) / ANNEAL_PCT
                 zb = runs.z[rows, best]                                         # (R, M, P)
                 if method == "rwr":
                     m, e = _conditioned(runs.tips[rows, best] / problem.arm_length, zb, w, target)

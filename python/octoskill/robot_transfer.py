@@ -56,8 +56,9 @@ class Transfer:
     link_surfaces : ndarray, shape (n_t, n_links, 4), or None
         ``params`` as piecewise-constant link surfaces (the paper's Fig. 5).
     model : SurfaceDSGMR or None
-        The robot DS-GMR model over ``[s, t, u, v, e]`` (``None`` for a
-        transfer rebuilt from a saved policy).
+        The robot DS-GMR model over ``[s, t, u, v, e]`` as fitted (``None``
+        for a transfer rebuilt from a saved policy); for a grid layout the
+        policy's outputs are then re-chosen (``policy_model``).
     extraction_error_pct : float or None
         Tip error E of ``params`` itself (before any model), % of arm length.
     initial_tip_error_pct : float
@@ -123,7 +124,11 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         ``n_components`` is the number of cells in t, with one cell per
         module in s, and refinement changes only what the cells output (the
         centres' u, v, e: ``problem.refined``); their place and shape are
-        the layout's. With ``layout="em"`` it changes the centres and the
+        the layout's; those outputs start where the robot's motion, from its
+        initial state, follows the extracted motion in least squares
+        (:meth:`RefinementProblem.imitate
+        <octoskill.problem.RefinementProblem.imitate>`), not at the fit to
+        the attractor. With ``layout="em"`` it changes the centres and the
         first eigencomponents of the covariances (the paper's policy).
     gamma : float
         Reward bandwidth, 1/m.
@@ -216,10 +221,15 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
                                 robot=robot, targets=targets, gamma=gamma, policy0=policy0,
                                 scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0, goals=goals,
                                 refined=refined)
+    if model.layout == "grid":
+        # The attractor the cells were fitted to carries the motion's second
+        # differences, finer than the cells resolve; their outputs are chosen
+        # instead so that the robot's own motion follows the extracted one.
+        problem = problem._replace(policy0=problem.imitate(uve))
     e = np.linalg.norm(_at_eval_times(robot.tip(params)) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),
                     octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,
                     n_projected=int(moved.sum()), link_surfaces=link_surfaces(params, n_links),
                     model=model, extraction_error_pct=float(100 * e.mean() / arm_length),
-                    initial_tip_error_pct=float(problem.rollouts(policy0)["error_pct"][0]))
+                    initial_tip_error_pct=float(problem.rollouts(problem.policy0)["error_pct"][0]))
