@@ -145,8 +145,8 @@ def test_basis_is_the_motion_before_the_limits(transferred):
     give what each gives alone.
 
     The reference regresses, averages and integrates in numpy; the basis sums the same terms in
-    another order (measured 3e-15 apart at most, for motions of order 1): 1e-12 is round-off
-    through 49 steps. A basis that dropped the attractor's share of the start (x0 = None) is off
+    another order (measured 8.9e-16 apart at most, for motions up to 1.9): 1e-12 leaves room for
+    round-off through 49 steps. A basis that dropped the attractor's share of the start (x0 = None) is off
     by the size of the motion."""
     base = transferred.problem
     k = base.n_components
@@ -506,9 +506,8 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     plain = prob._replace(goals=prob.targets)
     at_targets = o.run_experiment(plain, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
     at_goals = o.run_experiment(prob, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
-    # Measured (5 runs): 1.36 +- 0.27 % aiming at the targets, 1.064 +- 0.012 % at
-    # the goals (worst run 1.085 %), against a floor of 1.04 % (with the paper's kind
-    # of policy, K = 6 by EM: 4.56 +- 2.39 % and 1.10 +- 0.02 %). Aiming at the
+    # Measured (5 runs): 1.37 +- 0.14 % aiming at the targets, 1.054 +- 0.003 % at
+    # the goals (worst run 1.060 %), against a floor of 1.04 %. Aiming at the
     # targets instead, the same seeds give the same runs and the second bound fails.
     assert at_goals.mean() < floor + 0.1, (at_goals, floor)
     assert at_goals.max() < at_targets.mean() - 0.1, (at_goals, at_targets)
