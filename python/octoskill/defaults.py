@@ -61,7 +61,7 @@ EIGEN_SCALES = ("data", "component")
 REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, anneal=True,
                   sigma_init=dict(rwr=0.05, power=0.02, cmaes=0.01),
                   sigma0=dict(rwr=0.005, power=0.005, cmaes=0.0),
-                  eigen_scale=dict(rwr="component", power="data", cmaes="data"))
+                  eigen_scale=dict(rwr="component", power="component", cmaes="data"))
 
 #: :func:`octoskill.run_experiment`: independent runs per method (the paper's 30).
 EXPERIMENT = dict(n_runs=30, methods=METHODS)

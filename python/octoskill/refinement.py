@@ -232,11 +232,11 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         policy that refines them (EM components; a grid policy refines only
         its cells' outputs); by default the method's own. Exploring a narrow
         component on the data's scale reshapes it at every step: RWR's
-        regression on the outcomes suffers from that (K = 6 by EM: 0.024 %
-        with ``"component"`` against 0.067 % with ``"data"``, the median
+        regression on the outcomes suffers from that (K = 6 by EM: 0.022 %
+        with ``"component"`` against 0.062 % with ``"data"``, the median
         above the floor of ``benches/refinement_tuning.py --policy em``);
-        PoWER and CMA-ES do slightly better with ``"data"`` (1.59 against
-        1.72 %, 1.50 against 1.57 %).
+        for PoWER the two tie (1.59 against 1.60 %), and CMA-ES does
+        better with ``"data"`` (1.50 against 1.57 %).
     anneal : bool
         Shrink ``Sigma_0`` in proportion to how far the best rollout so far
         is from the goals (RWR and PoWER), ``sigma0`` being its size at 1 %
