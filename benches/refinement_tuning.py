@@ -1,6 +1,7 @@
 """The three refinement methods tuned with the same budget, on the same reaches.
 
     python benches/refinement_tuning.py [--runs 30] [--members sim-02,sim-05,...] [--policy default|em]
+                                        [--methods rwr,power,cmaes]
 
 Each method gets six settings of its own exploration (the same number for
 each); every setting runs the paper's experiment (``--runs`` independent
@@ -52,6 +53,7 @@ def main():
     ap.add_argument("--runs", type=int, default=30)
     ap.add_argument("--members", default=",".join(REACHABLE + BEYOND))
     ap.add_argument("--policy", choices=("default", "em"), default="default")
+    ap.add_argument("--methods", default="rwr,power,cmaes", help="the methods to tune (default: all three)")
     args = ap.parse_args()
     named = {d.name: d for d in ds.reaches()}
     recs = [(f"synthetic {s}", o.synthetic_reach(seed=s)) for s in (0, 1)]
@@ -64,6 +66,8 @@ def main():
     floors = [p.reach_floor_pct() for _, p in problems]
     best = {}
     for method, grid in grids.items():
+        if method not in args.methods.split(","):
+            continue
         print(f"\n### {method}\n\n| setting | " + " | ".join(n for n, _ in problems) + " | median above the floor |")
         print("|---" * (len(problems) + 2) + "|")
         print("| floor | " + " | ".join(f"{f:.3g}" for f in floors) + " | |")

@@ -363,8 +363,8 @@ def test_rwr_improves_and_beats_cmaes(transferred):
     start = {m: exp.errors(m)[:, 0].mean() for m in exp.runs}
     final = {m: exp.errors(m)[:, -1].mean() for m in exp.runs}
     # Measured: RWR 0.0276 % after the initial rollouts (the transfer itself is the best of them)
-    # -> 0.0047 % after 40 iterations; CMA-ES 0.075 -> 0.062 %; PoWER stays at 0.0276 %. The
-    # bound asks for a 4-fold improvement (the spread over 30 runs is 0.0009 %).
+    # -> 0.0047 % after 40 iterations; PoWER and CMA-ES find nothing better than the transfer
+    # (0.0276 %). The bound asks for a 4-fold improvement (the spread over 30 runs is 0.0009 %).
     assert final["rwr"] <= start["rwr"] / 4, (start, final)
     assert final["rwr"] < final["cmaes"] and final["rwr"] < final["power"]
     for runs in exp.runs.values():

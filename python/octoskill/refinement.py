@@ -205,7 +205,8 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
     method : {"rwr", "power", "cmaes"}
     n_init : int
         Random initial policies around the transfer (the first is the
-        transfer itself).
+        transfer itself; CMA-ES rolls out the transfer first too, then
+        its own generations).
     n_iter : int
         Iterations, one rollout each (CMA-ES: the same number of rollouts).
     random_state : int, optional
@@ -236,7 +237,7 @@ def refine(problem, method: str = REFINEMENT["method"], n_init: int = REFINEMENT
         with ``"component"`` against 0.062 % with ``"data"``, the median
         above the floor of ``benches/refinement_tuning.py --policy em``);
         for PoWER the two tie (1.59 against 1.60 %), and CMA-ES does
-        better with ``"data"`` (1.50 against 1.57 %).
+        better with ``"data"`` (1.50 against 1.58 %).
     anneal : bool
         Shrink ``Sigma_0`` in proportion to how far the best rollout so far
         is from the goals (RWR and PoWER), ``sigma0`` being its size at 1 %
@@ -349,6 +350,11 @@ def _cmaes(runs, rngs, sigma_init, budget, progress):
         np.zeros(n_par), sigma_init,
         {"randn": (lambda *shape, g=g: g.standard_normal(shape)), "seed": float("nan"), "verbose": -9})
         for g in rngs]
+    # The transfer itself is the first rollout, as it is RWR's and PoWER's:
+    # every method knows what it starts from.
+    runs.evaluate(np.zeros((runs.n, n_par)))
+    if progress:
+        progress(1)
     while runs.count < budget:
         pops = [np.asarray(es.ask()) for es in strategies]
         lam = len(pops[0])
