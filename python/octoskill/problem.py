@@ -262,8 +262,10 @@ class RefinementProblem:
         p = (self.policy0 if policy is None else as_float_array(policy, "policy", shape=(self.n_params,))).copy()
         g, h = self.basis(p)
         k = self.n_components
-        outputs, *_ = np.linalg.lstsq(g.reshape(-1, k), (target - h).reshape(-1, 3), rcond=None)
-        p[:k * 5].reshape(k, 5)[:, 2:] = outputs
+        outputs = p[:k * 5].reshape(k, 5)[:, 2:]
+        # The least change of the outputs: a cell that moves nothing keeps its own.
+        change, *_ = np.linalg.lstsq(g.reshape(-1, k), (target - h - g @ outputs).reshape(-1, 3), rcond=None)
+        outputs += change
         return p
 
     def reachable_goals(self, starts: int = 12, random_state=0) -> np.ndarray:
