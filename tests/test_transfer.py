@@ -366,6 +366,10 @@ def test_rwr_improves_and_beats_cmaes(transferred):
     # -> 0.0047 % after 40 iterations; PoWER and CMA-ES find nothing better than the transfer
     # (0.0276 %). The bound asks for a 4-fold improvement (the spread over 30 runs is 0.0009 %).
     assert final["rwr"] <= start["rwr"] / 4, (start, final)
+    # Every method rolls out the transfer first, so none reports a start worse than it (CMA-ES,
+    # drawing only its own generations, started at 0.075 % here).
+    for m in exp.runs:
+        assert start[m] <= transferred.initial_tip_error_pct * (1 + 1e-12), (m, start[m])
     assert final["rwr"] < final["cmaes"] and final["rwr"] < final["power"]
     for runs in exp.runs.values():
         for r in runs:
