@@ -459,37 +459,55 @@ impl Problem {
             members[g].push(i);
         }
         // One basis per group (a GMR over the grid each), then every rollout
-        // from its group's; the same policy gives the same numbers in any batch.
-        let mut bases: Vec<Option<Result<Basis>>> = (0..members.len()).map(|_| None).collect();
-        let items: Vec<_> = members.iter().zip(bases.iter_mut()).collect();
-        for_each_item(items, members.len() >= 16, |(m, slot)| {
-            *slot = Some(self.basis_on(&grid, &policies[m[0] * p..(m[0] + 1) * p]));
-        });
-        let bases = bases
-            .into_iter()
-            .map(|b| b.expect("every basis computed"))
-            .collect::<Result<Vec<Basis>>>()?;
-        let mut basis_of: Vec<&Basis> = vec![&bases[0]; n];
-        for (m, b) in members.iter().zip(&bases) {
+        // from its group's; the same policy gives the same numbers in any
+        // batch. A policy alone in its group is rolled out where its basis is
+        // made, so that a batch of EM policies never holds all their bases.
+        let mut outcomes: Vec<Option<Result<Outcome>>> = (0..n).map(|_| None).collect();
+        let mut slots: Vec<Vec<&mut Option<Result<Outcome>>>> = members
+            .iter()
+            .map(|m| Vec::with_capacity(m.len()))
+            .collect();
+        let mut group_of = vec![0; n];
+        for (g, m) in members.iter().enumerate() {
             for &i in m {
-                basis_of[i] = b;
+                group_of[i] = g;
             }
         }
-        let mut outcomes: Vec<Option<Outcome>> = (0..n).map(|_| None).collect();
+        for (slot, &g) in outcomes.iter_mut().zip(&group_of) {
+            slots[g].push(slot);
+        }
+        let policy = |i: usize| &policies[i * p..(i + 1) * p];
+        let mut shared: Vec<Option<Result<Basis>>> = (0..members.len()).map(|_| None).collect();
+        let items: Vec<_> = members
+            .iter()
+            .zip(slots.iter_mut())
+            .zip(shared.iter_mut())
+            .collect();
+        for_each_item(items, members.len() >= 16, |((m, slots), basis)| {
+            let b = self.basis_on(&grid, policy(m[0]));
+            if let [slot] = slots.as_mut_slice() {
+                **slot = Some(b.map(|b| self.rollout_on(&b, policy(m[0]))));
+            } else {
+                *basis = Some(b);
+            }
+        });
         // A rollout from a basis takes a few microseconds: only a large batch
         // pays for waking the pool.
-        let items: Vec<_> = policies
-            .chunks(p)
-            .zip(basis_of)
-            .zip(outcomes.iter_mut())
-            .collect();
-        for_each_item(items, n >= 64, |((policy, basis), slot)| {
-            *slot = Some(self.rollout_on(basis, policy));
+        let mut items = Vec::new();
+        for ((m, slots), basis) in members.iter().zip(slots).zip(&shared) {
+            if let Some(basis) = basis {
+                let basis = basis.as_ref().map_err(Clone::clone)?;
+                items.extend(m.iter().zip(slots).map(|(&i, slot)| (i, basis, slot)));
+            }
+        }
+        let n_shared = items.len();
+        for_each_item(items, n_shared >= 64, |(i, basis, slot)| {
+            *slot = Some(Ok(self.rollout_on(basis, policy(i))));
         });
-        Ok(outcomes
+        outcomes
             .into_iter()
             .map(|o| o.expect("every rollout ran"))
-            .collect())
+            .collect()
     }
 }
 
