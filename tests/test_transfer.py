@@ -519,3 +519,18 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     back = o.RobotPolicy.load(o.RobotPolicy.from_transfer(tr).save(tmp_path / "p.npz")).problem
     np.testing.assert_array_equal(back.goals, prob.goals)
     np.testing.assert_array_equal(back.targets, prob.targets)
+
+
+def test_spread_at_round_off_reads_zero():
+    """Runs that end within round-off of each other (all keeping the transfer, say) have a spread of
+    0 in the summary and the figure; a real spread, however small next to the mean, stays."""
+    def result(err):
+        return o.RefinementResult(method="power", error_pct=np.array([0.03, err]), rollout_error_pct=np.zeros(2),
+                                  rewards=np.zeros(2), policy=np.zeros(1), tips=np.zeros((3, 3)), n_projected=0,
+                                  n_violations=0, random_state=0)
+    x = 0.02755461801986636
+    for ends, zero in [([x, x * (1 + 4e-16), x * (1 - 2e-16)], True), ([x, x * (1 + 1e-9), x], False)]:
+        exp = o.ExperimentResult(runs={"power": [result(v) for v in ends]}, n_init=20, n_iter=1, seed=0)
+        assert np.asarray(exp.errors("power"))[:, -1].std() > 0
+        assert (exp.summary()["power"]["tip_error_pct_std"][-1] == 0.0) is zero
+        assert exp.mean_std("power")[1][0] == 0.0

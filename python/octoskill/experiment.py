@@ -44,13 +44,24 @@ class ExperimentResult:
             raise ValueError(f"method must be one of {sorted(self.runs)}, got {show(method)}")
         return np.array([r.error_pct for r in self.runs[method]])
 
+    def mean_std(self, method: str):
+        """Mean and standard deviation of :meth:`errors` over the runs, (n_iter + 1,) each.
+
+        A spread at round-off (runs that all keep the same policy, the
+        transfer, say) is reported as 0.
+        """
+        e = self.errors(method)
+        mean, std = e.mean(axis=0), e.std(axis=0)
+        std[std <= 1e-12 * np.abs(mean)] = 0.0
+        return mean, std
+
     def summary(self) -> dict:
         """Per method: mean and std over runs per iteration, budget and limit counts."""
         out = {}
         for m, runs in self.runs.items():
-            e = self.errors(m)
-            out[m] = dict(tip_error_pct_mean=e.mean(axis=0).tolist(),
-                          tip_error_pct_std=e.std(axis=0).tolist(),
+            mean, std = self.mean_std(m)
+            out[m] = dict(tip_error_pct_mean=mean.tolist(),
+                          tip_error_pct_std=std.tolist(),
                           rollouts_per_run=self.n_init + self.n_iter,
                           projected_rollouts=int(sum(r.n_projected for r in runs)),
                           violations=int(sum(r.n_violations for r in runs)))

@@ -46,6 +46,9 @@ SHOWN_WIDTH = 1160
 METHOD_LABELS = {"rwr": "RWR", "power": "PoWER", "cmaes": "CMA-ES"}
 #: Colours of the refinement methods.
 METHOD_COLOURS = {"rwr": "tab:blue", "power": "tab:orange", "cmaes": "tab:green"}
+#: Line styles too, so that methods whose curves coincide (neither finding
+#: anything better than a close start) all stay visible.
+METHOD_LINESTYLES = {"rwr": "-", "power": "--", "cmaes": "-."}
 #: Colours of the robot's modules, base to tip (the paper's green and red).
 MODULE_COLOURS = ("tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:pink")
 
@@ -463,12 +466,12 @@ def plot_errors(experiment, *, title: str = "Self-refinement: tip error per iter
         if e.size == 0:
             continue
         n_runs = max(n_runs, e.shape[0])
-        mean, std = e.mean(axis=0), e.std(axis=0)
+        mean, std = experiment.mean_std(m)
         it = np.arange(e.shape[1])
         c = METHOD_COLOURS.get(m)
         lab = (f"{METHOD_LABELS.get(m, m)}: {mean[-1]:.3g} ± {std[-1]:.2g} % "
                f"(from {mean[0]:.3g} %)")
-        (line,) = ax.plot(it, mean, color=c, lw=2, label=lab)
+        (line,) = ax.plot(it, mean, color=c, ls=METHOD_LINESTYLES.get(m, "-"), lw=2, label=lab)
         lo = mean - std
         positive = e[e > 0]
         floor = float(positive.min()) / 2 if positive.size else 1e-6
