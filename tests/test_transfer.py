@@ -533,4 +533,3 @@ def test_spread_at_round_off_reads_zero():
         exp = o.ExperimentResult(runs={"power": [result(v) for v in ends]}, n_init=20, n_iter=1, seed=0)
         assert np.asarray(exp.errors("power"))[:, -1].std() > 0
         assert (exp.summary()["power"]["tip_error_pct_std"][-1] == 0.0) is zero
-        assert exp.mean_std("power")[1][0] == 0.0

@@ -10,7 +10,7 @@ use octoskill_core::constant_curvature::{backbone, module_frames, tip, tips, tra
 use octoskill_core::em::Mixture;
 use octoskill_core::gmr::{Conditional, CovarianceMode};
 use octoskill_core::link_chain::{decompose, forward_kinematics, Frames};
-use octoskill_core::rollout::{Limits, Problem, DIM};
+use octoskill_core::rollout::{is_output, Limits, Problem, DIM};
 
 /// Deterministic pseudo-random numbers in [-1, 1) (no dependency needed).
 fn noise(n: usize, seed: u64) -> Vec<f64> {
@@ -202,7 +202,7 @@ fn bench_rollouts(c: &mut Criterion) {
         .enumerate()
         .map(|(i, v)| {
             let j = i % p;
-            if j < k * DIM && j % DIM >= 2 {
+            if is_output(j, k) {
                 *v
             } else {
                 policies[j]

@@ -225,7 +225,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         # The attractor the cells were fitted to carries the motion's second
         # differences, finer than the cells resolve; their outputs are chosen
         # instead so that the robot's own motion follows the extracted one.
-        problem = problem._replace(policy0=problem.imitate(uve))
+        problem.policy0 = problem.imitate(uve)
     e = np.linalg.norm(_at_eval_times(robot.tip(params)) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),

@@ -13,18 +13,17 @@
 //! (projection) -> constant-curvature forward kinematics -> tip at the
 //! evaluation times -> reward `mean_t exp(-gamma |x_robot(t) - x_target(t)|)`.
 //!
-//! Averaging over a module's links commutes with the (linear) integration,
-//! so the attractor is averaged first and only n_modules x 3 channels are
-//! integrated.
-//!
 //! Up to the limits, the motion is affine in the centres' outputs
 //! `mu_k^O = (u, v, e)_k`: the responsibilities and regression slopes of GMR
 //! depend only on the centres' inputs `(s, t)` and the covariances, and the
-//! integration is linear. [`Basis`] holds that affine map. A batch of
-//! policies that differ only in their outputs (a grid policy, whose
+//! integration is linear. [`Basis`] holds that affine map; every rollout
+//! goes through one. Averaging over a module's links commutes with the
+//! integration, so the responsibilities and the zero-output attractor are
+//! averaged first and only n_modules x (K + 3) channels are integrated. A
+//! batch of policies that differ only in their outputs (a grid policy, whose
 //! refinement moves nothing else) shares one basis, and each of its
-//! rollouts costs `n_t x n_modules x K x 3` multiply-adds instead of a GMR
-//! over the whole grid. Results differ from the direct path at round-off.
+//! rollouts then costs `n_t x n_modules x K x 3` multiply-adds instead of a
+//! GMR over the whole grid.
 
 use std::collections::HashMap;
 
@@ -148,8 +147,9 @@ impl Basis {
     }
 }
 
-/// Whether policy entry `i` is a centre's output `(u, v, e)`.
-fn is_output(i: usize, k: usize) -> bool {
+/// Whether entry `i` of a policy of `k` components is a centre's output
+/// `(u, v, e)`: the entries a batch may vary and still share one basis.
+pub fn is_output(i: usize, k: usize) -> bool {
     i < k * DIM && i % DIM >= 2
 }
 
@@ -445,6 +445,7 @@ impl Problem {
         let k = self.n_components;
         let mut group_of_key: HashMap<Vec<u64>, usize> = HashMap::new();
         let mut members: Vec<Vec<usize>> = Vec::new();
+        let mut group_of = vec![0; n];
         for (i, policy) in policies.chunks(p).enumerate() {
             let key: Vec<u64> = policy
                 .iter()
@@ -457,6 +458,7 @@ impl Problem {
                 members.len() - 1
             });
             members[g].push(i);
+            group_of[i] = g;
         }
         // One basis per group (a GMR over the grid each), then every rollout
         // from its group's; the same policy gives the same numbers in any
@@ -467,12 +469,6 @@ impl Problem {
             .iter()
             .map(|m| Vec::with_capacity(m.len()))
             .collect();
-        let mut group_of = vec![0; n];
-        for (g, m) in members.iter().enumerate() {
-            for &i in m {
-                group_of[i] = g;
-            }
-        }
         for (slot, &g) in outcomes.iter_mut().zip(&group_of) {
             slots[g].push(slot);
         }
