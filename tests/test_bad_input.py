@@ -48,6 +48,7 @@ import octoskill as o
 import octoskill.primitives as prim
 import pytest
 from octoskill._validation import show
+from octoskill.pipeline import run_demo
 from octoskill.persistence import save_arrays
 from sklearn.exceptions import NotFittedError
 
@@ -784,6 +785,8 @@ case(E, "until unknown", lambda c: o.sweep({"dsgmr.kp": [600.0]}, until="report"
 case(E, "n_jobs 0", lambda c: o.sweep({"dsgmr.kp": [600.0]}, n_jobs=0), V, "n_jobs")
 case(E, "overwrite str", lambda c: o.sweep({"dsgmr.kp": [600.0]}, overwrite="yes"), T, "overwrite")
 case(E, "out is a file", lambda c: o.sweep({"dsgmr.kp": [600.0]}, out=c.write("f.txt", "x")), V, "out")
+E = "run_demo"
+case(E, "robot str", lambda c: run_demo(out=c.path("demo-robot"), robot="StiffFlop(3)"), T, "robot")
 
 CASE_COUNTS = dict(collections.Counter(c.entry for c in CASES))
 BUG_COUNT = sum(c.bug is not None for c in CASES)

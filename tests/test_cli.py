@@ -90,6 +90,38 @@ def test_non_empty_out_is_refused_without_force(tmp_path):
     assert mine.read_text() == "my notes"  # nothing a user wrote is lost
 
 
+def test_robot_options_reach_the_metrics_and_the_policy(tmp_path):
+    """--modules / --module-length set the robot of demo and transfer (default: two 5 cm modules)."""
+    robot = ["--modules", "3", "--module-length", "0.04"]
+    r = cli("demo", "--out", str(tmp_path / "d"), *robot, *SMALL)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "d" / "metrics.json").read_text())
+    assert (m["robot"]["n_modules"], m["robot"]["module_length_m"]) == (3, 0.04)
+    r = cli("transfer", "--synthetic", "--out", str(tmp_path / "p.npz"), "--iterations", "2", "--quiet", *robot)
+    assert r.returncode == 0, r.stderr
+    for path in (tmp_path / "d" / "policy.npz", tmp_path / "p.npz"):
+        policy = o.RobotPolicy.load(path)
+        assert (policy.robot.n_modules, policy.robot.module_length) == (3, 0.04)
+        assert policy.motion().shape[1] == 3
+    r = cli("demo", "--out", str(tmp_path / "default"), *SMALL)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "default" / "metrics.json").read_text())
+    assert (m["robot"]["n_modules"], m["robot"]["module_length_m"]) == (2, 0.05)
+
+
+@pytest.mark.parametrize("args, name", [(["--modules", "0"], "--modules"), (["--module-length", "-1"], "--module-length"),
+                                        (["--module-length", "nan"], "--module-length"),
+                                        (["--modules", "2.5"], "--modules")])
+@pytest.mark.parametrize("command", ["demo", "transfer"])
+def test_bad_robot_options_name_the_option(tmp_path, command, args, name):
+    out = ["--out", str(tmp_path / "o")] if command == "demo" else ["--synthetic", "--out", str(tmp_path / "p.npz")]
+    r = cli(command, *out, *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr
+    assert not list(tmp_path.iterdir())  # checked before any work: nothing written
+
+
 @pytest.mark.parametrize("args", [["demo", "--runs", "0"], ["demo", "--runs", "x"],
                                   ["frobnicate"], ["demo", "--iterations", "-1"]])
 def test_bad_arguments(tmp_path, args):

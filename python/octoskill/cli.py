@@ -16,7 +16,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .defaults import EXPERIMENT, EXTRACTIONS, MODEL, REFINEMENT, TRANSFER
+from .defaults import EXPERIMENT, EXTRACTIONS, MODEL, REFINEMENT, ROBOT, TRANSFER
 
 __all__ = ["main"]
 
@@ -42,6 +42,7 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--force", action="store_true", help="write into a non-empty output directory")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.add_argument("--no-figures", action="store_true", help="skip figures and report (metrics only)")
+    _robot_arguments(d)
     s = sub.add_parser("synthetic", help="write the embedded synthetic reach to a file (.npz, .csv, .mat)")
     s.add_argument("file", metavar="FILE")
     s.add_argument("--seed", type=int, default=0, metavar="N")
@@ -74,6 +75,7 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"refinement method, or none to keep the transferred policy (default {REFINEMENT['method']})")
     t.add_argument("--iterations", type=int, default=REFINEMENT["n_iter"], metavar="N",
                    help=f"refinement iterations (default {REFINEMENT['n_iter']})")
+    _robot_arguments(t)
     t.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random step (default 0)")
     t.add_argument("--force", action="store_true", help="replace POLICY.npz")
     t.add_argument("--quiet", action="store_true", help="no summary line")
@@ -86,6 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, metavar="DIR", help="directory of the metrics, policy and figures")
     r.add_argument("--runs", type=int, default=10, metavar="N",
                    help="refinement runs of RWR; the best policy is kept (default 10)")
+    _robot_arguments(r)
     r.add_argument("--iterations", type=int, default=REFINEMENT["n_iter"], metavar="N",
                    help=f"iterations per run (default {REFINEMENT['n_iter']})")
     r.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random step (default 0)")
@@ -124,6 +127,26 @@ def _parser() -> argparse.ArgumentParser:
 def _data_arguments(p):
     p.add_argument("data", nargs="?", metavar="DATA", help="recording (.npz, .csv, .mat)")
     p.add_argument("--synthetic", action="store_true", help="use the embedded synthetic reach instead of DATA")
+
+
+def _robot_arguments(p):
+    p.add_argument("--modules", type=int, default=ROBOT["n_modules"], metavar="N",
+                   help=f"the robot's constant-curvature modules (default {ROBOT['n_modules']})")
+    p.add_argument("--module-length", type=float, default=ROBOT["module_length"], metavar="L0",
+                   help=f"rest length of a module, metres (default {ROBOT['module_length']:g})")
+
+
+def _robot(args):
+    """The StiffFlop of ``--modules`` / ``--module-length``, checked under the options' names."""
+    import math
+
+    from .robot import StiffFlop
+
+    if args.modules < 1:
+        raise ValueError(f"--modules must be >= 1, got {args.modules}")
+    if not (math.isfinite(args.module_length) and args.module_length > 0):
+        raise ValueError(f"--module-length must be a positive length in metres, got {args.module_length:g}")
+    return StiffFlop(args.modules, args.module_length)
 
 
 def _components(text):
@@ -218,6 +241,7 @@ def _reach(args):
     from .robot_transfer import transfer
 
     out = check_out_dir(args.out, args.force)
+    robot = _robot(args)
     if args.runs < 1 or args.iterations < 0:
         raise ValueError(f"--runs must be >= 1 and --iterations >= 0, got {args.runs} and {args.iterations}")
     model = DSGMR.load(args.model)
@@ -233,7 +257,7 @@ def _reach(args):
     demonstrated = model.contexts_ @ rb.T
     with warnings.catch_warnings():  # said once, just above
         warnings.simplefilter("ignore", ExtrapolationWarning)
-        tr = transfer(model, context=target, random_state=args.seed)
+        tr = transfer(model, robot, context=target, random_state=args.seed)
     exp = run_experiment(tr.problem, n_runs=args.runs, n_iter=args.iterations, methods=("rwr",),
                          random_state=args.seed)
     final = exp.errors("rwr")[:, -1]
@@ -331,10 +355,11 @@ def _transfer(args):
     from .robot_transfer import transfer
 
     out = _out_file(args.out, args.force)
+    robot = _robot(args)
     if args.iterations < 0:
         raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
     (chain,) = _chains(args)
-    tr = transfer(chain, method=args.method, random_state=args.seed)
+    tr = transfer(chain, robot, method=args.method, random_state=args.seed)
     result = None
     if args.refine != "none":
         result = refine(tr.problem, args.refine, n_iter=args.iterations, random_state=args.seed)
@@ -458,7 +483,7 @@ def _main(argv) -> int:
             from .pipeline import run_demo
             m = run_demo(args.data, args.out, runs=args.runs, iterations=args.iterations,
                          seed=args.seed, force=args.force, progress=not args.quiet,
-                         figures=not args.no_figures)
+                         figures=not args.no_figures, robot=_robot(args))
             if not args.quiet:
                 r = m["refinement"]
                 print(f"imitation RMS {m['imitation']['rms_pct']:.2f} % of arm length; transfer "

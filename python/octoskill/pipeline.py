@@ -23,6 +23,7 @@ from .dsgmr import DSGMR
 from .experiment import run_experiment
 from .link_chain import decompose
 from .policy import RobotPolicy
+from .robot import StiffFlop
 from .robot_transfer import transfer
 from .smoothing import smooth
 
@@ -41,7 +42,8 @@ def imitation_errors(chain, reproduction) -> dict:
 
 def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"],
              iterations: int = REFINEMENT["n_iter"], seed: int = 0,
-             force: bool = False, progress: bool = False, figures: bool = True) -> dict:
+             force: bool = False, progress: bool = False, figures: bool = True,
+             robot: StiffFlop | None = None) -> dict:
     """Run the whole pipeline; write ``metrics.json``, ``model.npz``, ``policy.npz``, figures, report.
 
     Parameters
@@ -62,6 +64,9 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         Show progress bars on stderr: the stages, the refinement's rollouts, the figures.
     figures : bool
         Also draw the figures and the HTML report.
+    robot : StiffFlop, optional
+        The robot to transfer to; ``StiffFlop()`` (the paper's two 5 cm
+        modules) by default.
 
     Returns
     -------
@@ -77,6 +82,9 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     runs = check_int(runs, "runs", minimum=1)
     iterations = check_int(iterations, "iterations", minimum=0)
     seed = check_int(seed, "seed", minimum=0)
+    robot = StiffFlop() if robot is None else robot
+    if not isinstance(robot, StiffFlop):
+        raise TypeError(f"robot must be a StiffFlop, got {type(robot).__name__}")
     out = check_out_dir(out, force)
     work = None
     if figures:
@@ -121,7 +129,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         work.submit_ready(demo=demo, arm=arm, chain=chain, reproduction=reproduction,
                           primitives={"bend propagation": bend, "elongation": stretch,
                                       "bend + 0.5 elongation": combine({bend: 1.0, stretch: 0.5})})
-    tr = transfer(chain, random_state=seed)
+    tr = transfer(chain, robot, random_state=seed)
     lap("transfer")
     if work:
         work.submit_ready(transfer=tr)
@@ -147,6 +155,8 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         "chain_roundtrip_max_m": roundtrip,
         "imitation": {**imitation, "n_components": model.n_components_, "kp": model.kp_,
                       "layout": model.layout, "grid_cells": model.grid_cells_, "initial": model.initial},
+        "robot": {"n_modules": robot.n_modules, "module_length_m": robot.module_length,
+                  "max_stretch": robot.max_stretch, "max_bending_rad": robot.max_bending},
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
                      "method": tr.method, "scale": tr.scale,

@@ -256,7 +256,14 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
 
     # transfer
     parts.append("<h2>Transfer to the robot</h2>")
-    parts.append(_kv_table([
+    rb = m.get("robot") or {}
+    l0_mm = None if rb.get("module_length_m") is None else 1e3 * float(rb["module_length_m"])
+    beta_deg = None if rb.get("max_bending_rad") is None else math.degrees(float(rb["max_bending_rad"]))
+    robot_rows = [] if not rb else [
+        ("robot modules", _num(rb.get("n_modules"))),
+        ("module rest length L0", _num(l0_mm, ".3g", "mm")),
+        ("limits", f"L0 ≤ L ≤ {_num(rb.get('max_stretch'), '.3g')} L0, β ≤ {_num(beta_deg, '.3g')}°")]
+    parts.append(_kv_table(robot_rows + [
         ("module extraction", _num(tr.get("method"))),
         ("arm rescaled by", _num(tr.get("scale"), ".4g")),
         ("tip error of the extracted module parameters", _pct(tr.get("extraction_tip_error_pct"))),

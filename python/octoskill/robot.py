@@ -20,6 +20,7 @@ import numpy as np
 
 from . import _core
 from ._validation import as_float_array, check_float, check_int
+from .defaults import ROBOT
 
 __all__ = ["cc_transform", "StiffFlop"]
 
@@ -75,7 +76,7 @@ class StiffFlop:
     Module parameters are arrays ``params[..., m, :] = [alpha, beta, L]``.
     """
 
-    def __init__(self, n_modules: int = 2, module_length: float = 0.05, *,
+    def __init__(self, n_modules: int = ROBOT["n_modules"], module_length: float = ROBOT["module_length"], *,
                  max_stretch: float = 1.8, max_bending: float = 2 * np.pi / 3,
                  diameter: float = 0.04):
         self.n_modules = check_int(n_modules, "n_modules", minimum=1)
