@@ -1,7 +1,7 @@
 """The pipeline with every default across the shipped family of simulated reaches.
 
     python benches/family.py [--members sim-00,sim-03] [--runs 30] [--no-robot] [--json FILE]
-                             [--robot-model '{"n_components": 8}']
+                             [--robot-model '{"n_components": 8}'] [--robot '{"n_modules": 3}']
 
 For every member of ``octoskill.datasets.reaches()`` and of its tracker-like
 variants (``reaches(tracked=True)``), and for ``synthetic_reach(seed)``,
@@ -24,7 +24,9 @@ member of each column (all errors in % of the arm length):
   its tip come to the targets), the transferred policy before refinement,
   and after 40 iterations of RWR, PoWER and CMA-ES, mean of ``--runs`` runs;
   ``--robot-model`` changes settings of the robot's model
-  (``octoskill.defaults.ROBOT_MODEL``, given as JSON).
+  (``octoskill.defaults.ROBOT_MODEL``, given as JSON), ``--robot`` those of
+  the robot itself (``octoskill.StiffFlop``; default ``octoskill.defaults.ROBOT``,
+  the paper's two 5 cm modules).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ import time
 import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
-from octoskill.defaults import ROBOT_MODEL
+from octoskill.defaults import ROBOT, ROBOT_MODEL
 from octoskill.pipeline import imitation_errors
 
 #: A floor below this (% of the arm length) counts as reaching every target.
@@ -75,7 +77,7 @@ def end_to_end_pct(demo, rep, length):
     return 100 * np.sqrt(np.concatenate(sq).mean()) / length
 
 
-def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None):
+def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_flop=None):
     row = dict(member=name)
     arm = o.smooth(demo)
     row["smooth_rms"], row["smooth_max"] = arm.residual_rms_pct, arm.residual_max_pct
@@ -99,7 +101,7 @@ def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None):
         row["end_to_end"] = np.nan
     if robot:
         policy_model = None if not robot_model else o.SurfaceDSGMR(**{**ROBOT_MODEL, **robot_model})
-        tr = o.transfer(chain, policy_model=policy_model, random_state=0)
+        tr = o.transfer(chain, stiff_flop, policy_model=policy_model, random_state=0)
         row["robot_floor"] = tr.problem.reach_floor_pct()
         row["robot_before"] = tr.initial_tip_error_pct
         exp = o.run_experiment(tr.problem, n_runs=runs, random_state=0)
@@ -140,12 +142,16 @@ def main():
     ap.add_argument("--json", help="also write the rows to this JSON file")
     ap.add_argument("--robot-model", type=json.loads, default=None, metavar="JSON",
                     help="settings of the robot's model, e.g. '{\"n_components\": 8, \"kp\": 200}'")
+    ap.add_argument("--robot", type=json.loads, default=None, metavar="JSON",
+                    help="settings of the robot, e.g. '{\"n_modules\": 3}' (octoskill.StiffFlop)")
     args = ap.parse_args()
+    stiff_flop = o.StiffFlop(**{**ROBOT, **(args.robot or {})})
     robot_model = {k: tuple(v) if isinstance(v, list) else v for k, v in (args.robot_model or {}).items()}
     rows = []
     selected = None if not args.members else set(args.members.split(","))
     for name, demo, twin in members(selected):
-        rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs, robot_model=robot_model))
+        rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs, robot_model=robot_model,
+                             stiff_flop=stiff_flop))
         print(json.dumps(rows[-1]), flush=True)
     groups = [("clean", [r for r in rows if r["member"].startswith("sim") and "tracked" not in r["member"]]),
               ("tracked", [r for r in rows if "tracked" in r["member"]]),

@@ -62,6 +62,20 @@ def test_settings_reach_their_function(recording):
     assert tip[1] <= tip[0] and tip[3] <= tip[2]  # best so far: more iterations never worse
 
 
+def test_robot_settings_reach_the_transfer(recording):
+    """``robot.*`` builds the robot the transfer goes to, and runs the sweep as far as the transfer."""
+    r = sweep({**SMALL, "robot.n_modules": [2, 3], "robot.module_length": [0.04]}, recordings=[recording])
+    tip = r.column("transfer.tip_error_pct")
+    assert np.isfinite(tip).all() and np.isnan(r.column("refine.tip_error_pct")).all()
+    chain = o.decompose(o.smooth(o.load_demonstration(recording), n_s=12, n_t=15))
+    for row, n in zip(r.rows, (2, 3)):
+        by_hand = o.transfer(chain, o.StiffFlop(n, 0.04), random_state=0).initial_tip_error_pct
+        assert row["transfer.tip_error_pct"] == pytest.approx(by_hand, rel=1e-12)
+    assert tip[0] != tip[1]
+    with pytest.raises(ValueError, match="robot.bogus"):
+        sweep({**SMALL, "robot.bogus": [1]}, recordings=[recording])
+
+
 def test_markdown_table(local):
     text = local.table("imitation.rms_pct", rows="dsgmr.n_components")
     lines = text.splitlines()
@@ -150,15 +164,21 @@ def test_toml_config(tmp_path):
     assert load_config(cfg) == {"seeds": [0, 1], "grid": {"dsgmr.kp": [200.0, 600.0]}}
 
 
-def test_example_config_is_valid():
-    """The example configuration in examples/ names real settings and metrics."""
+def test_example_configs_are_valid():
+    """Every configuration in examples/ names real settings, recordings and metrics."""
     import pathlib
 
-    path = pathlib.Path(__file__).parent.parent / "examples" / "sweep_defaults.json"
-    config = load_config(path)
-    from octoskill.sweeps import _check_grid
-    assert len(_check_grid(config["grid"])) == 24
-    assert {t["metric"] for t in config["tables"]} <= set(METRICS)
+    from octoskill.sweeps import _check_grid, _check_recordings
+
+    paths = sorted((pathlib.Path(__file__).parent.parent / "examples").glob("sweep_*.json"))
+    assert len(paths) >= 5
+    for path in paths:
+        config = load_config(path)
+        settings = _check_grid(config["grid"])
+        _check_recordings(config.get("recordings", ["synthetic:0"]))
+        assert {t["metric"] for t in config["tables"]} <= set(METRICS), path.name
+        assert {t.get("rows") for t in config["tables"]} - {None} <= set(settings[0]), path.name
+    assert len(_check_grid(load_config(paths[0].with_name("sweep_defaults.json"))["grid"])) == 24
 
 
 def test_parallel_jobs_honours_the_backend():

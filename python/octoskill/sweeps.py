@@ -7,8 +7,9 @@ stage      the call it goes to
 ========== ================================================================
 smooth     :func:`octoskill.smooth` (``smooth.degree``, ``smooth.base``, ...)
 dsgmr      :class:`octoskill.DSGMR` (``dsgmr.n_components``, ``dsgmr.kp``, ...)
-transfer   :func:`octoskill.transfer` onto a default :class:`octoskill.StiffFlop`
-           (``transfer.method``, ``transfer.gamma``, ...)
+robot      :class:`octoskill.StiffFlop`, the robot the transfer goes to
+           (``robot.n_modules``, ``robot.module_length``, ...; the paper's by default)
+transfer   :func:`octoskill.transfer` (``transfer.method``, ``transfer.gamma``, ...)
 refine     :func:`octoskill.refine` (``refine.method``, ``refine.sigma_init``, ...)
 ========== ================================================================
 
@@ -53,6 +54,8 @@ from ._validation import check_choice, check_int, one_line, show
 __all__ = ["sweep", "SweepResult", "SOURCES", "METRICS", "STAGES", "load_config"]
 
 STAGES = ("smooth", "dsgmr", "transfer", "refine")
+#: What a setting may name: the stages and, for the transfer, its robot.
+_SETTING_STAGES = ("smooth", "dsgmr", "robot", "transfer", "refine")
 
 #: Metrics of a run, in table order; a stage's metrics are NaN when it did not run.
 METRICS = (
@@ -93,13 +96,14 @@ SOURCES = {"synthetic": _synthetic, "datasets": _dataset}
 
 
 def _stage_targets():
-    from . import DSGMR, refine, smooth, transfer
+    from . import DSGMR, StiffFlop, refine, smooth, transfer
 
-    return {"smooth": smooth, "dsgmr": DSGMR, "transfer": transfer, "refine": refine}
+    return {"smooth": smooth, "dsgmr": DSGMR, "robot": StiffFlop, "transfer": transfer, "refine": refine}
 
 
 # Arguments a sweep sets itself (or that make no sense in a table).
-_RESERVED = {"smooth": {"demo"}, "dsgmr": {"random_state"}, "transfer": {"chain", "robot", "random_state"},
+_RESERVED = {"smooth": {"demo"}, "dsgmr": {"random_state"}, "robot": set(),
+             "transfer": {"chain_or_model", "robot", "context", "random_state"},
              "refine": {"problem", "random_state", "seeds", "progress", "run"}}
 
 
@@ -131,10 +135,10 @@ def _check_grid(grid) -> list[dict]:
         for key, value in setting.items():
             if not isinstance(key, str) or key.count(".") != 1:
                 raise ValueError(f"grid: a setting is named 'stage.argument' with stage one of "
-                                 f"{', '.join(STAGES)}; got {key!r}")
+                                 f"{', '.join(_SETTING_STAGES)}; got {key!r}")
             stage, arg = key.split(".")
-            if stage not in STAGES:
-                raise ValueError(f"grid: {key!r}: stage must be one of {', '.join(STAGES)}")
+            if stage not in _SETTING_STAGES:
+                raise ValueError(f"grid: {key!r}: stage must be one of {', '.join(_SETTING_STAGES)}")
             params = inspect.signature(targets[stage]).parameters
             allowed = [p for p in params if p not in _RESERVED[stage] and p != "self"
                        and params[p].kind not in (inspect.Parameter.VAR_KEYWORD, inspect.Parameter.VAR_POSITIONAL)]
@@ -197,7 +201,7 @@ def _run(spec: str, setting: dict, seed: int, until: str) -> dict:
     from .pipeline import imitation_errors
 
     t0 = time.perf_counter()
-    by_stage = {s: {} for s in STAGES}
+    by_stage = {s: {} for s in _SETTING_STAGES}
     for key, value in setting.items():
         stage, arg = key.split(".")
         by_stage[stage][arg] = value
@@ -209,7 +213,7 @@ def _run(spec: str, setting: dict, seed: int, until: str) -> dict:
     imitation = imitation_errors(chain, model.reproduce())
     row["imitation.rms_pct"], row["imitation.max_pct"] = imitation["rms_pct"], imitation["max_pct"]
     if STAGES.index(until) >= STAGES.index("transfer"):
-        tr = transfer(chain, StiffFlop(), **{**by_stage["transfer"], "random_state": seed})
+        tr = transfer(chain, StiffFlop(**by_stage["robot"]), **{**by_stage["transfer"], "random_state": seed})
         row["transfer.tip_error_pct"] = float(tr.initial_tip_error_pct)
         if until == "refine":
             res = refine(tr.problem, **{**by_stage["refine"], "random_state": seed})
@@ -380,7 +384,8 @@ def sweep(grid, recordings=("synthetic:0",), seeds=(0,), *, until: str | None = 
         raise TypeError(f"seeds must be a list of non-negative integers, got [{', '.join(show(s) for s in seeds)}]") from None
     if not seeds:
         raise ValueError("seeds must hold at least one seed")
-    named = [k.split(".")[0] for s in settings for k in s]
+    # A robot setting is the transfer's.
+    named = [k.split(".")[0].replace("robot", "transfer") for s in settings for k in s]
     last = max([STAGES.index(s) for s in named] + [STAGES.index("dsgmr")])
     if until is None:
         until = STAGES[last]
