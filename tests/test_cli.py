@@ -96,7 +96,7 @@ def test_robot_options_reach_the_metrics_and_the_policy(tmp_path):
     r = cli("demo", "--out", str(tmp_path / "d"), *robot, *SMALL)
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "d" / "metrics.json").read_text())
-    assert (m["robot"]["n_modules"], m["robot"]["module_length_m"]) == (3, 0.04)
+    assert (m["robot"]["n_modules"], m["robot"]["module_length"]) == (3, 0.04)
     r = cli("transfer", "--synthetic", "--out", str(tmp_path / "p.npz"), "--iterations", "2", "--quiet", *robot)
     assert r.returncode == 0, r.stderr
     for path in (tmp_path / "d" / "policy.npz", tmp_path / "p.npz"):
@@ -106,7 +106,7 @@ def test_robot_options_reach_the_metrics_and_the_policy(tmp_path):
     r = cli("demo", "--out", str(tmp_path / "default"), *SMALL)
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "default" / "metrics.json").read_text())
-    assert (m["robot"]["n_modules"], m["robot"]["module_length_m"]) == (2, 0.05)
+    assert m["robot"] == o.StiffFlop().settings()
 
 
 @pytest.mark.parametrize("args, name", [(["--modules", "0"], "--modules"), (["--module-length", "-1"], "--module-length"),

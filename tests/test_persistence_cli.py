@@ -261,6 +261,13 @@ def test_fit_several_reaches_then_reach_a_new_target(tmp_path):
     np.testing.assert_allclose(m["target_base_frame_m"], model.contexts_.mean(axis=0), rtol=1e-12)
     pol = o.RobotPolicy.load(out / "policy.npz")
     assert pol.rollout()["error_pct"] == pytest.approx(m["robot_tip_error_pct_after"], rel=1e-12)
+    assert m["robot"] == pol.robot.settings() == o.StiffFlop().settings()
+    # Onto a robot of three modules.
+    r = cli("reach", "m.npz", "--target", *map(str, target), "--out", "new3", "--runs", "1", "--iterations", "2",
+            "--modules", "3", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    pol = o.RobotPolicy.load(tmp_path / "new3" / "policy.npz")
+    assert pol.robot.n_modules == 3 == json.loads((tmp_path / "new3" / "metrics.json").read_text())["robot"]["n_modules"]
     # A model of one reach has no target to condition on: one line, exit 2.
     one = cli("fit", files[0], "--out", "one.npz", "--components", "24", cwd=tmp_path)
     assert one.returncode == 0, one.stderr

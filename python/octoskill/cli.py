@@ -267,7 +267,7 @@ def _reach(args):
                    octopus_end_tip_error_pct=float(100 * np.linalg.norm(end - target) / octopus.arm_length),
                    robot_tip_error_pct_before=tr.initial_tip_error_pct,
                    robot_tip_error_pct_after=float(final.min()),
-                   robot_tip_error_pct_mean=float(final.mean()),
+                   robot_tip_error_pct_mean=float(final.mean()), robot=robot.settings(),
                    n_runs=args.runs, n_iterations=args.iterations, seed=args.seed)
     figures = [("arm_poses.png", lambda: plots.plot_arm_poses(octopus)),
                ("tips.png", lambda: plots.plot_tips(tr, best.policy)),

@@ -155,8 +155,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         "chain_roundtrip_max_m": roundtrip,
         "imitation": {**imitation, "n_components": model.n_components_, "kp": model.kp_,
                       "layout": model.layout, "grid_cells": model.grid_cells_, "initial": model.initial},
-        "robot": {"n_modules": robot.n_modules, "module_length_m": robot.module_length,
-                  "max_stretch": robot.max_stretch, "max_bending_rad": robot.max_bending},
+        "robot": robot.settings(),  # lengths in metres, angles in radians
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
                      "method": tr.method, "scale": tr.scale,

@@ -165,8 +165,7 @@ class RobotPolicy:
         for name in ("x0", "v0"):
             if getattr(p, name) is not None:
                 arrays[name] = getattr(p, name)
-        meta = dict(robot=dict(n_modules=r.n_modules, module_length=r.module_length,
-                               max_stretch=r.max_stretch, max_bending=r.max_bending, diameter=r.diameter),
+        meta = dict(robot=r.settings(),
                     problem=dict(n_t=p.n_t, kp=p.kp, kv=p.kv, gamma=p.gamma,
                                  arm_length=p.arm_length),
                     info=self.meta)

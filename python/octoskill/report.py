@@ -257,8 +257,8 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
     # transfer
     parts.append("<h2>Transfer to the robot</h2>")
     rb = m.get("robot") or {}
-    l0_mm = None if rb.get("module_length_m") is None else 1e3 * float(rb["module_length_m"])
-    beta_deg = None if rb.get("max_bending_rad") is None else math.degrees(float(rb["max_bending_rad"]))
+    l0_mm = None if rb.get("module_length") is None else 1e3 * float(rb["module_length"])
+    beta_deg = None if rb.get("max_bending") is None else math.degrees(float(rb["max_bending"]))
     robot_rows = [] if not rb else [
         ("robot modules", _num(rb.get("n_modules"))),
         ("module rest length L0", _num(l0_mm, ".3g", "mm")),

@@ -85,6 +85,11 @@ class StiffFlop:
         self.max_bending = check_float(max_bending, "max_bending", positive=True, maximum=np.pi)
         self.diameter = check_float(diameter, "diameter", positive=True)
 
+    def settings(self) -> dict:
+        """The constructor's arguments: ``StiffFlop(**robot.settings())`` is the same robot."""
+        return dict(n_modules=self.n_modules, module_length=self.module_length, max_stretch=self.max_stretch,
+                    max_bending=self.max_bending, diameter=self.diameter)
+
     @property
     def min_length(self) -> float:
         """Shortest total length, ``n_modules L0``."""
