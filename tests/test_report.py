@@ -40,6 +40,7 @@ def run():
         "refinement": {m: {k: v for k, v in s.items() if k != "violations"}
                        for m, s in summary.items()},
         "constraint_violations": int(sum(s["violations"] for s in summary.values())),
+        "robot": tr.robot.settings(),
         "n_runs": 2, "n_iterations": 5, "seed": 0,
         "versions": {"octoskill": o.__version__, "note": "<b>escaped</b>"},
     }
@@ -102,8 +103,29 @@ def test_write_report(run, tmp_path):
         s = metrics["refinement"][method]
         assert f"{s['tip_error_pct_mean'][-1]:.3g} ± {s['tip_error_pct_std'][-1]:.2g} %" in html
     assert "iteration 5" in html
+    assert "<th>robot modules</th><td>2</td>" in html and "<td>50 mm</td>" in html and "β ≤ 120°" in html
     # text is escaped; no "seconds" in the metrics is fine
     assert "<b>escaped</b>" not in html and "&lt;b&gt;escaped&lt;/b&gt;" in html
+
+
+def test_a_robot_of_many_modules_is_drawn_legibly(run):
+    """Every module its own colour (the palette holds six), named once in the legend."""
+    from matplotlib.colors import to_hex
+    from octoskill import plots
+
+    objects, _ = run
+    tr = o.transfer(objects["chain"], o.StiffFlop(8))
+    fig = plots.plot_module_parameters(tr, tr.problem.policy0)
+    legend = fig.legends[0]
+    modules = {t.get_text(): to_hex(h.get_color()) for t, h in zip(legend.get_texts(), legend.legend_handles)
+               if t.get_text().startswith("module")}
+    assert sorted(modules) == sorted(f"module {m}" for m in range(1, 9))
+    assert len(set(modules.values())) == 8
+    # each module's curves in its legend colour: 3 panels x 3 sources (extracted, policy, refined)
+    for ax in fig.axes:
+        drawn = [to_hex(line.get_color()) for line in ax.get_lines() if not line.get_label().startswith("limit")]
+        assert all(drawn.count(c) >= 3 for c in modules.values())
+    plots.plt.close(fig)
 
 
 def test_write_report_error_leaves_no_files(run, tmp_path):

@@ -67,8 +67,11 @@ def figure_dpi(fig: Figure) -> float:
     return float(min(DPI, SHOWN_WIDTH / fig.get_figwidth()))
 
 
-def _module_colour(m: int) -> str:
-    return MODULE_COLOURS[m % len(MODULE_COLOURS)]
+def _module_colour(m: int, n_modules: int):
+    """Module m's colour: the palette, or for more modules than it holds, viridis from base to tip."""
+    if n_modules <= len(MODULE_COLOURS):
+        return MODULE_COLOURS[m]
+    return matplotlib.colormaps["viridis"](m / (n_modules - 1))
 
 
 def _surface_values(x: np.ndarray) -> list[np.ndarray]:
@@ -283,20 +286,22 @@ def plot_robot_surfaces(transfer, *, title: str = "Octopus link surfaces (grey) 
     n_mod = transfer.robot.n_modules
     mod = module_of_link(n_links, n_mod)
     fig = plt.figure(figsize=(12.5, 4.0))
+    n_col = 6  # legend columns: a robot of many modules takes more rows, and the axes make room
+    lift = 0.06 * (-(-(n_mod + 1) // n_col) - 1)
     for q, (sym, unit) in enumerate(_SURFACES):
-        ax = fig.add_axes((0.03 + 0.245 * q, 0.1, 0.225, 0.76), projection="3d")
+        ax = fig.add_axes((0.03 + 0.245 * q, 0.1 + lift, 0.225, 0.76 - lift), projection="3d")
         ax.plot_surface(S_o, T_o, octo[q], color="0.75", alpha=0.45, linewidth=0, shade=False)
         ax.plot_wireframe(S_o, T_o, octo[q], color="0.55", linewidth=0.3, rstride=7, cstride=7)
         for m in range(n_mod):
             idx = np.flatnonzero(mod == m)
-            ax.plot_surface(S_r[:, idx], T_r[:, idx], robot[q][:, idx], color=_module_colour(m),
+            ax.plot_surface(S_r[:, idx], T_r[:, idx], robot[q][:, idx], color=_module_colour(m, n_mod),
                             alpha=0.75, linewidth=0, shade=True)
         _surface_axes(ax, sym, unit, elev=26)
         ax.set_title(sym, fontsize=11, pad=0)
     handles = [matplotlib.patches.Patch(color="0.7", label="octopus (robot scale)")]
-    handles += [matplotlib.patches.Patch(color=_module_colour(m), label=f"robot module {m + 1}")
+    handles += [matplotlib.patches.Patch(color=_module_colour(m, n_mod), label=f"robot module {m + 1}")
                 for m in range(n_mod)]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=False)
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), n_col), fontsize=9, frameon=False)
     fig.suptitle(title, fontsize=12)
     return fig
 
@@ -320,18 +325,13 @@ def plot_module_parameters(transfer, refined_policy=None, *,
     conv = (np.degrees, np.degrees, lambda v: _MM * v)
     labels = (r"bending direction $\alpha$ (deg)", r"bending angle $\beta$ (deg)",
               "module length L (mm)")
+    sources = [(name, np.asarray(v), style) for name, v, style in
+               (("extracted", params, dict(lw=2)), ("DS-GMR policy", rolled, dict(lw=1.3, ls=":")),
+                ("refined policy", refined, dict(lw=1.3, ls="-."))) if v is not None]
     for k, ax in enumerate(axes):
         for m in range(shape[1]):
-            c = _module_colour(m)
-            if params is not None:
-                ax.plot(t, conv[k](np.asarray(params)[:, m, k]), color=c, lw=2,
-                        label=f"module {m + 1}: extracted")
-            if rolled is not None:
-                ax.plot(t, conv[k](rolled[:, m, k]), color=c, lw=1.3, ls=":",
-                        label=f"module {m + 1}: DS-GMR policy")
-            if refined is not None:
-                ax.plot(t, conv[k](refined[:, m, k]), color=c, lw=1.3, ls="-.",
-                        label=f"module {m + 1}: refined policy")
+            for _, v, style in sources:
+                ax.plot(t, conv[k](v[:, m, k]), color=_module_colour(m, shape[1]), **style)
         ax.set_xlabel("t (normalised time)")
         ax.set_ylabel(labels[k])
         ax.grid(alpha=0.3)
@@ -345,13 +345,15 @@ def plot_module_parameters(transfer, refined_policy=None, *,
     axes[0].set_title(r"$\alpha$ (undefined where $\beta \approx 0$)", fontsize=10)
     axes[1].set_title(r"$\beta$", fontsize=10)
     axes[2].set_title("L", fontsize=10)
-    h0, l0_ = axes[0].get_legend_handles_labels()
-    extra = [(h, lab) for ax in axes[1:] for h, lab in zip(*ax.get_legend_handles_labels())
-             if lab.startswith(("limit", "L ≤"))]
-    fig.legend(h0 + [h for h, _ in extra], l0_ + [lab for _, lab in extra], loc="lower center",
-               ncol=min(4, len(h0) + len(extra)), fontsize=8, frameon=False)
+    # The legend: a colour per module, a line style per source, then the limits.
+    handles = [Line2D([], [], color=_module_colour(m, shape[1]), lw=2, label=f"module {m + 1}")
+               for m in range(shape[1])]
+    handles += [Line2D([], [], color="0.3", label=name, **style) for name, _, style in sources]
+    handles += [h for ax in axes[1:] for h in ax.get_legend_handles_labels()[0]]
+    n_col = 6
+    fig.legend(handles=handles, loc="lower center", ncol=min(n_col, len(handles)), fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=12)
-    n_rows = -(-(len(h0) + len(extra)) // 4)
+    n_rows = -(-len(handles) // n_col)
     fig.subplots_adjust(left=0.06, right=0.99, top=0.86, bottom=0.17 + 0.055 * n_rows, wspace=0.3)
     return fig
 
@@ -376,7 +378,7 @@ def _draw_robot(ax, backbone, per_module, n_modules, *, lw=3.0, alpha=1.0, ls="-
     artists = []
     for m in range(n_modules):
         seg = backbone[m * per_module:(m + 1) * per_module + 1] * _MM
-        artists += ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color=_module_colour(m), lw=lw,
+        artists += ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color=_module_colour(m, n_modules), lw=lw,
                            alpha=alpha, ls=ls, solid_capstyle="round")
     return artists
 
@@ -442,7 +444,7 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
         handles.append(Line2D([], [], color="k", marker="o", ls="",
                               label="robot tip, after refinement"))
     for m in range(robot.n_modules):
-        handles.append(Line2D([], [], color=_module_colour(m), lw=3, label=f"robot module {m + 1}"))
+        handles.append(Line2D([], [], color=_module_colour(m, robot.n_modules), lw=3, label=f"robot module {m + 1}"))
     if p1 is not None:
         handles.append(Line2D([], [], color="0.3", lw=2, ls="--",
                               label="dashed: before refinement"))
@@ -452,7 +454,8 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
         title = ("Octopus arm vs STIFF-FLOP robot (robot base frame); "
                  "small dots: whole tip trajectories")
     fig.suptitle(title, fontsize=12)
-    fig.subplots_adjust(left=0.0, right=0.97, top=0.88, bottom=0.17, wspace=0.0)
+    n_rows = -(-len(handles) // 4)  # a robot of many modules makes a taller legend
+    fig.subplots_adjust(left=0.0, right=0.97, top=0.88, bottom=0.17 + 0.045 * max(0, n_rows - 2), wspace=0.0)
     return fig
 
 
@@ -616,7 +619,7 @@ def animate(transfer, path, refined_policy=None, fps: int = 15, *, max_frames: i
         (arm_line,) = axes[0].plot([], [], [], color="0.4", lw=4, animated=True)
         (arm_tip,) = axes[0].plot([], [], [], "o", color="tab:blue", ms=7, animated=True)
         (ghost,) = axes[1].plot([], [], [], color="0.6", lw=3, alpha=0.35, animated=True)
-        mods = [axes[1].plot([], [], [], color=_module_colour(m), lw=4, animated=True)[0]
+        mods = [axes[1].plot([], [], [], color=_module_colour(m, robot.n_modules), lw=4, animated=True)[0]
                 for m in range(robot.n_modules)]
         (rob_trail,) = axes[1].plot([], [], [], ls="", marker=".", ms=3, color=robot_colour,
                                     animated=True)
@@ -748,7 +751,7 @@ def interactive_view(transfer, refined_policy=None, *, per_module: int = 12,
         for name, bb, tips, dash, width, tip in robots:
             for m in range(n_mod):
                 traces.append(line(bb[i, m * per_module:(m + 1) * per_module + 1],
-                                   f"robot module {m + 1}, {name}", to_hex(_module_colour(m)),
+                                   f"robot module {m + 1}, {name}", to_hex(_module_colour(m, n_mod)),
                                    width, dash, group=name))
             traces.append(dot(tips[i], f"robot tip, {name}", tip, name))
         return traces
