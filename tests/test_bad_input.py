@@ -48,8 +48,8 @@ import octoskill as o
 import octoskill.primitives as prim
 import pytest
 from octoskill._validation import show
-from octoskill.pipeline import run_demo
 from octoskill.persistence import save_arrays
+from octoskill.pipeline import run_demo
 from sklearn.exceptions import NotFittedError
 
 HERE = os.path.dirname(os.path.abspath(__file__))
