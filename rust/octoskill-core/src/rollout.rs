@@ -359,7 +359,7 @@ impl Problem {
     }
 
     /// The module parameters of a motion `[u, v, e]`, projected onto the limits.
-    fn within_limits(&self, x: &[f64]) -> (Vec<f64>, bool) {
+    fn onto_limits(&self, x: &[f64]) -> (Vec<f64>, bool) {
         let mut projected = false;
         let mut params = vec![0.0; x.len()];
         for (xm, pm) in x.chunks_exact(3).zip(params.chunks_exact_mut(3)) {
@@ -373,7 +373,7 @@ impl Problem {
     /// Module parameters over the grid (see [`Problem::motion`]) of a policy
     /// that `basis` was made for.
     fn motion_on(&self, basis: &Basis, policy: &[f64]) -> (Vec<f64>, bool) {
-        self.within_limits(&basis.motion(policy))
+        self.onto_limits(&basis.motion(policy))
     }
 
     /// One rollout.
@@ -684,7 +684,7 @@ mod tests {
                     assert!((a - b).abs() < 1e-13, "{a} vs {b}");
                 }
                 let (got, projected) = prob.motion(policy).unwrap();
-                let (want, moved) = prob.within_limits(&want);
+                let (want, moved) = prob.onto_limits(&want);
                 assert_eq!(projected, moved);
                 for (a, b) in got.iter().zip(&want) {
                     assert!((a - b).abs() < 1e-13, "{a} vs {b}");
