@@ -82,8 +82,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     runs = check_int(runs, "runs", minimum=1)
     iterations = check_int(iterations, "iterations", minimum=0)
     seed = check_int(seed, "seed", minimum=0)
-    robot = StiffFlop() if robot is None else robot
-    if not isinstance(robot, StiffFlop):
+    if robot is not None and not isinstance(robot, StiffFlop):  # said before the work, not after it
         raise TypeError(f"robot must be a StiffFlop, got {type(robot).__name__}")
     out = check_out_dir(out, force)
     work = None
@@ -155,7 +154,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         "chain_roundtrip_max_m": roundtrip,
         "imitation": {**imitation, "n_components": model.n_components_, "kp": model.kp_,
                       "layout": model.layout, "grid_cells": model.grid_cells_, "initial": model.initial},
-        "robot": robot.settings(),  # lengths in metres, angles in radians
+        "robot": tr.robot.settings(),  # lengths in metres, angles in radians
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
                      "method": tr.method, "scale": tr.scale,
