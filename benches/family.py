@@ -165,7 +165,8 @@ def main():
     reach = [r for r in robot_rows if r["robot_floor"] < REACHED_PCT]
     beyond = [r for r in robot_rows if r["robot_floor"] >= REACHED_PCT]
     keep = ("member", "robot_floor", "robot_before", "rwr", "power", "cmaes")
-    for label, g in ((f"robot, floor below {REACHED_PCT} %", reach), (f"robot, floor {REACHED_PCT} % or more", beyond)):
+    for label, g in ((f"robot, floor below {REACHED_PCT} %", reach), (f"robot, floor {REACHED_PCT} % or more", beyond),
+                     ("robot, every member", robot_rows)):
         if g:
             print(f"\n### {label} ({len(g)} members)\n\n" + table([{k: r[k] for k in keep} for r in g]))
     if beyond:
