@@ -236,6 +236,40 @@ def cc_chain_reference(params):
     return out
 
 
+def _cc_ends_complex(params):
+    """Module end points (n_modules, 3) of one chain, in complex arithmetic (for the complex step)."""
+    acc_r, acc_p, ends = np.eye(3, dtype=complex), np.zeros(3, dtype=complex), []
+    for a, b, ell in params:
+        if abs(b.real) < _SERIES_BELOW:
+            b2 = b * b
+            off = b / 2 - b * b2 / 24 + b * b2 * b2 / 720 - b * b2 ** 3 / 40320
+            along = 1 - b2 / 6 + b2 * b2 / 120 - b2 ** 3 / 5040
+        else:
+            # 2 sin^2(b/2), not 1 - cos(b): its lost digits would reach the derivative.
+            off, along = 2 * np.sin(b / 2) ** 2 / b, np.sin(b) / b
+        acc_p = acc_p + acc_r @ (ell * np.array([np.cos(a) * off, np.sin(a) * off, along]))
+        acc_r = acc_r @ rot_z(a) @ rot_y(b) @ rot_z(-a)
+        ends.append(acc_p)
+    return np.array(ends)
+
+
+def cc_end_jacobians_reference(params, h=1e-20):
+    """d(module end points)/d[alpha, beta, L] of one chain (n_modules, 3) -> (n_modules, 3, 3 n_modules).
+
+    By the complex step, Im f(x + i h e_j) / h, which has no subtraction and
+    so is exact to round-off for any h this small; it differentiates the
+    kinematics as written, not the Rust kernel's closed form.
+    """
+    p = np.asarray(params, dtype=float)
+    n = p.size
+    jac = np.empty(p.shape[:1] + (3, n))
+    for j in range(n):
+        q = p.astype(complex).ravel()
+        q[j] += 1j * h
+        jac[:, :, j] = _cc_ends_complex(q.reshape(p.shape)).imag / h
+    return jac
+
+
 def clip_modules_reference(params, l0, max_stretch, max_bending):
     """Module parameters (..., 3) onto the limits, and whether each moved (...,).
 

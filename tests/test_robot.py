@@ -13,6 +13,7 @@ import pytest
 from octoskill.robot import StiffFlop, cc_transform
 from reference import (
     cc_chain_reference,
+    cc_end_jacobians_reference,
     cc_transform_reference,
     clip_modules_reference,
     rot_y,
@@ -402,6 +403,37 @@ def test_frames_and_tips_of_many_modules_match_reference_to_round_off(n_modules)
         np.testing.assert_allclose(tips[idx], want[-1, :3, 3], rtol=0, atol=1e-14)
     # The tip is the last frame's translation to the last bit.
     np.testing.assert_array_equal(tips, frames[..., -1, :3, 3])
+
+
+@pytest.mark.parametrize("n_modules", [1, 2, 3, 6])
+def test_end_jacobians_match_the_complex_step(n_modules):
+    """The closed-form Jacobians of the module ends against the complex step of the numpy chain.
+
+    The complex step is exact to round-off, so the two differ by round-off
+    alone: measured at most 9.5e-16 over these chains (derivatives up to
+    about 0.3 m/rad); 1e-14 leaves room for longer chains. Straight,
+    nearly straight and strongly bent modules are all in the batch (the
+    closed form switches to a series below beta = 0.1).
+    """
+    rng = np.random.default_rng(20 + n_modules)
+    robot = StiffFlop(n_modules=n_modules, module_length=0.05)
+    params = random_params(rng, (30,), n_modules, within=False)
+    params[0, :, 1] = 0.0
+    params[1, :, 1] = 1e-7
+    params[2, :, 1] = 0.0999999
+    params[3, :, 1] = 0.1000001
+    params[4, :, 1] = -0.05
+    jac = robot.end_jacobians(params)
+    assert jac.shape == (30, n_modules, 3, 3 * n_modules)
+    for i in range(len(params)):
+        np.testing.assert_allclose(jac[i], cc_end_jacobians_reference(params[i]), rtol=0, atol=1e-14)
+    # A later module does not move an earlier end.
+    for m in range(n_modules):
+        assert not jac[:, m, :, 3 * (m + 1):].any()
+    # One configuration or a batch of them, as the other kinematics.
+    np.testing.assert_array_equal(robot.end_jacobians(params[7]), jac[7])
+    with pytest.raises(ValueError, match="params"):
+        robot.end_jacobians(np.zeros((n_modules + 1, 2)))
 
 
 def test_negative_module_length_is_refused_by_the_kinematics():

@@ -52,6 +52,13 @@ def cc_frames(params: F64) -> F64:
 def cc_tips(params: F64) -> F64:
     """Tip positions (n, 3) of chains params (n, n_modules, 3)."""
 
+def cc_end_jacobians(params: F64) -> F64:
+    """Jacobians (n, n_modules, 3, 3 n_modules) of the module end points of chains params (n, n_modules, 3).
+
+    ``out[c, m, i, 3 k + j]`` is d(end of module m)_i / d(parameter j = alpha,
+    beta, L of module k); zero for k > m.
+    """
+
 def cc_clip(params: F64, l0: float, max_stretch: float,
             max_beta: float) -> tuple[F64, npt.NDArray[np.bool_]]:
     """Modules (n, 3) of [alpha, beta, L] clipped onto the limits, and whether each moved (n,)."""

@@ -123,6 +123,13 @@ def _tip_first(chain: LinkChain, n_modules: int, robot: StiffFlop) -> np.ndarray
     inside = (lo + 1e-9, hi - 1e-9)
     out = np.empty_like(chord)
     prev = None
+    # Rows as the residuals': the tip, then the weighted module ends before it.
+    rows = np.concatenate([[n_modules - 1], np.arange(n_modules - 1)])
+    weight = np.concatenate([[1.0], np.full(n_modules - 1, _SHAPE_WEIGHT)])[:, None, None]
+
+    def jacobian(p):
+        return (weight * robot.end_jacobians(p.reshape(n_modules, 3))[rows]).reshape(3 * n_modules, -1)
+
     for j in range(chain.n_t):
         target, boundary = pts[j, -1], pts[j, ends]
 
@@ -131,7 +138,7 @@ def _tip_first(chain: LinkChain, n_modules: int, robot: StiffFlop) -> np.ndarray
             return np.concatenate([frames[-1] - target, _SHAPE_WEIGHT * (frames[:-1] - boundary).ravel()])
 
         starts = [np.clip(chord[j].ravel(), *inside)] + ([] if prev is None else [prev])
-        best = min((least_squares(residuals, x, bounds=(lo, hi), xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        best = min((least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), xtol=1e-12, ftol=1e-12, gtol=1e-12)
                     for x in starts), key=lambda r: r.cost)
         prev = np.clip(best.x, *inside)
         out[j] = best.x.reshape(n_modules, 3)

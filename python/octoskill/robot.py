@@ -161,6 +161,25 @@ class StiffFlop:
         p = self._params(params)
         return _core.cc_tips(p.reshape(-1, self.n_modules, 3)).reshape(p.shape[:-2] + (3,))
 
+    def end_jacobians(self, params) -> np.ndarray:
+        r"""Jacobians of the module end points, shape params.shape[:-2] + (n_modules, 3, 3 n_modules).
+
+        ``J[..., m, i, 3 k + j]`` is the derivative of coordinate ``i`` of the
+        end of module ``m`` with respect to parameter ``j`` (``alpha``,
+        ``beta``, ``L``) of module ``k``, zero for ``k > m``; the tip's is
+        ``J[..., -1, :, :]``. Module ``k`` moves every end from its own on,
+        by its end point ``p_k`` and by turning what follows it: in the frame
+        at its base, with ``w`` from its end to the end of module ``m``,
+
+        .. math:: \partial/\partial\theta = \partial p_k/\partial\theta + \omega_\theta \times w,
+
+        with :math:`\omega_\alpha = e_z - R_k e_z`, :math:`\omega_\beta` the
+        bending axis ``(-sin alpha, cos alpha, 0)`` and :math:`\omega_L = 0`.
+        """
+        p = self._params(params)
+        jac = _core.cc_end_jacobians(p.reshape(-1, self.n_modules, 3))
+        return jac.reshape(p.shape[:-2] + jac.shape[1:])
+
     def nearest_reachable(self, points, *, atol: float = 0.0, starts: int = 12, random_state=0) -> np.ndarray:
         """The tip position within the limits nearest to each point, (n, 3).
 
@@ -183,7 +202,8 @@ class StiffFlop:
         for e, target in enumerate(pts):
             best, best_tip = np.inf, target
             for x0 in x0s:
-                r = least_squares(lambda q, t=target: self.tip(q.reshape(n_m, 3)) - t, x0, bounds=(lo, hi))
+                r = least_squares(lambda q, t=target: self.tip(q.reshape(n_m, 3)) - t, x0, bounds=(lo, hi),
+                                  jac=lambda q, t=target: self.end_jacobians(q.reshape(n_m, 3))[-1])
                 tip = self.tip(r.x.reshape(n_m, 3))
                 d = float(np.linalg.norm(tip - target))
                 if d < best:

@@ -22,7 +22,7 @@
 //! `[u, v, e] = [beta cos(alpha), beta sin(alpha), L/L0 - 1]` ([`to_uve`],
 //! [`from_uve`]); [`Limits`] holds the hardware limits and projects onto them.
 
-use nalgebra::{Isometry3, Matrix4, Point3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Matrix4, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use crate::error::{check_finite, check_len, invalid, size, Result};
 use crate::parallel::for_each_item;
@@ -175,6 +175,90 @@ pub fn tips(params: &[f64], n_modules: usize, out: &mut [f64]) -> Result<()> {
     for_each_config(params, n_modules, out, 3, |cfg, o| {
         o.copy_from_slice(&tip(cfg));
     });
+    Ok(())
+}
+
+/// `(1 - cos(beta)) / beta`, `sin(beta) / beta` (the module's end point per
+/// unit length, off and along its base axis) and their derivatives in beta.
+#[inline]
+fn arc_profile(beta: f64) -> [f64; 4] {
+    if beta.abs() < 0.1 {
+        // Taylor series; the first terms left out are below 3e-16 here.
+        let b2 = beta * beta;
+        let off = beta * (0.5 - b2 / 24.0 + b2 * b2 / 720.0 - b2 * b2 * b2 / 40320.0);
+        let along =
+            1.0 - b2 / 6.0 + b2 * b2 / 120.0 - b2 * b2 * b2 / 5040.0 + b2 * b2 * b2 * b2 / 362880.0;
+        let d_off =
+            0.5 - b2 / 8.0 + b2 * b2 / 144.0 - b2 * b2 * b2 / 5760.0 + b2 * b2 * b2 * b2 / 403200.0;
+        let d_along = beta * (-1.0 / 3.0 + b2 / 30.0 - b2 * b2 / 840.0 + b2 * b2 * b2 / 45360.0);
+        [off, along, d_off, d_along]
+    } else {
+        let (s, c) = beta.sin_cos();
+        let half = (0.5 * beta).sin();
+        let off = 2.0 * half * half / beta;
+        let along = s / beta;
+        [off, along, (s - off) / beta, (c - along) / beta]
+    }
+}
+
+/// Jacobians of the module end points of one chain, `cfg` = n_modules x
+/// `[alpha, beta, L]`, written to `out` (n_modules, 3, 3 n_modules) row
+/// major: `out[m, i, 3 k + j]` is d(end of module m)_i / d(parameter j of
+/// module k), zero for k > m.
+///
+/// Module k moves the ends from its own on by its end point `p_k` and by
+/// turning what follows: in the frame of its base, with `w` the vector from
+/// its end to the end of module m, d/d(theta) = dp_k/d(theta) + omega x w,
+/// where omega = `e_z - R e_z` for alpha and the bending axis
+/// `(-sin(alpha), cos(alpha), 0)` for beta; L does not turn.
+fn end_jacobian_one(cfg: &[f64], out: &mut [f64]) {
+    let n_m = cfg.len() / 3;
+    let cols = 3 * n_m;
+    out.fill(0.0);
+    // Frames at the base of every module, and the end points in the robot's frame.
+    let mut bases = Vec::with_capacity(n_m);
+    let mut acc = Isometry3::identity();
+    for m in cfg.chunks_exact(3) {
+        bases.push(acc);
+        acc *= transform(m[0], m[1], m[2]);
+    }
+    let ends: Vec<_> = chain_frames(cfg).map(|t| t.translation.vector).collect();
+    for (k, m) in cfg.chunks_exact(3).enumerate() {
+        let (a, b, l) = (m[0], m[1], m[2]);
+        let (sa, ca) = a.sin_cos();
+        let [off, along, d_off, d_along] = arc_profile(b);
+        let base = &bases[k];
+        let rot = base.rotation;
+        let p = Vector3::new(ca * off, sa * off, along) * l;
+        let dp = [
+            Vector3::new(-sa * off, ca * off, 0.0) * l,
+            Vector3::new(ca * d_off, sa * d_off, d_along) * l,
+            Vector3::new(ca * off, sa * off, along),
+        ];
+        let ez = Vector3::z();
+        let tilt = transform(a, b, l).rotation * ez;
+        let omega = [ez - tilt, Vector3::new(-sa, ca, 0.0), Vector3::zeros()];
+        for (e, end) in ends.iter().enumerate().skip(k) {
+            // From module k's end to module e's end, in module k's base frame.
+            let w = rot.inverse_transform_vector(&(end - base.translation.vector)) - p;
+            for j in 0..3 {
+                let d = rot * (dp[j] + omega[j].cross(&w));
+                for i in 0..3 {
+                    out[(e * 3 + i) * cols + 3 * k + j] = d[i];
+                }
+            }
+        }
+    }
+}
+
+/// Jacobians of the module end points of many chains: `params` (n,
+/// n_modules, 3) -> `out` (n, n_modules, 3, 3 n_modules), row major; see
+/// [`end_jacobian_one`]. The tip's is the last module's.
+pub fn end_jacobians(params: &[f64], n_modules: usize, out: &mut [f64]) -> Result<()> {
+    let n_cfg = check_params(params, n_modules)?;
+    let per_cfg = size("n_modules", &[n_modules, 3, 3, n_modules])?;
+    check_len("out", out.len(), size("params", &[n_cfg, per_cfg])?)?;
+    for_each_config(params, n_modules, out, per_cfg, end_jacobian_one);
     Ok(())
 }
 
@@ -427,6 +511,41 @@ mod tests {
         let mut out = [0.0; 16];
         write_row_major(t, &mut out);
         out
+    }
+
+    #[test]
+    fn end_jacobians_match_central_differences() {
+        // Straight, gently and strongly bent modules, one at zero length.
+        let cfg = [
+            0.3, 0.0, 0.05, -1.2, 0.07, 0.06, 2.5, 1.9, 0.0, 0.9, 0.6, 0.04,
+        ];
+        let n_m = cfg.len() / 3;
+        let mut jac = vec![0.0; n_m * 3 * 3 * n_m];
+        end_jacobians(&cfg, n_m, &mut jac).unwrap();
+        let ends = |c: &[f64]| -> Vec<f64> {
+            chain_frames(c)
+                .flat_map(|t| [t.translation.x, t.translation.y, t.translation.z])
+                .collect()
+        };
+        let h = 1e-6;
+        for col in 0..3 * n_m {
+            let (mut up, mut down) = (cfg, cfg);
+            up[col] += h;
+            down[col] -= h;
+            if col % 3 == 2 && cfg[col] == 0.0 {
+                down[col] = 0.0; // a length cannot go negative: one-sided
+            }
+            let (eu, ed) = (ends(&up), ends(&down));
+            for row in 0..3 * n_m {
+                let fd = (eu[row] - ed[row]) / (up[col] - down[col]);
+                let got = jac[row * 3 * n_m + col];
+                // Central differences at h = 1e-6 on lengths of 0.05: error ~ h^2 + eps / h.
+                assert!(
+                    (got - fd).abs() < 1e-8,
+                    "row {row} col {col}: {got} vs {fd}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -495,6 +495,24 @@ fn cc_tips<'py>(
         .into_pyarray(py))
 }
 
+/// Jacobians (n, n_modules, 3, 3 n_modules) of the module end points of chains
+/// params (n, n_modules, 3) with respect to every [alpha, beta, L].
+#[pyfunction]
+fn cc_end_jacobians<'py>(
+    py: Python<'py>,
+    params: PyReadonlyArray3<'py, f64>,
+) -> PyResult<Bound<'py, PyArray4<f64>>> {
+    let (n, nm, ps) = chains(&params)?;
+    let mut out = zeros(out_size("params", &[n, nm, 3, 3, nm])?)?;
+    let out = run(py, move || {
+        constant_curvature::end_jacobians(ps, nm, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(Array4::from_shape_vec((n, nm, 3, 3 * nm), out)
+        .expect("shape matches length")
+        .into_pyarray(py))
+}
+
 /// Modules (n, 3) of [alpha, beta, L] clipped onto the limits, and whether each moved.
 #[pyfunction]
 #[allow(clippy::type_complexity)]
@@ -957,6 +975,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(cc_backbone, m)?)?;
     m.add_function(wrap_pyfunction!(cc_frames, m)?)?;
     m.add_function(wrap_pyfunction!(cc_tips, m)?)?;
+    m.add_function(wrap_pyfunction!(cc_end_jacobians, m)?)?;
     m.add_function(wrap_pyfunction!(cc_clip, m)?)?;
     m.add_function(wrap_pyfunction!(cc_within_limits, m)?)?;
     m.add_function(wrap_pyfunction!(cc_to_uve, m)?)?;
