@@ -2,6 +2,7 @@
 
     python benches/family.py [--members sim-00,sim-03] [--runs 30] [--no-robot] [--json FILE]
                              [--robot-model '{"n_components": 8}'] [--robot '{"n_modules": 3}']
+                             [--scale lengths]
 
 For every member of ``octoskill.datasets.reaches()`` and of its tracker-like
 variants (``reaches(tracked=True)``), and for ``synthetic_reach(seed)``,
@@ -26,7 +27,8 @@ member of each column (all errors in % of the arm length):
   ``--robot-model`` changes settings of the robot's model
   (``octoskill.defaults.ROBOT_MODEL``, given as JSON), ``--robot`` those of
   the robot itself (``octoskill.StiffFlop``; default ``octoskill.defaults.ROBOT``,
-  the paper's two 5 cm modules).
+  the paper's two 5 cm modules), ``--scale`` the transfer's ``scale`` (``auto``,
+  the default, ``lengths`` or a number).
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ def end_to_end_pct(demo, rep, length):
     return 100 * np.sqrt(np.concatenate(sq).mean()) / length
 
 
-def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_flop=None):
+def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_flop=None, scale="auto"):
     row = dict(member=name)
     arm = o.smooth(demo)
     row["smooth_rms"], row["smooth_max"] = arm.residual_rms_pct, arm.residual_max_pct
@@ -101,7 +103,8 @@ def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_f
         row["end_to_end"] = np.nan
     if robot:
         policy_model = None if not robot_model else o.SurfaceDSGMR(**{**ROBOT_MODEL, **robot_model})
-        tr = o.transfer(chain, stiff_flop, policy_model=policy_model, random_state=0)
+        tr = o.transfer(chain, stiff_flop, policy_model=policy_model, scale=scale, random_state=0)
+        row["robot_scale"] = tr.scale
         row["robot_floor"] = tr.problem.reach_floor_pct()
         row["robot_before"] = tr.initial_tip_error_pct
         exp = o.run_experiment(tr.problem, n_runs=runs, random_state=0)
@@ -144,6 +147,8 @@ def main():
                     help="settings of the robot's model, e.g. '{\"n_components\": 8, \"kp\": 200}'")
     ap.add_argument("--robot", type=json.loads, default=None, metavar="JSON",
                     help="settings of the robot, e.g. '{\"n_modules\": 3}' (octoskill.StiffFlop)")
+    ap.add_argument("--scale", default="auto", type=lambda v: v if v in ("auto", "lengths") else float(v),
+                    help="the transfer's scale: auto (default), lengths or a number")
     args = ap.parse_args()
     stiff_flop = o.StiffFlop(**{**ROBOT, **(args.robot or {})})
     robot_model = {k: tuple(v) if isinstance(v, list) else v for k, v in (args.robot_model or {}).items()}
@@ -151,7 +156,7 @@ def main():
     selected = None if not args.members else set(args.members.split(","))
     for name, demo, twin in members(selected):
         rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs, robot_model=robot_model,
-                             stiff_flop=stiff_flop))
+                             stiff_flop=stiff_flop, scale=args.scale))
         print(json.dumps(rows[-1]), flush=True)
     groups = [("clean", [r for r in rows if r["member"].startswith("sim") and "tracked" not in r["member"]]),
               ("tracked", [r for r in rows if "tracked" in r["member"]]),

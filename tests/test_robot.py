@@ -436,6 +436,25 @@ def test_end_jacobians_match_the_complex_step(n_modules):
         robot.end_jacobians(np.zeros((n_modules + 1, 2)))
 
 
+def test_nearest_reachable_gives_the_configurations_and_takes_starts():
+    robot = StiffFlop(n_modules=2, module_length=0.05)
+    rng = np.random.default_rng(3)
+    cfg = random_params(rng, (4,), 2)
+    pts = np.vstack([robot.tip(cfg), 3 * robot.tip(cfg[:2])])      # four within reach, two beyond
+    # 0.1 um: least squares at its default tolerances stops within about 1e-8 m of a reachable point.
+    near, params = robot.nearest_reachable(pts, atol=1e-7, return_params=True)
+    assert params.shape == (6, 2, 3) and robot.within_limits(params).all()
+    np.testing.assert_array_equal(near[:4], pts[:4])
+    np.testing.assert_allclose(robot.tip(params[:4]), pts[:4], rtol=0, atol=1e-7)
+    np.testing.assert_array_equal(robot.tip(params[4:]), near[4:])   # the tip it is, exactly
+    assert (np.linalg.norm(near[4:] - pts[4:], axis=1) > 0.01).all()
+    # A start that reaches the point is taken as it is, before any random one.
+    _, taken = robot.nearest_reachable(pts[:4], atol=1e-9, starts=1, random_state=9, x0=cfg, return_params=True)
+    np.testing.assert_array_equal(taken, cfg)
+    with pytest.raises(ValueError, match="x0"):
+        robot.nearest_reachable(pts, x0=cfg)
+
+
 def test_negative_module_length_is_refused_by_the_kinematics():
     robot = StiffFlop(n_modules=2, module_length=0.05)
     bad = [[0.1, 0.5, 0.05], [0.0, 0.2, -0.05]]

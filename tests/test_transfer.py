@@ -497,7 +497,8 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     import octoskill.datasets
 
     named = {d.name: d for d in octoskill.datasets.reaches()}
-    tr = o.transfer(o.decompose(o.smooth(named["sim-12"])), random_state=0)
+    # At the scale that centres the module lengths; "auto" scales this arm where the robot reaches it.
+    tr = o.transfer(o.decompose(o.smooth(named["sim-12"])), scale="lengths", random_state=0)
     prob = tr.problem
     floor = prob.reach_floor_pct()
     assert floor > 0.5 and not np.array_equal(prob.goals, prob.targets)
@@ -519,6 +520,51 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     back = o.RobotPolicy.load(o.RobotPolicy.from_transfer(tr).save(tmp_path / "p.npz")).problem
     np.testing.assert_array_equal(back.goals, prob.goals)
     np.testing.assert_array_equal(back.targets, prob.targets)
+
+
+@pytest.fixture(scope="module")
+def simulated():
+    import octoskill.datasets
+
+    return {d.name: o.decompose(o.smooth(d)) for d in octoskill.datasets.reaches() if d.name in ("sim-00", "sim-09")}
+
+
+def test_auto_scale_is_the_nearest_at_which_the_robot_reaches_the_targets(simulated, transferred, chain):
+    """sim-00 coils its tip closer to its base than two modules can reach at the scale that centres
+    its module lengths (floor 0.46 %); "auto" scales it up until they reach, by a margin."""
+    from octoskill.robot_transfer import REACH_MARGIN
+
+    sim = simulated["sim-00"]
+    by_lengths = o.transfer(sim, scale="lengths", random_state=0)
+    auto = o.transfer(sim, random_state=0)
+    assert by_lengths.problem.reach_floor_pct() > 0.3
+    assert auto.problem.reach_floor_pct() == 0.0
+    np.testing.assert_array_equal(auto.problem.goals, auto.problem.targets)
+    m = auto.scale / by_lengths.scale
+    # Measured 1.087: the robot first reaches every target at about 1.034.
+    assert 1.0 < m < 1.2, m
+    # The nearest such scale, stepped REACH_MARGIN further: a scale a quarter of a per cent
+    # short of that boundary is out of reach, one a quarter past it is not.
+    inner, outer = (by_lengths.scale * m * np.exp(-REACH_MARGIN + d) for d in (-0.0025, 0.0025))
+    assert o.transfer(sim, scale=inner, random_state=0).problem.reach_floor_pct() > 0.0
+    assert o.transfer(sim, scale=outer, random_state=0).problem.reach_floor_pct() == 0.0
+    # Where the length scale reaches every target (the synthetic reach), "auto" is that scale.
+    assert transferred.scale == o.transfer(chain, scale="lengths", random_state=0).scale
+
+
+def test_auto_scale_comes_closest_where_no_scale_reaches(simulated):
+    """sim-09 coils further than two modules bend at any scale: "auto" is the scale at which the
+    mean distance of the targets from the robot's reach (the floor of E) is least. (The plain
+    least-squares scale, which weighs their squares, is 1.36 times the length scale, floor 7.1 %.)"""
+    chain = simulated["sim-09"]
+    by_lengths = o.transfer(chain, scale="lengths", random_state=0)
+    prob = o.transfer(chain, random_state=0).problem
+    floor = prob.reach_floor_pct()
+    # Measured: 10.19 % at the length scale, 5.50 % at 1.31 times it.
+    assert 0.0 < floor < by_lengths.problem.reach_floor_pct() - 4.0
+    for d in (-0.03, 0.03):  # the same motion, scaled: only what the robot reaches changes
+        near = prob._replace(targets=prob.targets * np.exp(d), arm_length=prob.arm_length * np.exp(d))
+        assert near.reach_floor_pct() > floor + 0.05, d
 
 
 def test_spread_at_round_off_reads_zero():

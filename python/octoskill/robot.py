@@ -180,12 +180,25 @@ class StiffFlop:
         jac = _core.cc_end_jacobians(p.reshape(-1, self.n_modules, 3))
         return jac.reshape(p.shape[:-2] + jac.shape[1:])
 
-    def nearest_reachable(self, points, *, atol: float = 0.0, starts: int = 12, random_state=0) -> np.ndarray:
+    def nearest_reachable(self, points, *, atol: float = 0.0, starts: int = 12, random_state=0, x0=None,
+                          return_params: bool = False):
         """The tip position within the limits nearest to each point, (n, 3).
 
         Bounded least squares over every module's ``[alpha, beta, L]``, from
         ``starts`` random configurations, keeping the best; a point the tip
         reaches to ``atol`` (metres) is returned as it is.
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 3)
+        atol : float
+        starts : int
+        random_state : int, optional
+            Seed of the random starts.
+        x0 : array_like, shape (n, n_modules, 3), optional
+            A configuration per point, tried before the random starts.
+        return_params : bool
+            Also return the configuration whose tip each result is, (n, n_modules, 3).
         """
         from scipy.optimize import least_squares
 
@@ -196,23 +209,32 @@ class StiffFlop:
         starts = check_int(starts, "starts", minimum=1)
         n_m = self.n_modules
         lo, hi = self.bounds()
+        if x0 is not None:
+            x0 = self._params(x0)
+            if x0.shape != (len(pts), n_m, 3):
+                raise ValueError(f"x0 must have shape ({len(pts)}, {n_m}, 3), one configuration per point, "
+                                 f"got {x0.shape}")
+            x0 = np.clip(x0.reshape(len(pts), -1), lo, hi)
         rng = np.random.default_rng(random_state)
         x0s = rng.uniform(np.clip(lo, -np.pi, None), np.clip(hi, None, np.pi), (starts, 3 * n_m))
-        out = pts.copy()
+        out, params = pts.copy(), np.empty((len(pts), n_m, 3))
         for e, target in enumerate(pts):
-            best, best_tip = np.inf, target
-            for x0 in x0s:
-                r = least_squares(lambda q, t=target: self.tip(q.reshape(n_m, 3)) - t, x0, bounds=(lo, hi),
-                                  jac=lambda q, t=target: self.end_jacobians(q.reshape(n_m, 3))[-1])
+            best = np.inf
+            for x in x0s if x0 is None else np.vstack([x0[e], x0s]):
+                # Tight tolerances: a point within reach is reached to round-off, even
+                # where a limit is active and convergence is slow.
+                r = least_squares(lambda q, t=target: self.tip(q.reshape(n_m, 3)) - t, x, bounds=(lo, hi),
+                                  jac=lambda q: self.end_jacobians(q.reshape(n_m, 3))[-1],
+                                  xtol=1e-12, ftol=1e-12, gtol=1e-12)
                 tip = self.tip(r.x.reshape(n_m, 3))
                 d = float(np.linalg.norm(tip - target))
                 if d < best:
-                    best, best_tip = d, tip
+                    best, best_tip, params[e] = d, tip, r.x.reshape(n_m, 3)
                 if d <= atol:
                     break
             if best > atol:
                 out[e] = best_tip
-        return out
+        return (out, params) if return_params else out
 
     def backbone(self, params, per_module: int = 20) -> np.ndarray:
         """Points along the backbone, shape params.shape[:-2] + (n_modules * per_module + 1, 3)."""

@@ -91,6 +91,82 @@ def _at_eval_times(tips):
     return np.stack([np.interp(EVAL_TIMES, t, tips[:, k]) for k in range(3)], axis=1)
 
 
+#: How far (in log scale) ``scale="auto"`` steps inside the scales at which
+#: the robot reaches every target (at most half their range), so that the
+#: targets do not sit on its limits.
+REACH_MARGIN = 0.05
+
+
+def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start: np.ndarray, *,
+                 random_state=0) -> float:
+    """The factor ``m`` nearest 1 at which ``robot`` reaches ``m * targets``, or comes closest to them.
+
+    Bounded least squares over a configuration per target and ``u = log
+    m``: the residuals are each target's distance from its tip, ``tip(c_i)
+    / m - target_i``, in arm lengths (so that scaling does not pay by
+    itself), and a weak ``1e-3 (u - u*)`` that picks, among the scales that
+    reach every target, the one nearest ``u*``; reweighted (Weiszfeld) so
+    that, where none reaches them all, the mean distance is least, as in
+    the tip error E. From ``start``, the configurations nearest the targets
+    at ``m = 1`` (n_targets, n_modules, 3), with ``u* = 0``: the edge of the
+    scales that reach them; then towards twice as far, for the far edge.
+    The result lies :data:`REACH_MARGIN` inside the near edge, or halfway
+    to the far one where they are closer than twice that.
+    """
+    from scipy.optimize import least_squares
+
+    n_m, n_e = robot.n_modules, len(targets)
+    n_c = 3 * n_m
+    lo, hi = robot.bounds()
+    lo = np.concatenate([np.tile(lo, n_e), [np.log(0.25)]])
+    hi = np.concatenate([np.tile(hi, n_e), [np.log(4.0)]])
+    weight = 1e-3
+
+    def configs(z):
+        return z[:-1].reshape(n_e, n_m, 3)
+
+    def residuals(z, w, pull):
+        d = (robot.tip(configs(z)) / np.exp(z[-1]) - targets) / arm_length
+        return np.concatenate([(w[:, None] * d).ravel(), [weight * (z[-1] - pull)]])
+
+    def jacobian(z, w, pull):
+        m = np.exp(z[-1])
+        c = configs(z)
+        jac = np.zeros((3 * n_e + 1, n_c * n_e + 1))
+        tips_jac = robot.end_jacobians(c)[:, -1] / (m * arm_length)       # (n_e, 3, n_c)
+        for i in range(n_e):
+            jac[3 * i:3 * i + 3, n_c * i:n_c * (i + 1)] = w[i] * tips_jac[i]
+        jac[:-1, -1] = -(w[:, None] * robot.tip(c) / (m * arm_length)).ravel()
+        jac[-1, -1] = weight
+        return jac
+
+    def solve(z, pull):
+        w = np.ones(n_e)
+        for _ in range(8):
+            fit = least_squares(residuals, z, jac=jacobian, bounds=(lo, hi), args=(w, pull))
+            dist = np.linalg.norm(fit.fun[:-1].reshape(n_e, 3), axis=1) / w
+            done = abs(fit.x[-1] - z[-1]) < 1e-4
+            z = fit.x
+            if dist.max() <= 10 * REACHED or done:
+                break
+            w = 1 / np.sqrt(np.maximum(dist, 10 * REACHED))
+        return z, bool(dist.max() <= 10 * REACHED)
+
+    near, ok = solve(np.append(np.clip(np.asarray(start, float).ravel(), lo[:-1], hi[:-1]), 0.0), 0.0)
+    u = near[-1]
+    if not ok:
+        return float(np.exp(u))  # no scale reaches them all: this one comes closest
+    away = np.sign(u)
+    far, ok = solve(near, u + away * np.log(2.0))
+    width = abs(far[-1] - u) if ok else 0.0
+    inside = u + away * min(REACH_MARGIN, width / 2)
+    pts = np.exp(inside) * targets
+    if np.array_equal(robot.nearest_reachable(pts, atol=REACHED * np.exp(inside) * arm_length,
+                                              random_state=random_state, x0=configs(near)), pts):
+        return float(np.exp(inside))
+    return float(np.exp(u))
+
+
 def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
              method: str = TRANSFER["method"], scale="auto", policy_model=None,
              gamma: float = TRANSFER["gamma"], n_links: int | None = None, random_state=0) -> Transfer:
@@ -113,9 +189,18 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         motion's tips.
     method : {"tip", "chord", "base", "journal"}
         Module extraction, see :func:`octoskill.extraction.extract_modules`.
-    scale : "auto" or float
-        Global rescale of the arm; ``"auto"`` centres the module lengths of
-        the whole motion (geometrically) within ``[L0, max_stretch L0]``.
+    scale : {"auto", "lengths"} or float
+        Global rescale of the arm (the tip error is in % of the arm's length,
+        so the scale changes what the robot can reach, not the measure). ``"lengths"``
+        centres the module lengths of the whole motion (geometrically)
+        within ``[L0, max_stretch L0]``. ``"auto"``: that scale, unless the
+        robot cannot reach the targets at it (an arm that coils further than
+        the modules bend brings its tip closer to its base than they can);
+        then the scale nearest to it, by ratio, at which the robot reaches
+        every target, :data:`REACH_MARGIN` inside that range (at most halfway
+        across it), or where none does, the scale at which the robot comes
+        closest to them (the least floor of E,
+        :meth:`~octoskill.problem.RefinementProblem.reach_floor_pct`).
     policy_model : SurfaceDSGMR, optional
         The robot's DS-GMR model over ``[s, t, u, v, e]``, unfitted: its
         settings are used (it is cloned, and given ``random_state``). By
@@ -166,10 +251,21 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         raise ValueError(f"chain has {chain.n_links} links, fewer than the robot's {n_m} modules")
     mol_arm = module_of_link(chain.n_links, n_m)
     lengths = np.stack([chain.x[:, mol_arm == m, 3].sum(axis=1) for m in range(n_m)], axis=1)
+    reached = False
     if isinstance(scale, str):
-        check_choice(scale, "scale", ("auto",))
+        choice = check_choice(scale, "scale", ("auto", "lengths"))
         l0 = robot.module_length
         scale = np.sqrt(l0 * robot.max_stretch * l0) / np.sqrt(lengths.min() * lengths.max())
+        if choice == "auto":
+            targets = scale * _at_eval_times(chain.base_positions()[:, -1])
+            if goal is not None:
+                targets[-1] = scale * goal
+            length = scale * chain.arm_length
+            near, configs = robot.nearest_reachable(targets, atol=REACHED * length, return_params=True)
+            if not np.array_equal(near, targets):
+                scale *= _reach_scale(robot, targets, length, configs)
+            else:
+                reached = True  # and at round-off from these, the targets below
     else:
         scale = check_float(scale, "scale", positive=True)
     x = chain.x.copy()
@@ -209,7 +305,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     scale_vec = np.tile(spread, 2 * model.n_components_)
     # Where a target is out of the robot's reach, refinement aims at the
     # nearest point it can reach; the error is still measured to the target.
-    goals = robot.nearest_reachable(targets, atol=REACHED * arm_length)
+    goals = targets.copy() if reached else robot.nearest_reachable(targets, atol=REACHED * arm_length)
     refined = None
     if model.layout == "grid":
         # The cells' place and shape are the layout; refinement changes what they output.
