@@ -2,7 +2,7 @@
 
     python benches/family.py [--members sim-00,sim-03] [--runs 30] [--no-robot] [--json FILE]
                              [--robot-model '{"n_components": 8}'] [--robot '{"n_modules": 3}']
-                             [--scale lengths]
+                             [--scale lengths] [--rows a.json,b.json]
 
 For every member of ``octoskill.datasets.reaches()`` and of its tracker-like
 variants (``reaches(tracked=True)``), and for ``synthetic_reach(seed)``,
@@ -149,15 +149,21 @@ def main():
                     help="settings of the robot, e.g. '{\"n_modules\": 3}' (octoskill.StiffFlop)")
     ap.add_argument("--scale", default="auto", type=lambda v: v if v in ("auto", "lengths") else float(v),
                     help="the transfer's scale: auto (default), lengths or a number")
+    ap.add_argument("--rows", metavar="FILE,...",
+                    help="print the tables of rows saved with --json (e.g. of runs over parts of the family), "
+                         "running nothing")
     args = ap.parse_args()
-    stiff_flop = o.StiffFlop(**{**ROBOT, **(args.robot or {})})
-    robot_model = {k: tuple(v) if isinstance(v, list) else v for k, v in (args.robot_model or {}).items()}
-    rows = []
-    selected = None if not args.members else set(args.members.split(","))
-    for name, demo, twin in members(selected):
-        rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs, robot_model=robot_model,
-                             stiff_flop=stiff_flop, scale=args.scale))
-        print(json.dumps(rows[-1]), flush=True)
+    if args.rows:
+        rows = [r for f in args.rows.split(",") for r in json.load(open(f))]
+    else:
+        stiff_flop = o.StiffFlop(**{**ROBOT, **(args.robot or {})})
+        robot_model = {k: tuple(v) if isinstance(v, list) else v for k, v in (args.robot_model or {}).items()}
+        rows = []
+        selected = None if not args.members else set(args.members.split(","))
+        for name, demo, twin in members(selected):
+            rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs, robot_model=robot_model,
+                                 stiff_flop=stiff_flop, scale=args.scale))
+            print(json.dumps(rows[-1]), flush=True)
     groups = [("clean", [r for r in rows if r["member"].startswith("sim") and "tracked" not in r["member"]]),
               ("tracked", [r for r in rows if "tracked" in r["member"]]),
               ("synthetic", [r for r in rows if r["member"].startswith("synthetic")])]
@@ -179,7 +185,12 @@ def main():
         floors = [r["robot_floor"] for r in beyond]
         print(f"\nfloor {min(floors):.2f}-{max(floors):.2f} %; RWR above the floor: median {np.median(gap):.3g}, "
               f"worst {max(gap):.3g} %")
-    if args.json:
+    if robot_rows:
+        n = len(robot_rows)
+        print(f"\nwithin reach (floor below {REACHED_PCT} %): {len(reach)} of {n}; "
+              f"before refinement <= 3 %: {sum(r['robot_before'] <= 3 for r in robot_rows)} of {n}; "
+              f"RWR <= 0.5 %: {sum(r['rwr'] <= 0.5 for r in robot_rows)} of {n}")
+    if args.json and not args.rows:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
 

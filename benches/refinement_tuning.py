@@ -1,7 +1,7 @@
 """The three refinement methods tuned with the same budget, on the same reaches.
 
     python benches/refinement_tuning.py [--runs 30] [--members sim-02,sim-05,...] [--policy default|em]
-                                        [--methods rwr,power,cmaes]
+                                        [--methods rwr,power,cmaes] [--scale lengths]
 
 Each method gets six settings of its own exploration (the same number for
 each); every setting runs the paper's experiment (``--runs`` independent
@@ -25,6 +25,11 @@ What each method sees: RWR (the paper's) regresses the policy on the
 9-number outcome of every rollout (the robot's tips at t = 0.2, 0.5, 1) and
 conditions on the goals; PoWER and CMA-ES see only the scalar reward (or
 the error) of each rollout.
+
+``--scale`` is the transfer's (``auto``, the default, ``lengths`` or a
+number). The defaults were chosen with ``--scale lengths``, the transfer's
+scale then: at ``auto`` the robot reaches the targets of sim-00, 04, 10
+and 12 too.
 """
 
 from __future__ import annotations
@@ -43,7 +48,8 @@ SIGMAS = {
 }
 
 #: Simulated reaches whose three targets the two-module robot reaches exactly
-#: (benches/family.py, "robot floor" 0), and four it cannot (floor 0.46-2.3 %).
+#: (benches/family.py, "robot floor" 0), and four it cannot at the length
+#: scale (floor 0.46-2.3 %).
 REACHABLE = ("sim-02", "sim-05", "sim-11", "sim-14")
 BEYOND = ("sim-00", "sim-04", "sim-10", "sim-12")
 
@@ -54,6 +60,8 @@ def main():
     ap.add_argument("--members", default=",".join(REACHABLE + BEYOND))
     ap.add_argument("--policy", choices=("default", "em"), default="default")
     ap.add_argument("--methods", default="rwr,power,cmaes", help="the methods to tune (default: all three)")
+    ap.add_argument("--scale", default="auto", type=lambda v: v if v in ("auto", "lengths") else float(v),
+                    help="the transfer's scale: auto (default), lengths or a number")
     args = ap.parse_args()
     named = {d.name: d for d in ds.reaches()}
     recs = [(f"synthetic {s}", o.synthetic_reach(seed=s)) for s in (0, 1)]
@@ -61,7 +69,8 @@ def main():
     model = o.SurfaceDSGMR(n_components=6, layout="em", kp=400.0) if args.policy == "em" else None
     grids = ({m: [dict(eigen_scale=e, **g) for e in EIGEN_SCALES for g in grid] for m, grid in SIGMAS.items()}
              if args.policy == "em" else SIGMAS)
-    problems = [(name, o.transfer(o.decompose(o.smooth(d)), policy_model=model, random_state=0).problem)
+    problems = [(name, o.transfer(o.decompose(o.smooth(d)), policy_model=model, scale=args.scale,
+                                  random_state=0).problem)
                 for name, d in recs]
     floors = [p.reach_floor_pct() for _, p in problems]
     best = {}

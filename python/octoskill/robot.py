@@ -181,7 +181,7 @@ class StiffFlop:
         return jac.reshape(p.shape[:-2] + jac.shape[1:])
 
     def nearest_reachable(self, points, *, atol: float = 0.0, starts: int = 12, random_state=0, x0=None,
-                          return_params: bool = False):
+                          polish: bool = True, return_params: bool = False):
         """The tip position within the limits nearest to each point, (n, 3).
 
         Bounded least squares over every module's ``[alpha, beta, L]``, from
@@ -197,6 +197,10 @@ class StiffFlop:
             Seed of the random starts.
         x0 : array_like, shape (n, n_modules, 3), optional
             A configuration per point, tried before the random starts.
+        polish : bool
+            Finish the best start of a point not yet reached at tight
+            tolerances: where a limit is active, least squares at its default
+            ones can stop short (about 1e-8 m) of a point within reach.
         return_params : bool
             Also return the configuration whose tip each result is, (n, n_modules, 3).
         """
@@ -218,22 +222,27 @@ class StiffFlop:
         rng = np.random.default_rng(random_state)
         x0s = rng.uniform(np.clip(lo, -np.pi, None), np.clip(hi, None, np.pi), (starts, 3 * n_m))
         out, params = pts.copy(), np.empty((len(pts), n_m, 3))
+        def jac(q):
+            return self.end_jacobians(q.reshape(n_m, 3))[-1]
+
         for e, target in enumerate(pts):
+            def res(q, t=target):
+                return self.tip(q.reshape(n_m, 3)) - t
+
             best = np.inf
             for x in x0s if x0 is None else np.vstack([x0[e], x0s]):
-                # Tight tolerances: a point within reach is reached to round-off, even
-                # where a limit is active and convergence is slow.
-                r = least_squares(lambda q, t=target: self.tip(q.reshape(n_m, 3)) - t, x, bounds=(lo, hi),
-                                  jac=lambda q: self.end_jacobians(q.reshape(n_m, 3))[-1],
-                                  xtol=1e-12, ftol=1e-12, gtol=1e-12)
-                tip = self.tip(r.x.reshape(n_m, 3))
-                d = float(np.linalg.norm(tip - target))
+                r = least_squares(res, x, bounds=(lo, hi), jac=jac)
+                d = float(np.linalg.norm(r.fun))
                 if d < best:
-                    best, best_tip, params[e] = d, tip, r.x.reshape(n_m, 3)
+                    best, params[e] = d, r.x.reshape(n_m, 3)
                 if d <= atol:
                     break
+            if best > atol and polish:
+                r = least_squares(res, params[e].ravel(), bounds=(lo, hi), jac=jac, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+                if np.linalg.norm(r.fun) < best:
+                    best, params[e] = float(np.linalg.norm(r.fun)), r.x.reshape(n_m, 3)
             if best > atol:
-                out[e] = best_tip
+                out[e] = self.tip(params[e])
         return (out, params) if return_params else out
 
     def backbone(self, params, per_module: int = 20) -> np.ndarray:

@@ -96,31 +96,72 @@ def _at_eval_times(tips):
 #: targets do not sit on its limits.
 REACH_MARGIN = 0.05
 
+#: The scales ``scale="auto"`` first tries, relative to the length scale.
+_SCAN = np.exp(np.linspace(np.log(0.4), np.log(2.5), 21))
+
 
 def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start: np.ndarray, *,
                  random_state=0) -> float:
     """The factor ``m`` nearest 1 at which ``robot`` reaches ``m * targets``, or comes closest to them.
 
-    Bounded least squares over a configuration per target and ``u = log
-    m``: the residuals are each target's distance from its tip, ``tip(c_i)
-    / m - target_i``, in arm lengths (so that scaling does not pay by
-    itself), and a weak ``1e-3 (u - u*)`` that picks, among the scales that
-    reach every target, the one nearest ``u*``; reweighted (Weiszfeld) so
-    that, where none reaches them all, the mean distance is least, as in
-    the tip error E. From ``start``, the configurations nearest the targets
-    at ``m = 1`` (n_targets, n_modules, 3), with ``u* = 0``: the edge of the
-    scales that reach them; then towards twice as far, for the far edge.
-    The result lies :data:`REACH_MARGIN` inside the near edge, or halfway
-    to the far one where they are closer than twice that.
+    First a scan: the targets' distances from the robot's reach at each
+    factor of :data:`_SCAN` (:meth:`StiffFlop.nearest_reachable`, started
+    from the neighbouring factor's configurations, outward from ``start``,
+    those nearest the targets at ``m = 1``, (n_targets, n_modules, 3)). Then,
+    from the scanned factor that reaches them nearest 1, or else comes
+    closest, bounded least squares over a configuration per target and ``u
+    = log m``: the residuals are each target's distance from its tip,
+    ``tip(c_i) / m - target_i``, in arm lengths (so that scaling does not
+    pay by itself), and a weak ``1e-3 (u - u*)`` that picks, among the
+    scales that reach every target, the one nearest ``u*``; reweighted
+    (Weiszfeld) so that, where none reaches them all, the mean distance is
+    least, as in the tip error E. With ``u* = 0`` it finds the edge of the
+    scales that reach them nearest 1, then, towards twice as far, the far
+    edge. The result lies :data:`REACH_MARGIN` inside the near edge, or
+    halfway to the far one where they are closer than twice that.
     """
     from scipy.optimize import least_squares
 
     n_m, n_e = robot.n_modules, len(targets)
     n_c = 3 * n_m
     lo, hi = robot.bounds()
-    lo = np.concatenate([np.tile(lo, n_e), [np.log(0.25)]])
-    hi = np.concatenate([np.tile(hi, n_e), [np.log(4.0)]])
+    lo = np.concatenate([np.tile(lo, n_e), [np.log(0.25 * _SCAN[0])]])
+    hi = np.concatenate([np.tile(hi, n_e), [np.log(4.0 * _SCAN[-1])]])
     weight = 1e-3
+
+    def distances(m, x0):
+        pts = m * targets
+        near, at = robot.nearest_reachable(pts, atol=REACHED * m * arm_length, starts=4, polish=False,
+                                           random_state=random_state, x0=x0, return_params=True)
+        return np.linalg.norm(near - pts, axis=1) / (m * arm_length), at
+
+    # The scan, outward from m = 1 both ways, each factor started from its
+    # neighbour's configurations. A way stops where the robot reaches every
+    # target, beyond where the other way did, or once the mean distance has
+    # grown three times running.
+    centre = int(np.argmin(np.abs(np.log(_SCAN))))
+    scanned = {centre: (np.linalg.norm(robot.tip(start) - targets, axis=1) / arm_length, start)}
+    ways = {1: [centre], -1: [centre]}
+    reached_at = np.inf
+    for step in range(1, len(_SCAN)):
+        for way, path in ways.items():
+            k = centre + way * step
+            if path is None or not 0 <= k < len(_SCAN) or step > reached_at:
+                continue
+            scanned[k] = distances(_SCAN[k], scanned[path[-1]][1])
+            path.append(k)
+            means = [scanned[j][0].mean() for j in path[-4:]]
+            if scanned[k][0].max() <= 10 * REACHED:
+                reached_at = min(reached_at, step)
+                ways[way] = None
+            elif len(means) == 4 and all(np.diff(means) > 0):
+                ways[way] = None
+    keys = sorted(scanned)
+    dist = np.array([scanned[j][0] for j in keys])
+    reach = dist.max(axis=1) <= 10 * REACHED
+    k = keys[int(np.argmin(np.where(reach, np.abs(np.log(_SCAN[keys])), np.inf))) if reach.any()
+             else int(np.argmin(dist.mean(axis=1)))]
+    at = {j: c for j, (_, c) in scanned.items()}
 
     def configs(z):
         return z[:-1].reshape(n_e, n_m, 3)
@@ -152,7 +193,7 @@ def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start
             w = 1 / np.sqrt(np.maximum(dist, 10 * REACHED))
         return z, bool(dist.max() <= 10 * REACHED)
 
-    near, ok = solve(np.append(np.clip(np.asarray(start, float).ravel(), lo[:-1], hi[:-1]), 0.0), 0.0)
+    near, ok = solve(np.append(np.clip(at[k].ravel(), lo[:-1], hi[:-1]), np.log(_SCAN[k])), 0.0)
     u = near[-1]
     if not ok:
         return float(np.exp(u))  # no scale reaches them all: this one comes closest
