@@ -567,6 +567,26 @@ def test_auto_scale_comes_closest_where_no_scale_reaches(simulated):
         assert near.reach_floor_pct() > floor + 0.05, d
 
 
+def test_auto_scale_is_not_caught_in_a_local_minimum():
+    """The octopus tips for the held-out target-06 (``benches/generalisation.py --robot``), at the
+    length scale. A scan of nearest_reachable finds the robot reaching all three from 1.74 times
+    that scale up to 1.80; least squares from the configurations nearest them at 1 alone stopped
+    at 1.42 (floor 1.8 %)."""
+    from octoskill.problem import REACHED
+    from octoskill.robot_transfer import _reach_scale
+
+    robot = o.StiffFlop()
+    targets = np.array([[0.04155234685939973, 0.01453206943716827, -0.02003173317248201],
+                        [0.0342597006460959, 0.00681597781704758, 0.01490014532380603],
+                        [0.04477300248549273, 0.01416771845857627, 0.08799399474541389]])
+    length = 0.12678331054491312
+    near, start = robot.nearest_reachable(targets, atol=REACHED * length, return_params=True)
+    assert np.linalg.norm(near - targets, axis=1).max() > 0.01   # out of reach at 1
+    m = _reach_scale(robot, targets, length, start)
+    assert 1.7 < m < 1.8, m
+    np.testing.assert_array_equal(robot.nearest_reachable(m * targets, atol=REACHED * m * length), m * targets)
+
+
 def test_spread_at_round_off_reads_zero():
     """Runs that end within round-off of each other (all keeping the transfer, say) have a spread of
     0 in the summary and the figure; a real spread, however small next to the mean, stays."""
