@@ -109,9 +109,21 @@ def test_robot_options_reach_the_metrics_and_the_policy(tmp_path):
     assert m["robot"] == o.StiffFlop().settings()
 
 
+def test_scale_option_reaches_the_transfer(tmp_path):
+    """--scale sets the arm's scale on the robot (transfer(scale=...)) of demo and transfer."""
+    r = cli("demo", "--out", str(tmp_path / "d"), "--scale", "0.5", *SMALL)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "d" / "metrics.json").read_text())["transfer"]["scale"] == 0.5
+    r = cli("transfer", "--synthetic", "--out", str(tmp_path / "p.npz"), "--iterations", "0", "--quiet",
+            "--scale", "0.45")
+    assert r.returncode == 0, r.stderr
+    assert o.RobotPolicy.load(tmp_path / "p.npz").meta["transfer_scale"] == 0.45
+
+
 @pytest.mark.parametrize("args, name", [(["--modules", "0"], "--modules"), (["--module-length", "-1"], "--module-length"),
                                         (["--module-length", "nan"], "--module-length"),
-                                        (["--modules", "2.5"], "--modules")])
+                                        (["--modules", "2.5"], "--modules"), (["--scale", "big"], "--scale"),
+                                        (["--scale", "-1"], "--scale"), (["--scale", "nan"], "--scale")])
 @pytest.mark.parametrize("command", ["demo", "transfer"])
 def test_bad_robot_options_name_the_option(tmp_path, command, args, name):
     out = ["--out", str(tmp_path / "o")] if command == "demo" else ["--synthetic", "--out", str(tmp_path / "p.npz")]

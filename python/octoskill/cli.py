@@ -134,6 +134,9 @@ def _robot_arguments(p):
                    help=f"the robot's constant-curvature modules (default {ROBOT['n_modules']})")
     p.add_argument("--module-length", type=float, default=ROBOT["module_length"], metavar="L0",
                    help=f"rest length of a module, metres (default {ROBOT['module_length']:g})")
+    p.add_argument("--scale", default="auto", metavar="auto|lengths|FACTOR",
+                   help="the arm's scale on the robot: auto (default: where the robot reaches the octopus tips), "
+                        "lengths (the module lengths centred in the limits) or a factor")
 
 
 def _robot(args):
@@ -147,6 +150,23 @@ def _robot(args):
     if not (math.isfinite(args.module_length) and args.module_length > 0):
         raise ValueError(f"--module-length must be a positive length in metres, got {args.module_length:g}")
     return StiffFlop(args.modules, args.module_length)
+
+
+def _scale(args):
+    """``--scale`` as transfer's ``scale``, checked under the option's name."""
+    import math
+
+    from .robot_transfer import SCALES
+
+    if args.scale in SCALES:
+        return args.scale
+    try:
+        factor = float(args.scale)
+    except ValueError:
+        factor = math.nan
+    if not (math.isfinite(factor) and factor > 0):
+        raise ValueError(f"--scale must be auto, lengths or a positive factor, got {args.scale!r}")
+    return factor
 
 
 def _components(text):
@@ -241,7 +261,7 @@ def _reach(args):
     from .robot_transfer import transfer
 
     out = check_out_dir(args.out, args.force)
-    robot = _robot(args)
+    robot, scale = _robot(args), _scale(args)
     if args.runs < 1 or args.iterations < 0:
         raise ValueError(f"--runs must be >= 1 and --iterations >= 0, got {args.runs} and {args.iterations}")
     model = DSGMR.load(args.model)
@@ -257,7 +277,7 @@ def _reach(args):
     demonstrated = model.contexts_ @ rb.T
     with warnings.catch_warnings():  # said once, just above
         warnings.simplefilter("ignore", ExtrapolationWarning)
-        tr = transfer(model, robot, context=target, random_state=args.seed)
+        tr = transfer(model, robot, context=target, scale=scale, random_state=args.seed)
     exp = run_experiment(tr.problem, n_runs=args.runs, n_iter=args.iterations, methods=("rwr",),
                          random_state=args.seed)
     final = exp.errors("rwr")[:, -1]
@@ -355,11 +375,11 @@ def _transfer(args):
     from .robot_transfer import transfer
 
     out = _out_file(args.out, args.force)
-    robot = _robot(args)
+    robot, scale = _robot(args), _scale(args)
     if args.iterations < 0:
         raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
     (chain,) = _chains(args)
-    tr = transfer(chain, robot, method=args.method, random_state=args.seed)
+    tr = transfer(chain, robot, method=args.method, scale=scale, random_state=args.seed)
     result = None
     if args.refine != "none":
         result = refine(tr.problem, args.refine, n_iter=args.iterations, random_state=args.seed)
@@ -483,7 +503,7 @@ def _main(argv) -> int:
             from .pipeline import run_demo
             m = run_demo(args.data, args.out, runs=args.runs, iterations=args.iterations,
                          seed=args.seed, force=args.force, progress=not args.quiet,
-                         figures=not args.no_figures, robot=_robot(args))
+                         figures=not args.no_figures, robot=_robot(args), scale=_scale(args))
             if not args.quiet:
                 r = m["refinement"]
                 print(f"imitation RMS {m['imitation']['rms_pct']:.2f} % of arm length; transfer "

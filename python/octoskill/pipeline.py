@@ -24,7 +24,7 @@ from .experiment import run_experiment
 from .link_chain import decompose
 from .policy import RobotPolicy
 from .robot import StiffFlop
-from .robot_transfer import transfer
+from .robot_transfer import check_scale, transfer
 from .smoothing import smooth
 
 __all__ = ["run_demo", "imitation_errors", "MODEL_FILE", "POLICY_FILE"]
@@ -43,7 +43,7 @@ def imitation_errors(chain, reproduction) -> dict:
 def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"],
              iterations: int = REFINEMENT["n_iter"], seed: int = 0,
              force: bool = False, progress: bool = False, figures: bool = True,
-             robot: StiffFlop | None = None) -> dict:
+             robot: StiffFlop | None = None, scale="auto") -> dict:
     """Run the whole pipeline; write ``metrics.json``, ``model.npz``, ``policy.npz``, figures, report.
 
     Parameters
@@ -67,6 +67,8 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     robot : StiffFlop, optional
         The robot to transfer to; ``StiffFlop()`` (the paper's two 5 cm
         modules) by default.
+    scale : {"auto", "lengths"} or float
+        The arm's scale on the robot, see :func:`octoskill.transfer`.
 
     Returns
     -------
@@ -84,6 +86,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     seed = check_int(seed, "seed", minimum=0)
     if robot is not None and not isinstance(robot, StiffFlop):  # said before the work, not after it
         raise TypeError(f"robot must be a StiffFlop, got {type(robot).__name__}")
+    scale = check_scale(scale)
     out = check_out_dir(out, force)
     work = None
     if figures:
@@ -128,7 +131,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         work.submit_ready(demo=demo, arm=arm, chain=chain, reproduction=reproduction,
                           primitives={"bend propagation": bend, "elongation": stretch,
                                       "bend + 0.5 elongation": combine({bend: 1.0, stretch: 0.5})})
-    tr = transfer(chain, robot, random_state=seed)
+    tr = transfer(chain, robot, scale=scale, random_state=seed)
     lap("transfer")
     if work:
         work.submit_ready(transfer=tr)

@@ -91,6 +91,9 @@ def _at_eval_times(tips):
     return np.stack([np.interp(EVAL_TIMES, t, tips[:, k]) for k in range(3)], axis=1)
 
 
+#: The arm's scales on the robot by name (:func:`transfer`).
+SCALES = ("auto", "lengths")
+
 #: How far (in log scale) ``scale="auto"`` steps inside the scales at which
 #: the robot reaches every target (at most half their range), so that the
 #: targets do not sit on its limits.
@@ -208,6 +211,13 @@ def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start
     return float(np.exp(u))
 
 
+def check_scale(scale):
+    """``scale`` of :func:`transfer` checked: ``"auto"``, ``"lengths"`` or a positive factor."""
+    if isinstance(scale, str):
+        return check_choice(scale, "scale", SCALES)
+    return check_float(scale, "scale", positive=True)
+
+
 def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
              method: str = TRANSFER["method"], scale="auto", policy_model=None,
              gamma: float = TRANSFER["gamma"], n_links: int | None = None, random_state=0) -> Transfer:
@@ -293,10 +303,10 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     mol_arm = module_of_link(chain.n_links, n_m)
     lengths = np.stack([chain.x[:, mol_arm == m, 3].sum(axis=1) for m in range(n_m)], axis=1)
     reached = False
+    scale = check_scale(scale)
     if isinstance(scale, str):
-        choice = check_choice(scale, "scale", ("auto", "lengths"))
         l0 = robot.module_length
-        scale = np.sqrt(l0 * robot.max_stretch * l0) / np.sqrt(lengths.min() * lengths.max())
+        choice, scale = scale, np.sqrt(l0 * robot.max_stretch * l0) / np.sqrt(lengths.min() * lengths.max())
         if choice == "auto":
             targets = scale * _at_eval_times(chain.base_positions()[:, -1])
             if goal is not None:
@@ -307,8 +317,6 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
                 scale *= _reach_scale(robot, targets, length, configs)
             else:
                 reached = True  # and at round-off from these, the targets below
-    else:
-        scale = check_float(scale, "scale", positive=True)
     x = chain.x.copy()
     x[..., 3] *= scale
     octopus = LinkChain(x, chain.base_rotation, duration=chain.duration, frames=chain.frames)
