@@ -128,6 +128,26 @@ def test_a_robot_of_many_modules_is_drawn_legibly(run):
     plots.plt.close(fig)
 
 
+def test_tip_errors_in_the_tips_figure_are_the_rollouts(run):
+    """At t = 0.2, 0.5, 1 the tips figure gives the errors E averages: the rollout's tips at those
+    instants, not those of the frames drawn (0.20, 0.49, 1.00 of the 50)."""
+    from octoskill import plots
+
+    tr = run[0]["transfer"]
+    prob = tr.problem
+    # A policy well off the octopus, so that the frame nearest t = 0.5 (measured: 27.8 mm) and t =
+    # 0.5 itself (30.9 mm) tell apart.
+    off = prob.policy0 + 0.5 * np.random.default_rng(0).normal(size=prob.n_params) * prob.scale
+    fig = plots.plot_tips(tr, off)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    shown = np.array([[float(v) for v in re.findall(r"(\d+\.\d+) mm", title)] for title in titles])
+    want = np.stack([np.linalg.norm(prob.rollouts(p)["tips"][0] - prob.targets, axis=1) for p in (prob.policy0, off)],
+                    axis=1) * 1000
+    np.testing.assert_allclose(shown, want, rtol=0, atol=0.005 + 1e-9)   # printed to 0.01 mm
+    assert "t = 0.50 (arms drawn at t = 0.49)" in titles[1]
+    plots.plt.close(fig)
+
+
 def test_write_report_error_leaves_no_files(run, tmp_path):
     """A figure that fails in a worker: the error reaches the caller; no temporary file stays."""
     from octoskill.report import write_report

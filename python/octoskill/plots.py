@@ -390,7 +390,10 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
     Octopus: grey arm, blue tip and blue tip trajectory. Robot before
     refinement (the transferred policy): modules in colour, dashed, red tip
     and red trajectory. Refined robot (if ``refined_policy``): modules in
-    colour, solid, black tip and black trajectory.
+    colour, solid, black tip and black trajectory. The arms are drawn at
+    the frame nearest each instant; at an evaluation time of the problem
+    the tip errors in the titles are the rollout's there (those the tip
+    error E averages), elsewhere the frame's.
     """
     robot = transfer.robot
     octo = _octopus_points(transfer)
@@ -408,6 +411,10 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
         everything.append(bb1.reshape(-1, 3))
     everything = np.concatenate(everything) * _MM
     view = _plane_view(octo)
+    problem = transfer.problem
+    eval_times = np.asarray(problem.eval_times)
+    exact = [np.linalg.norm(problem.rollouts(p)["tips"][0] - problem.targets, axis=1)
+             for p in (problem.policy0, refined_policy) if p is not None]
     fig = plt.figure(figsize=(4.4 * len(instants), 6.6))
     for k, ts in enumerate(instants):
         i = _nearest(t, ts)
@@ -432,10 +439,16 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
         _set_equal_3d(ax, everything)
         _label_3d(ax, nbins=4)
         ax.view_init(*view)
-        e = f"tip error: initial {_MM * err[0]:.1f} mm"
+        at = np.flatnonzero(np.isclose(eval_times, ts))
+        when = f"t = {t[i]:.2f}"
+        if at.size:  # the rollout's own tips at the evaluation time, not the frame's
+            err = [e[at[0]] for e in exact]
+            if f"{t[i]:.2f}" != f"{ts:.2f}":
+                when = f"t = {ts:.2f} (arms drawn at t = {t[i]:.2f})"
+        e = f"tip error: initial {_MM * err[0]:.2f} mm"
         if len(err) > 1:
-            e += f", refined {_MM * err[1]:.1f} mm"
-        ax.set_title(f"t = {t[i]:.2f}\n{e}", fontsize=10)
+            e += f", refined {_MM * err[1]:.2f} mm"
+        ax.set_title(f"{when}\n{e}", fontsize=10)
     handles = [Line2D([], [], color="0.45", lw=4, alpha=0.6, label="octopus arm"),
                Line2D([], [], color="tab:blue", marker="o", ls="", label="octopus tip"),
                Line2D([], [], color="tab:red", marker="o", ls="",
