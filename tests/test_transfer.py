@@ -587,6 +587,19 @@ def test_auto_scale_is_not_caught_in_a_local_minimum():
     np.testing.assert_array_equal(robot.nearest_reachable(m * targets, atol=REACHED * m * length), m * targets)
 
 
+def test_modules_that_do_not_stretch(chain):
+    """max_stretch = 1 (modules of one length): least squares gets a box of some width in L, and
+    the transfer keeps every module at L0 (it failed in scipy's bounds check before)."""
+    robot = o.StiffFlop(n_modules=1, max_stretch=1.0)
+    by_lengths = o.transfer(chain, robot, scale="lengths", random_state=0)
+    auto = o.transfer(chain, robot, random_state=0)
+    for tr in (by_lengths, auto):
+        assert (tr.params[..., 2] == robot.module_length).all()
+        assert np.isfinite(tr.initial_tip_error_pct)
+    # One arc of fixed length cannot follow the reach (measured: floor 11.5 % at the length scale).
+    assert 0 < auto.problem.reach_floor_pct() < by_lengths.problem.reach_floor_pct()
+
+
 def test_spread_at_round_off_reads_zero():
     """Runs that end within round-off of each other (all keeping the transfer, say) have a spread of
     0 in the summary and the figure; a real spread, however small next to the mean, stays."""

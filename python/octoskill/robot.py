@@ -108,10 +108,14 @@ class StiffFlop:
         """Lower and upper bounds of a configuration flattened to ``[alpha, beta, L] * n_modules``.
 
         ``alpha`` is unbounded (+-inf), ``0 <= beta <= max_bending``,
-        ``L0 <= L <= max_stretch L0``: the box of bounded least squares.
+        ``L0 <= L <= max_stretch L0``: the box of bounded least squares. For
+        modules that do not stretch (``max_stretch = 1``) the box is
+        ``1e-6 L0`` wide in ``L``, as least squares needs some width; what
+        it finds is projected onto the limits where it matters.
         """
-        lo = np.tile([-np.inf, 0.0, self.module_length], self.n_modules)
-        hi = np.tile([np.inf, self.max_bending, self.max_stretch * self.module_length], self.n_modules)
+        l0 = self.module_length
+        lo = np.tile([-np.inf, 0.0, l0], self.n_modules)
+        hi = np.tile([np.inf, self.max_bending, max(self.max_stretch * l0, (1 + 1e-6) * l0)], self.n_modules)
         return lo, hi
 
     def _params(self, params) -> np.ndarray:
