@@ -1,13 +1,15 @@
 """octoskill against numpy and the `gmr` package, measured in one run.
 
-    python benches/bench.py [--quick] [--em] [--fit]
+    python benches/bench.py [--quick] [--em] [--fit] [--jacobians]
 
 Prints, for the same inputs: throughput of octoskill's GMR kernel, of a
 careful vectorised numpy implementation (chunked, log domain, per-component
 matrices precomputed, GEMM-shaped) and of the `gmr` package; rollouts per
 second against a numpy rollout of the same policies; and the whole
 30-run RWR experiment with octoskill's rollouts against the same experiment
-with numpy rollouts; one EM iteration and one EM fit of
+with numpy rollouts; the Jacobians of a robot's module ends in closed form
+against central differences of the batched kinematics (``--jacobians``:
+that section only); one EM iteration and one EM fit of
 octoskill.GaussianMixture against scikit-learn's (``--em``: that section
 only), on one thread and on two. Every pair is checked to agree before it
 is timed.
@@ -311,10 +313,13 @@ def main():
     ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
     ap.add_argument("--em", action="store_true", help="only the EM section")
     ap.add_argument("--fit", action="store_true", help="only the DS-GMR fit section")
+    ap.add_argument("--jacobians", action="store_true", help="only the module-end Jacobians section")
     ap.add_argument("--em-threads", type=int, help=argparse.SUPPRESS)  # one EM run, in a child process
     args = ap.parse_args()
     if args.em_threads:
         return em_bench(args.quick, args.em_threads)
+    if args.jacobians:
+        return jacobian_section(args.quick)
     if args.em:
         return em_section(args.quick)
     if args.fit:
@@ -385,8 +390,34 @@ def main():
         t_n = best_time(lambda: refine(npr, "rwr", seeds=seeds), repeat=1, min_time=0)
         print(f"  octoskill {t_o:.3f} s, numpy rollouts {t_n:.2f} s: ratio {t_n / t_o:.1f}x "
               f"(largest difference of the error curves: {diff:.1e} %)")
+    jacobian_section(args.quick)
     em_section(args.quick)
     fit_section(args.quick)
+
+
+def jacobian_section(quick):
+    """Closed-form Jacobians of the module ends against central differences of the batched kinematics."""
+    n_m, n = 10, 200 if quick else 1000
+    robot = o.StiffFlop(n_modules=n_m)
+    rng = np.random.default_rng(3)
+    cfg = np.stack([rng.uniform(-np.pi, np.pi, (n, n_m)), rng.uniform(0, robot.max_bending, (n, n_m)),
+                    rng.uniform(robot.module_length, robot.max_stretch * robot.module_length, (n, n_m))], axis=-1)
+    h, cols = 1e-6, 3 * n_m
+    steps = h * np.eye(cols).reshape(cols, n_m, 3)
+
+    def central(c):
+        # What the extraction's least squares did before: 2 x 3 n_modules evaluations per
+        # configuration, here of octoskill's own kinematics in one batched call each.
+        ends = [robot.module_frames(c[:, None] + sign * steps)[..., :3, 3] for sign in (1, -1)]
+        return np.moveaxis((ends[0] - ends[1]) / (2 * h), 1, -1)           # (n, n_m, 3, cols)
+
+    jac = robot.end_jacobians(cfg)
+    assert np.allclose(jac, central(cfg), rtol=0, atol=1e-7)
+    t_o = best_time(lambda: robot.end_jacobians(cfg))
+    t_n = best_time(lambda: central(cfg))
+    print(f"\nJacobians of the module ends, {n_m} modules, {n} configurations: octoskill closed form "
+          f"{n / t_o:,.0f} /s ({1e6 * t_o / n:.1f} us each); central differences of the batched kinematics "
+          f"{n / t_n:,.0f} /s ({1e6 * t_n / n:.1f} us each); ratio {t_n / t_o:.1f}x")
 
 
 def em_section(quick):

@@ -6,7 +6,9 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use octoskill_core::attractor::{attractor, integrate, Gains};
-use octoskill_core::constant_curvature::{backbone, module_frames, tip, tips, transforms};
+use octoskill_core::constant_curvature::{
+    backbone, end_jacobians, module_frames, tip, tips, transforms,
+};
 use octoskill_core::em::Mixture;
 use octoskill_core::gmr::{Conditional, CovarianceMode};
 use octoskill_core::link_chain::{decompose, forward_kinematics, Frames};
@@ -124,6 +126,10 @@ fn bench_kinematics(c: &mut Criterion) {
     let mut frames = vec![0.0; n * 2 * 16];
     c.bench_function("cc_module_frames_1000x2", |b| {
         b.iter(|| module_frames(black_box(&params), 2, &mut frames).unwrap())
+    });
+    let mut jac = vec![0.0; n * 2 * 3 * 6];
+    c.bench_function("cc_end_jacobians_1000x2", |b| {
+        b.iter(|| end_jacobians(black_box(&params), 2, &mut jac).unwrap())
     });
     // Decomposition of a 50 x 50 motion (the demo's grid): points from a chain.
     let (n_t, n_l) = (50, 49);
