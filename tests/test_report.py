@@ -36,7 +36,7 @@ def run():
                       "kp": model.kp},
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct, "method": tr.method,
-                     "scale": tr.scale, "projected_time_steps": tr.n_projected},
+                     "scale": tr.scale, "length_scale": tr.length_scale, "projected_time_steps": tr.n_projected},
         "refinement": {m: {k: v for k, v in s.items() if k != "violations"}
                        for m, s in summary.items()},
         "constraint_violations": int(sum(s["violations"] for s in summary.values())),
@@ -104,6 +104,8 @@ def test_write_report(run, tmp_path):
         assert f"{s['tip_error_pct_mean'][-1]:.3g} ± {s['tip_error_pct_std'][-1]:.2g} %" in html
     assert "iteration 5" in html
     assert "<th>robot modules</th><td>2</td>" in html and "<td>50 mm</td>" in html and "β ≤ 120°" in html
+    # the synthetic reach is within reach at the scale that centres its module lengths
+    assert f"{metrics['transfer']['scale']:.4g} (the scale that centres the module lengths" in html
     # text is escaped; no "seconds" in the metrics is fine
     assert "<b>escaped</b>" not in html and "&lt;b&gt;escaped&lt;/b&gt;" in html
 
@@ -146,6 +148,14 @@ def test_tip_errors_in_the_tips_figure_are_the_rollouts(run):
     np.testing.assert_allclose(shown, want, rtol=0, atol=0.005 + 1e-9)   # printed to 0.01 mm
     assert "t = 0.50 (arms drawn at t = 0.49)" in titles[1]
     plots.plt.close(fig)
+
+
+def test_scale_is_shown_against_the_length_scale():
+    from octoskill.report import _scale_text
+
+    assert _scale_text(0.6, 0.5) == "0.6 (1.2 × the scale that centres the module lengths)"
+    assert _scale_text(0.5, 0.5).endswith("(the scale that centres the module lengths within their limits)")
+    assert _scale_text(0.5, None) == "0.5"      # a metrics.json of an older octoskill
 
 
 def test_write_report_error_leaves_no_files(run, tmp_path):

@@ -550,6 +550,10 @@ def test_auto_scale_is_the_nearest_at_which_the_robot_reaches_the_targets(simula
     assert o.transfer(sim, scale=outer, random_state=0).problem.reach_floor_pct() == 0.0
     # Where the length scale reaches every target (the synthetic reach), "auto" is that scale.
     assert transferred.scale == o.transfer(chain, scale="lengths", random_state=0).scale
+    # Each transfer knows the length scale, whatever its own; a saved policy keeps it.
+    assert auto.length_scale == by_lengths.length_scale == by_lengths.scale
+    assert o.transfer(sim, scale=0.3, random_state=0).length_scale == by_lengths.scale
+    assert o.RobotPolicy.from_transfer(auto).as_transfer().length_scale == auto.length_scale
 
 
 def test_auto_scale_comes_closest_where_no_scale_reaches(simulated):

@@ -160,7 +160,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         "robot": tr.robot.settings(),  # lengths in metres, angles in radians
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
-                     "method": tr.method, "scale": tr.scale,
+                     "method": tr.method, "scale": tr.scale, "length_scale": tr.length_scale,
                      "projected_time_steps": tr.n_projected},
         "refinement": {m: {k: v for k, v in s.items() if k != "violations"} for m, s in summary.items()},
         "constraint_violations": int(sum(s["violations"] for s in summary.values())),

@@ -115,6 +115,17 @@ def _num(value, fmt: str = ".3g", unit: str = "") -> str:
     return out + (f" {unit}" if unit else "")
 
 
+def _scale_text(scale, length_scale) -> str:
+    """The arm's scale on the robot, and how it stands to the one that centres the module lengths."""
+    text = _num(scale, ".4g")
+    if scale is None or length_scale is None or not (math.isfinite(scale) and math.isfinite(length_scale)):
+        return text
+    ratio = float(scale) / float(length_scale)
+    if abs(ratio - 1) < 1e-9:
+        return text + " (the scale that centres the module lengths within their limits)"
+    return text + f" ({ratio:.3g} × the scale that centres the module lengths)"
+
+
 def _pct(value) -> str:
     return _num(value, ".3g", "%")
 
@@ -265,7 +276,7 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
         ("limits", f"L0 ≤ L ≤ {_num(rb.get('max_stretch'), '.3g')} L0, β ≤ {_num(beta_deg, '.3g')}°")]
     parts.append(_kv_table(robot_rows + [
         ("module extraction", _num(tr.get("method"))),
-        ("arm rescaled by", _num(tr.get("scale"), ".4g")),
+        ("arm rescaled by", _scale_text(tr.get("scale"), tr.get("length_scale"))),
         ("tip error of the extracted module parameters", _pct(tr.get("extraction_tip_error_pct"))),
         ("tip error of the transferred policy (iteration 0 baseline)",
          _pct(tr.get("initial_tip_error_pct"))),

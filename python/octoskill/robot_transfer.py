@@ -63,6 +63,10 @@ class Transfer:
         Tip error E of ``params`` itself (before any model), % of arm length.
     initial_tip_error_pct : float
         Tip error E of the transferred policy rolled out, % of arm length.
+    length_scale : float or None
+        The scale that centres the module lengths within the limits
+        (``scale="lengths"``): ``scale / length_scale`` is how far
+        ``scale="auto"`` moved the arm to bring the targets within reach.
 
     The refinement aims at ``problem.goals``: the targets, or where one is
     out of reach, the nearest point the robot's tip can reach.
@@ -83,6 +87,7 @@ class Transfer:
     model: object | None
     extraction_error_pct: float | None
     initial_tip_error_pct: float
+    length_scale: float | None = None
 
 
 def _at_eval_times(tips):
@@ -304,9 +309,10 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     lengths = np.stack([chain.x[:, mol_arm == m, 3].sum(axis=1) for m in range(n_m)], axis=1)
     reached = False
     scale = check_scale(scale)
+    l0 = robot.module_length
+    by_lengths = float(np.sqrt(l0 * robot.max_stretch * l0) / np.sqrt(lengths.min() * lengths.max()))
     if isinstance(scale, str):
-        l0 = robot.module_length
-        choice, scale = scale, np.sqrt(l0 * robot.max_stretch * l0) / np.sqrt(lengths.min() * lengths.max())
+        choice, scale = scale, by_lengths
         if choice == "auto":
             targets = scale * _at_eval_times(chain.base_positions()[:, -1])
             if goal is not None:
@@ -377,4 +383,5 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
                     octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,
                     n_projected=int(moved.sum()), link_surfaces=link_surfaces(params, n_links),
                     model=model, extraction_error_pct=float(100 * e.mean() / arm_length),
-                    initial_tip_error_pct=float(problem.rollouts(problem.policy0)["error_pct"][0]))
+                    initial_tip_error_pct=float(problem.rollouts(problem.policy0)["error_pct"][0]),
+                    length_scale=by_lengths)
