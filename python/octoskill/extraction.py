@@ -138,7 +138,8 @@ def _tip_first(chain: LinkChain, n_modules: int, robot: StiffFlop) -> np.ndarray
             return np.concatenate([frames[-1] - target, _SHAPE_WEIGHT * (frames[:-1] - boundary).ravel()])
 
         starts = [np.clip(chord[j].ravel(), *inside)] + ([] if prev is None else [prev])
-        best = min((least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        best = min((least_squares(residuals, x, jac=jacobian, bounds=(lo, hi),
+                                  xtol=1e-12, ftol=1e-12, gtol=1e-12)
                     for x in starts), key=lambda r: r.cost)
         prev = np.clip(best.x, *inside)
         out[j] = best.x.reshape(n_modules, 3)

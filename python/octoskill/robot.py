@@ -226,6 +226,7 @@ class StiffFlop:
         rng = np.random.default_rng(random_state)
         x0s = rng.uniform(np.clip(lo, -np.pi, None), np.clip(hi, None, np.pi), (starts, 3 * n_m))
         out, params = pts.copy(), np.empty((len(pts), n_m, 3))
+
         def jac(q):
             return self.end_jacobians(q.reshape(n_m, 3))[-1]
 
@@ -242,7 +243,8 @@ class StiffFlop:
                 if d <= atol:
                     break
             if best > atol and polish:
-                r = least_squares(res, params[e].ravel(), bounds=(lo, hi), jac=jac, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+                r = least_squares(res, params[e].ravel(), bounds=(lo, hi), jac=jac,
+                                  xtol=1e-12, ftol=1e-12, gtol=1e-12)
                 if np.linalg.norm(r.fun) < best:
                     best, params[e] = float(np.linalg.norm(r.fun)), r.x.reshape(n_m, 3)
             if best > atol:
