@@ -137,10 +137,12 @@ def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start
     hi = np.concatenate([np.tile(hi, n_e), [np.log(4.0 * _SCAN[-1])]])
     weight = 1e-3
 
-    def distances(m, x0):
+    def distances(m, x0, quick=True):
+        """Distances of ``m * targets`` from the robot's reach (arm lengths), and the configurations."""
         pts = m * targets
-        near, at = robot.nearest_reachable(pts, atol=REACHED * m * arm_length, starts=4, polish=False,
-                                           random_state=random_state, x0=x0, return_params=True)
+        near, at = robot.nearest_reachable(pts, atol=REACHED * m * arm_length, starts=4 if quick else 12,
+                                           polish=not quick, random_state=random_state, x0=x0,
+                                           return_params=True)
         return np.linalg.norm(near - pts, axis=1) / (m * arm_length), at
 
     # The scan, outward from m = 1 both ways, each factor started from its
@@ -169,7 +171,6 @@ def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start
     reach = dist.max(axis=1) <= 10 * REACHED
     k = keys[int(np.argmin(np.where(reach, np.abs(np.log(_SCAN[keys])), np.inf))) if reach.any()
              else int(np.argmin(dist.mean(axis=1)))]
-    at = {j: c for j, (_, c) in scanned.items()}
 
     def configs(z):
         return z[:-1].reshape(n_e, n_m, 3)
@@ -201,7 +202,7 @@ def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start
             w = 1 / np.sqrt(np.maximum(dist, 10 * REACHED))
         return z, bool(dist.max() <= 10 * REACHED)
 
-    near, ok = solve(np.append(np.clip(at[k].ravel(), lo[:-1], hi[:-1]), np.log(_SCAN[k])), 0.0)
+    near, ok = solve(np.append(np.clip(scanned[k][1].ravel(), lo[:-1], hi[:-1]), np.log(_SCAN[k])), 0.0)
     u = near[-1]
     if not ok:
         return float(np.exp(u))  # no scale reaches them all: this one comes closest
@@ -209,9 +210,7 @@ def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start
     far, ok = solve(near, u + away * np.log(2.0))
     width = abs(far[-1] - u) if ok else 0.0
     inside = u + away * min(REACH_MARGIN, width / 2)
-    pts = np.exp(inside) * targets
-    if np.array_equal(robot.nearest_reachable(pts, atol=REACHED * np.exp(inside) * arm_length,
-                                              random_state=random_state, x0=configs(near)), pts):
+    if not distances(np.exp(inside), configs(near), quick=False)[0].any():  # every target returned as it is
         return float(np.exp(inside))
     return float(np.exp(u))
 
