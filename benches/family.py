@@ -28,7 +28,8 @@ member of each column (all errors in % of the arm length):
   (``octoskill.defaults.ROBOT_MODEL``, given as JSON), ``--robot`` those of
   the robot itself (``octoskill.StiffFlop``; default ``octoskill.defaults.ROBOT``,
   the paper's two 5 cm modules), ``--scale`` the transfer's ``scale`` (``auto``,
-  the default, ``lengths`` or a number).
+  the default, ``lengths`` or a number); the "scale / length scale" column is
+  the transfer's scale over the one that centres the module lengths.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ import octoskill as o
 import octoskill.datasets as ds
 from octoskill.defaults import ROBOT, ROBOT_MODEL
 from octoskill.pipeline import imitation_errors
+from octoskill.robot_transfer import SCALES
 
 #: A floor below this (% of the arm length) counts as reaching every target.
 REACHED_PCT = 0.01
@@ -105,6 +107,7 @@ def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_f
         policy_model = None if not robot_model else o.SurfaceDSGMR(**{**ROBOT_MODEL, **robot_model})
         tr = o.transfer(chain, stiff_flop, policy_model=policy_model, scale=scale, random_state=0)
         row["robot_scale"] = tr.scale
+        row["robot_scale_ratio"] = tr.scale / tr.length_scale     # 1 where the length scale reaches every target
         row["robot_floor"] = tr.problem.reach_floor_pct()
         row["robot_before"] = tr.initial_tip_error_pct
         exp = o.run_experiment(tr.problem, n_runs=runs, random_state=0)
@@ -118,7 +121,7 @@ COLUMNS = [("smooth_rms", "smoothing RMS"), ("smooth_max", "smoothing max"), ("v
            ("attractor_rms", "from attractor RMS"), ("attractor_max", "from attractor max"),
            ("integrate-s_rms", "along s RMS"), ("integrate-s_max", "along s max"),
            ("end_to_end", "end to end RMS"), ("fit_s", "fit (s)"), ("K", "K"),
-           ("robot_floor", "robot floor"), ("robot_before", "policy before"), ("rwr", "RWR"), ("power", "PoWER"),
+           ("robot_scale_ratio", "scale / length scale"), ("robot_floor", "robot floor"), ("robot_before", "policy before"), ("rwr", "RWR"), ("power", "PoWER"),
            ("cmaes", "CMA-ES")]
 
 
@@ -147,7 +150,7 @@ def main():
                     help="settings of the robot's model, e.g. '{\"n_components\": 8, \"kp\": 200}'")
     ap.add_argument("--robot", type=json.loads, default=None, metavar="JSON",
                     help="settings of the robot, e.g. '{\"n_modules\": 3}' (octoskill.StiffFlop)")
-    ap.add_argument("--scale", default="auto", type=lambda v: v if v in ("auto", "lengths") else float(v),
+    ap.add_argument("--scale", default="auto", type=lambda v: v if v in SCALES else float(v),
                     help="the transfer's scale: auto (default), lengths or a number")
     ap.add_argument("--rows", metavar="FILE,...",
                     help="print the tables of rows saved with --json (e.g. of runs over parts of the family), "
@@ -175,11 +178,11 @@ def main():
     robot_rows = [r for r in rows if "robot_floor" in r]
     reach = [r for r in robot_rows if r["robot_floor"] < REACHED_PCT]
     beyond = [r for r in robot_rows if r["robot_floor"] >= REACHED_PCT]
-    keep = ("member", "robot_floor", "robot_before", "rwr", "power", "cmaes")
+    keep = ("member", "robot_scale_ratio", "robot_floor", "robot_before", "rwr", "power", "cmaes")
     for label, g in ((f"robot, floor below {REACHED_PCT} %", reach), (f"robot, floor {REACHED_PCT} % or more", beyond),
                      ("robot, every member", robot_rows)):
         if g:
-            print(f"\n### {label} ({len(g)} members)\n\n" + table([{k: r[k] for k in keep} for r in g]))
+            print(f"\n### {label} ({len(g)} members)\n\n" + table([{k: r[k] for k in keep if k in r} for r in g]))
     if beyond:
         gap = [r["rwr"] - r["robot_floor"] for r in beyond]
         floors = [r["robot_floor"] for r in beyond]

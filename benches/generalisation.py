@@ -24,7 +24,8 @@ after 40 iterations of RWR (mean of ``--runs`` runs), and after RWR its tip
 at t = 1 against the target alone; the refinement goal
 being the generalised octopus motion's tips at t = 0.2 and 0.5 and the
 target itself at t = 1, and the floor no policy can beat (the closest the
-robot's limits let its tip come to those goals).
+robot's limits let its tip come to those goals), and the transfer's scale
+over the one that centres the module lengths (robot_scale_ratio).
 """
 
 from __future__ import annotations
@@ -92,6 +93,7 @@ def main():
         if args.robot:
             tr = o.transfer(h.model, context=h.target, random_state=0)
             exp = o.run_experiment(tr.problem, n_runs=args.runs, methods=("rwr",), random_state=0)
+            row["robot_scale_ratio"] = tr.scale / tr.length_scale
             row["robot_floor"] = tr.problem.reach_floor_pct()
             row["robot_before"] = tr.initial_tip_error_pct
             row["robot_rwr"] = float(exp.errors("rwr")[:, -1].mean())
@@ -102,7 +104,8 @@ def main():
         rows.append(row)
         print(row, flush=True)
 
-    cols = COLUMNS + (["robot_floor", "robot_before", "robot_rwr", "robot_rwr_end"] if args.robot else [])
+    cols = COLUMNS + (["robot_scale_ratio", "robot_floor", "robot_before", "robot_rwr", "robot_rwr_end"]
+                      if args.robot else [])
     print("\n| member | K | fit (s) | " + " | ".join(cols) + " |")
     print("|---" * (3 + len(cols)) + "|")
     for r in rows:

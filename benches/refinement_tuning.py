@@ -40,6 +40,7 @@ import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
 from octoskill.defaults import EIGEN_SCALES
+from octoskill.robot_transfer import SCALES
 
 SIGMAS = {
     "rwr": [dict(sigma_init=a, sigma0=b) for a in (0.02, 0.05) for b in (0.005, 0.01, 0.02)],
@@ -60,7 +61,7 @@ def main():
     ap.add_argument("--members", default=",".join(REACHABLE + BEYOND))
     ap.add_argument("--policy", choices=("default", "em"), default="default")
     ap.add_argument("--methods", default="rwr,power,cmaes", help="the methods to tune (default: all three)")
-    ap.add_argument("--scale", default="auto", type=lambda v: v if v in ("auto", "lengths") else float(v),
+    ap.add_argument("--scale", default="auto", type=lambda v: v if v in SCALES else float(v),
                     help="the transfer's scale: auto (default), lengths or a number")
     args = ap.parse_args()
     named = {d.name: d for d in ds.reaches()}
