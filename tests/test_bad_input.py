@@ -611,6 +611,9 @@ for label, bad, exc in [("points 1-D", np.zeros(3), V), ("points (2, 2)", np.zer
     case(E, label, lambda c, b=bad: c.robot.nearest_reachable(b), exc, "points")
 case(E, "atol -1", lambda c: c.robot.nearest_reachable(np.zeros((1, 3)), atol=-1.0), V, "atol")
 case(E, "starts 0", lambda c: c.robot.nearest_reachable(np.zeros((1, 3)), starts=0), V, "starts")
+for label, bad, exc in [("x0 (3,)", np.zeros(3), V), ("x0 NaN", np.full((2, 2, 3), NAN), V),
+                        ("x0 for one of two points", np.zeros((1, 2, 3)), V), ("x0 str", "x0", T)]:
+    case(E, label, lambda c, b=bad: c.robot.nearest_reachable(np.zeros((2, 3)), x0=b), exc, "x0")
 
 # transfer -------------------------------------------------------------------
 E = "transfer"

@@ -118,10 +118,10 @@ class StiffFlop:
         hi = np.tile([np.inf, self.max_bending, max(self.max_stretch * l0, (1 + 1e-6) * l0)], self.n_modules)
         return lo, hi
 
-    def _params(self, params) -> np.ndarray:
-        p = as_float_array(params, "params")
+    def _params(self, params, name: str = "params") -> np.ndarray:
+        p = as_float_array(params, name)
         if p.ndim < 2 or p.shape[-2:] != (self.n_modules, 3):
-            raise ValueError(f"params must have shape (..., {self.n_modules}, 3) "
+            raise ValueError(f"{name} must have shape (..., {self.n_modules}, 3) "
                              f"= [alpha, beta, L] per module, got {p.shape}")
         return p
 
@@ -218,7 +218,7 @@ class StiffFlop:
         n_m = self.n_modules
         lo, hi = self.bounds()
         if x0 is not None:
-            x0 = self._params(x0)
+            x0 = self._params(x0, "x0")
             if x0.shape != (len(pts), n_m, 3):
                 raise ValueError(f"x0 must have shape ({len(pts)}, {n_m}, 3), one configuration per point, "
                                  f"got {x0.shape}")
