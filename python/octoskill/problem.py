@@ -14,10 +14,25 @@ from . import _core
 from ._validation import as_float_array, check_choice, check_float
 from .defaults import EIGEN_SCALES
 
-__all__ = ["EVAL_TIMES", "RefinementProblem", "split_covariances"]
+__all__ = ["EVAL_TIMES", "RefinementProblem", "split_covariances", "policy_vector", "policy_parts"]
 
 #: Times at which robot and octopus tips are compared (the paper's Fig. 6).
 EVAL_TIMES = (0.2, 0.5, 1.0)
+
+#: A policy centre's entries: the inputs (s, t), then the outputs (u, v, e).
+DIM = 5
+OUTPUTS = slice(2, DIM)
+
+
+def policy_vector(means, components) -> np.ndarray:
+    """The policy vector of K centres (K, 5) and first eigencomponents (K, 5): all centres, then all components."""
+    return np.concatenate([np.asarray(means, dtype=float).ravel(), np.asarray(components, dtype=float).ravel()])
+
+
+def policy_parts(policy, n_components: int):
+    """Centres (K, 5) and first eigencomponents (K, 5) of a policy vector, as views of it (:func:`policy_vector`)."""
+    k = n_components
+    return policy[:k * DIM].reshape(k, DIM), policy[k * DIM:].reshape(k, DIM)
 
 
 class RefinementProblem:
@@ -170,11 +185,10 @@ class RefinementProblem:
         check_choice(eigen_scale, "eigen_scale", EIGEN_SCALES)
         if eigen_scale == "data":
             return self.scale.copy()
-        k, d = self.residual_cov.shape[:2]
-        w = self.policy0[k * d:].reshape(k, d)
-        own = np.sqrt(np.diagonal(self.residual_cov, axis1=1, axis2=2) + w**2).ravel()
-        data = self.scale[k * d:]
-        return np.concatenate([self.scale[:k * d], np.where(own > 1e-9 * data, own, data)])
+        _, w = policy_parts(self.policy0, self.n_components)
+        own = np.sqrt(np.diagonal(self.residual_cov, axis1=1, axis2=2) + w**2)
+        centres, data = policy_parts(self.scale, self.n_components)
+        return policy_vector(centres, np.where(own > 1e-9 * data, own, data))
 
     def _replace(self, **changes) -> "RefinementProblem":
         """The same problem rebuilt with some constructor arguments changed."""
@@ -261,10 +275,10 @@ class RefinementProblem:
         target = as_float_array(motion, "motion", shape=(self.n_t, self.n_modules, 3))
         p = (self.policy0 if policy is None else as_float_array(policy, "policy", shape=(self.n_params,))).copy()
         g, h = self.basis(p)
-        k = self.n_components
-        outputs = p[:k * 5].reshape(k, 5)[:, 2:]
+        outputs = policy_parts(p, self.n_components)[0][:, OUTPUTS]  # a view: changed in place below
         # The least change of the outputs: a cell that moves nothing keeps its own.
-        change, *_ = np.linalg.lstsq(g.reshape(-1, k), (target - h - g @ outputs).reshape(-1, 3), rcond=None)
+        change, *_ = np.linalg.lstsq(g.reshape(-1, self.n_components), (target - h - g @ outputs).reshape(-1, 3),
+                                     rcond=None)
         outputs += change
         return p
 

@@ -19,7 +19,7 @@ from .defaults import ROBOT_MODEL, TRANSFER
 from .dynamics import initial_velocity
 from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
 from .link_chain import LinkChain
-from .problem import EVAL_TIMES, REACHED, RefinementProblem, split_covariances
+from .problem import EVAL_TIMES, OUTPUTS, REACHED, RefinementProblem, policy_vector, split_covariances
 from .robot import StiffFlop
 
 __all__ = ["Transfer", "transfer"]
@@ -355,17 +355,18 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     data = model.training_data(surfaces)
     spread = data.std(axis=0)
     spread[spread < 1e-9] = 1.0
-    policy0 = np.concatenate([model.means_.ravel(), w.ravel()])
-    scale_vec = np.tile(spread, 2 * model.n_components_)
+    policy0 = policy_vector(model.means_, w)
+    per_centre = np.broadcast_to(spread, model.means_.shape)
+    scale_vec = policy_vector(per_centre, per_centre)
     # Where a target is out of the robot's reach, refinement aims at the
     # nearest point it can reach; the error is still measured to the target.
     goals = targets.copy() if reached else robot.nearest_reachable(targets, atol=REACHED * arm_length)
     refined = None
     if model.layout == "grid":
         # The cells' place and shape are the layout; refinement changes what they output.
-        refined = np.zeros((2, model.n_components_, 5), dtype=bool)
-        refined[0, :, 2:] = True
-        refined = refined.ravel()
+        outputs = np.zeros_like(model.means_, dtype=bool)
+        outputs[:, OUTPUTS] = True
+        refined = policy_vector(outputs, np.zeros_like(outputs)) > 0
     problem = RefinementProblem(priors=model.priors_, residual_cov=residual, s=np.linspace(0, 1, n_links),
                                 module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
                                 robot=robot, targets=targets, gamma=gamma, policy0=policy0,
