@@ -526,7 +526,7 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
 def simulated():
     import octoskill.datasets
 
-    return {d.name: o.decompose(o.smooth(d)) for d in octoskill.datasets.reaches() if d.name in ("sim-00", "sim-09")}
+    return {d.name: o.decompose(o.smooth(d)) for d in octoskill.datasets.reaches() if d.name in ("sim-00", "sim-04", "sim-09")}
 
 
 def test_auto_scale_is_the_nearest_at_which_the_robot_reaches_the_targets(simulated, transferred, chain):
@@ -616,3 +616,39 @@ def test_spread_at_round_off_reads_zero():
         exp = o.ExperimentResult(runs={"power": [result(v) for v in ends]}, n_init=20, n_iter=1, seed=0)
         assert np.asarray(exp.errors("power"))[:, -1].std() > 0
         assert (exp.summary()["power"]["tip_error_pct_std"][-1] == 0.0) is zero
+
+
+def _robot_model(**changes):
+    return o.SurfaceDSGMR(**{**ROBOT_MODEL, **changes})
+
+
+def test_auto_policy_grid_is_chosen_by_the_error_before_refinement(chain, simulated):
+    """``n_components="auto"`` for a grid policy: one cell per module in s (not the octopus model's
+    candidates, whose finest is 32 x 56), and the cells in t chosen by the policy's tip error before
+    refinement, above the floor no policy beats. Every error it records is that of a transfer given
+    that number of cells; it keeps the smallest as good as the best tried (``close_to_best``) and
+    stops at the first within ``CLOSE_PCT`` of the arm length, as the octopus model's ``"auto"``
+    does. On sim-04 the best (56 cells) is not the smallest as good (36); sim-09, beyond reach
+    (floor 5.5 %), stops where its error is that close to its floor."""
+    from octoskill.dsgmr import CLOSE_PCT, GRID_SIZES
+
+    for c in (chain, simulated["sim-04"], simulated["sim-09"]):
+        tr = o.transfer(c, policy_model=_robot_model(n_components="auto"), random_state=0)
+        sel = tr.policy_selection
+        assert [s["cells"] for s in sel] == [(2, g[1]) for g in GRID_SIZES[:len(sel)]]
+        floor = tr.problem.reach_floor_pct()
+        assert (floor > 5) == (c is simulated["sim-09"])
+        err = np.array([s["initial_tip_error_pct"] for s in sel]) - floor
+        assert (err[:-1] > CLOSE_PCT).all() and (err[-1] <= CLOSE_PCT or len(sel) == len(GRID_SIZES))
+        assert (len(sel) == len(GRID_SIZES)) == (c is simulated["sim-04"])  # none finer than the 50 frames
+        close = max(1.1 * err.min(), err.min() + CLOSE_PCT)
+        chosen = [s["cells"] for s in sel].index(tr.model.grid_cells_)
+        assert err[chosen] <= close and (err[:chosen] > close).all()
+        assert (chosen < int(np.argmin(err))) == (c is simulated["sim-04"])
+        assert tr.initial_tip_error_pct == sel[chosen]["initial_tip_error_pct"]
+        # The recorded errors are those of a transfer given the cells: the smallest and the chosen.
+        for i in (0, chosen):
+            alone = o.transfer(c, policy_model=_robot_model(n_components=sel[i]["cells"][1]), random_state=0)
+            assert alone.model.grid_cells_ == sel[i]["cells"] and alone.policy_selection is None
+            np.testing.assert_allclose(alone.initial_tip_error_pct, sel[i]["initial_tip_error_pct"], rtol=1e-12)
+        np.testing.assert_array_equal(alone.problem.policy0, tr.problem.policy0)

@@ -65,7 +65,18 @@ EM_SIZES = (5, 10, 15, 20, 30, 40)
 #: ``n_components="auto"``: RMS reproduction error (% of the arm length, or
 #: standardised %) within which a smaller candidate is as good as the best;
 #: the search stops at the first candidate this good.
-_CLOSE_PCT = 0.05
+CLOSE_PCT = 0.05
+
+
+def close_to_best(errors) -> np.ndarray:
+    """Which candidates are as good as the best: error (%) within 10 % of the best's, or :data:`CLOSE_PCT` of it.
+
+    ``n_components="auto"`` keeps the smallest of them: more components then
+    buy nothing but size.
+    """
+    e = np.asarray(errors, dtype=float)
+    best = e.min()
+    return e <= max(1.1 * best, best + CLOSE_PCT)
 
 
 class ExtrapolationWarning(UserWarning):
@@ -419,7 +430,7 @@ class SurfaceDSGMR(BaseEstimator):
                                                 time.perf_counter() - t0))
                     # A candidate this close is kept by any outcome of the larger
                     # ones, which cost the most: stop there.
-                    if auto and len(kps) == 1 and min(t.rms_pct for t in tried) <= _CLOSE_PCT:
+                    if auto and len(kps) == 1 and min(t.rms_pct for t in tried) <= CLOSE_PCT:
                         break
         best = self._choose(tried, auto)
         self._set_fitted(best, (n_t, n_s), x0, v0, c)
@@ -615,7 +626,7 @@ class SurfaceDSGMR(BaseEstimator):
         best = min(tried, key=lambda t: t.rms_pct)
         if not auto:
             return best
-        close = [t for t in tried if t.rms_pct <= max(1.1 * best.rms_pct, best.rms_pct + _CLOSE_PCT)]
+        close = [t for t, ok in zip(tried, close_to_best([t.rms_pct for t in tried])) if ok]
         return min(close, key=lambda t: (t.n_components, t.rms_pct))
 
     def _set_fitted(self, best, shape, x0, v0, c):

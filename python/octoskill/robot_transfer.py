@@ -67,6 +67,10 @@ class Transfer:
         The scale that centres the module lengths within the limits
         (``scale="lengths"``): ``scale / length_scale`` is how far
         ``scale="auto"`` moved the arm to bring the targets within reach.
+    policy_selection : list of dict or None
+        With a grid policy of ``n_components="auto"``: every grid tried,
+        smallest first (``cells``, ``n_components``,
+        ``initial_tip_error_pct``); ``None`` otherwise.
 
     The refinement aims at ``problem.goals``: the targets, or where one is
     out of reach, the nearest point the robot's tip can reach.
@@ -88,6 +92,7 @@ class Transfer:
     extraction_error_pct: float | None
     initial_tip_error_pct: float
     length_scale: float | None = None
+    policy_selection: list | None = None
 
 
 def _at_eval_times(tips):
@@ -262,7 +267,15 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         default ``SurfaceDSGMR(**octoskill.defaults.ROBOT_MODEL)``; its GMM is
         the policy that refinement changes. With ``layout="grid"`` an int
         ``n_components`` is the number of cells in t, with one cell per
-        module in s, and refinement changes only what the cells output (the
+        module in s; ``"auto"`` tries the numbers of cells in t of
+        :data:`~octoskill.dsgmr.GRID_SIZES` (no more than about one per time
+        step), smallest first, and judges each by its policy's tip error
+        before refinement above the floor no policy can beat (the targets'
+        distances from ``problem.goals``): it stops at one within
+        :data:`~octoskill.dsgmr.CLOSE_PCT` % of the arm length of that floor
+        and keeps the smallest as good as the best
+        (:func:`~octoskill.dsgmr.close_to_best`, the rule the octopus model's
+        ``"auto"`` applies to its reproduction); refinement changes only what the cells output (the
         centres' u, v, e: ``problem.refined``); their place and shape are
         the layout's; those outputs start where the robot's motion, from its
         initial state, follows the extracted motion in least squares
@@ -283,7 +296,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     """
     from sklearn.base import clone
 
-    from .dsgmr import DSGMR, SurfaceDSGMR
+    from .dsgmr import CLOSE_PCT, DSGMR, GRID_SIZES, SurfaceDSGMR, close_to_best
 
     goal = None
     if isinstance(chain_or_model, DSGMR):
@@ -345,43 +358,66 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     template = SurfaceDSGMR(**ROBOT_MODEL) if policy_model is None else policy_model
     if not isinstance(template, SurfaceDSGMR):
         raise TypeError(f"policy_model must be a SurfaceDSGMR (unfitted settings), got {type(template).__name__}")
-    model = clone(template).set_params(initial="demonstration", random_state=random_state)
-    if (model.layout == "grid" and isinstance(model.n_components, numbers.Integral)
-            and not isinstance(model.n_components, bool)):
-        model.set_params(n_components=(n_m, int(model.n_components)))  # one cell per module in s
-    model.fit(surfaces)
-    x0, v0 = uve[0], initial_velocity(uve, 1.0 / (chain.n_t - 1))
-    w, residual = split_covariances(model.covariances_)
-    data = model.training_data(surfaces)
-    spread = data.std(axis=0)
-    spread[spread < 1e-9] = 1.0
-    policy0 = policy_vector(model.means_, w)
-    per_centre = np.broadcast_to(spread, model.means_.shape)
-    scale_vec = policy_vector(per_centre, per_centre)
+    template = clone(template).set_params(initial="demonstration", random_state=random_state)
     # Where a target is out of the robot's reach, refinement aims at the
     # nearest point it can reach; the error is still measured to the target.
     goals = targets.copy() if reached else robot.nearest_reachable(targets, atol=REACHED * arm_length)
-    refined = None
-    if model.layout == "grid":
-        # The cells' place and shape are the layout; refinement changes what they output.
-        outputs = np.zeros_like(model.means_, dtype=bool)
-        outputs[:, OUTPUTS] = True
-        refined = policy_vector(outputs, np.zeros_like(outputs)) > 0
-    problem = RefinementProblem(priors=model.priors_, residual_cov=residual, s=np.linspace(0, 1, n_links),
-                                module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
-                                robot=robot, targets=targets, gamma=gamma, policy0=policy0,
-                                scale=scale_vec, arm_length=arm_length, x0=x0, v0=v0, goals=goals,
-                                refined=refined)
-    if model.layout == "grid":
-        # The attractor the cells were fitted to carries the motion's second
-        # differences, finer than the cells resolve; their outputs are chosen
-        # instead so that the robot's own motion follows the extracted one.
-        problem.policy0 = problem.imitate(uve)
+
+    def policy(model):
+        """The fitted robot model and its refinement problem."""
+        model.fit(surfaces)
+        x0, v0 = uve[0], initial_velocity(uve, 1.0 / (chain.n_t - 1))
+        w, residual = split_covariances(model.covariances_)
+        spread = model.training_data(surfaces).std(axis=0)
+        spread[spread < 1e-9] = 1.0
+        per_centre = np.broadcast_to(spread, model.means_.shape)
+        refined = None
+        if model.layout == "grid":
+            # The cells' place and shape are the layout; refinement changes what they output.
+            outputs = np.zeros_like(model.means_, dtype=bool)
+            outputs[:, OUTPUTS] = True
+            refined = policy_vector(outputs, np.zeros_like(outputs)) > 0
+        problem = RefinementProblem(priors=model.priors_, residual_cov=residual, s=np.linspace(0, 1, n_links),
+                                    module_of_link=mol, n_t=chain.n_t, kp=model.kp_, kv=model.kv_,
+                                    robot=robot, targets=targets, gamma=gamma,
+                                    policy0=policy_vector(model.means_, w),
+                                    scale=policy_vector(per_centre, per_centre), arm_length=arm_length,
+                                    x0=x0, v0=v0, goals=goals, refined=refined)
+        if model.layout == "grid":
+            # The attractor the cells were fitted to carries the motion's second
+            # differences, finer than the cells resolve; their outputs are chosen
+            # instead so that the robot's own motion follows the extracted one.
+            problem.policy0 = problem.imitate(uve)
+        return model, problem, float(problem.rollouts(problem.policy0)["error_pct"][0])
+
+    n = template.n_components
+    if template.layout == "grid" and n == "auto":
+        # Cells in t from the octopus model's candidates, no finer than the frames; each is
+        # judged by the tip error of its policy before refinement, which refinement must remove.
+        cells = [g[1] for g in GRID_SIZES if g[1] - 1 <= 1.2 * (chain.n_t - 1)] or [GRID_SIZES[0][1]]
+    elif template.layout == "grid" and isinstance(n, numbers.Integral) and not isinstance(n, bool):
+        cells = [int(n)]
+    else:
+        cells = [None]  # the model's own n_components
+    # Judged above the floor no policy can beat: where a target is out of reach, what is left
+    # for refinement to remove.
+    floor = 100 * float(np.linalg.norm(goals - targets, axis=1).mean()) / arm_length
+    tried = []
+    for n_t_cells in cells:
+        model = clone(template)
+        if n_t_cells is not None:
+            model.set_params(n_components=(n_m, n_t_cells))  # one cell per module in s
+        tried.append(policy(model))
+        if len(cells) > 1 and tried[-1][2] - floor <= CLOSE_PCT:
+            break  # as close as any larger grid would count as
+    keep = int(np.flatnonzero(close_to_best([t[2] - floor for t in tried]))[0])  # the smallest as good as the best
+    model, problem, initial_error = tried[keep]
+    selection = [dict(cells=m.grid_cells_, n_components=m.n_components_, initial_tip_error_pct=err)
+                 for m, _, err in tried] if len(cells) > 1 else None
     e = np.linalg.norm(_at_eval_times(robot.tip(params)) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),
                     octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,
                     n_projected=int(moved.sum()), link_surfaces=link_surfaces(params, n_links),
                     model=model, extraction_error_pct=float(100 * e.mean() / arm_length),
-                    initial_tip_error_pct=float(problem.rollouts(problem.policy0)["error_pct"][0]),
-                    length_scale=by_lengths)
+                    initial_tip_error_pct=initial_error, length_scale=by_lengths, policy_selection=selection)
