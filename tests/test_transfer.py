@@ -230,7 +230,7 @@ def test_rollout_problem_exposes_and_pickles_what_it_holds(transferred):
     prob = transferred.problem._replace(x0=np.full((2, 3), 0.1), v0=np.full((2, 3), -0.2))
     assert not hasattr(prob, "_args")
     core = prob._core
-    k = 2 * ROBOT_MODEL["n_components"]  # one cell per module in s, n_components in t
+    k = 2 * transferred.model.grid_cells_[1]  # one cell per module in s
     assert core.n_components == prob.n_components == k and core.n_modules == prob.n_modules == 2
     assert core.limits == (0.05, 1.8, 2 * np.pi / 3) == (core.l0, core.max_stretch, core.max_beta)
     assert core.eval_times == list(EVAL_TIMES) and core.gamma == prob.gamma
@@ -281,7 +281,8 @@ def test_policy_saves_and_loads_its_initial_state(tmp_path, transferred):
 def test_grid_policy_refines_what_its_cells_output(tmp_path, transferred):
     """One cell per module in s; refinement moves the cells' (u, v, e) and nothing else."""
     prob, model = transferred.problem, transferred.model
-    assert tuple(model.grid_cells_) == (prob.n_modules, ROBOT_MODEL["n_components"])
+    assert tuple(model.grid_cells_)[0] == prob.n_modules
+    assert prob.n_components == np.prod(model.grid_cells_)
     k = prob.n_components
     want = np.zeros((2, k, 5), dtype=bool)
     want[0, :, 2:] = True  # the centres' outputs; not their (s, t), not the eigencomponents

@@ -36,10 +36,11 @@ EXTRACTIONS = ("tip", "chord", "base", "journal")
 
 #: The robot's DS-GMR model (:class:`octoskill.SurfaceDSGMR`), whose GMM is the
 #: policy that refinement changes: a grid of cells, one per module in s and
-#: ``n_components`` in t (:func:`octoskill.transfer`), narrow in s so that each
+#: ``n_components`` in t (:func:`octoskill.transfer`; "auto": the fewest as good
+#: as the best by the tip error before refinement), narrow in s so that each
 #: cell covers its own module; refinement changes what the cells output.
 #: Stiffness kP.
-ROBOT_MODEL = dict(n_components=16, layout="grid", width=(0.05, 0.5), kp=400.0)
+ROBOT_MODEL = dict(n_components="auto", layout="grid", width=(0.05, 0.5), kp=400.0)
 
 #: Refinement methods, in report order.
 METHODS = ("rwr", "power", "cmaes")
