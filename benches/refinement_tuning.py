@@ -2,6 +2,7 @@
 
     python benches/refinement_tuning.py [--runs 30] [--members sim-02,sim-05,...] [--policy default|em]
                                         [--methods rwr,power,cmaes] [--scale lengths]
+                                        [--robot-model '{"n_components": 16}']
 
 Each method gets six settings of its own exploration (the same number for
 each); every setting runs the paper's experiment (``--runs`` independent
@@ -27,19 +28,22 @@ conditions on the goals; PoWER and CMA-ES see only the scalar reward (or
 the error) of each rollout.
 
 ``--scale`` is the transfer's (``auto``, the default, ``lengths`` or a
-number). The defaults were chosen with ``--scale lengths``, the transfer's
-scale then: at ``auto`` the robot reaches the targets of sim-00, 04, 10
-and 12 too.
+number). The defaults were chosen with ``--scale lengths`` and a grid of 16
+cells in t (``--robot-model '{"n_components": 16}'``), the transfer's then:
+at ``auto`` the robot reaches the targets of sim-00, 04, 10 and 12 too.
+``--robot-model`` changes settings of the default policy's model
+(``octoskill.defaults.ROBOT_MODEL``, as JSON).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 
 import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
-from octoskill.defaults import EIGEN_SCALES
+from octoskill.defaults import EIGEN_SCALES, ROBOT_MODEL
 from octoskill.robot_transfer import SCALES
 
 SIGMAS = {
@@ -63,11 +67,16 @@ def main():
     ap.add_argument("--methods", default="rwr,power,cmaes", help="the methods to tune (default: all three)")
     ap.add_argument("--scale", default="auto", type=lambda v: v if v in SCALES else float(v),
                     help="the transfer's scale: auto (default), lengths or a number")
+    ap.add_argument("--robot-model", type=json.loads, default=None, metavar="JSON",
+                    help="settings of the default policy's model, e.g. '{\"n_components\": 16}'")
     args = ap.parse_args()
+    if args.robot_model and args.policy == "em":
+        ap.error("--robot-model changes the default policy; --policy em is its own")
     named = {d.name: d for d in ds.reaches()}
     recs = [(f"synthetic {s}", o.synthetic_reach(seed=s)) for s in (0, 1)]
     recs += [(n, named[n]) for n in args.members.split(",") if n]
-    model = o.SurfaceDSGMR(n_components=6, layout="em", kp=400.0) if args.policy == "em" else None
+    model = (o.SurfaceDSGMR(n_components=6, layout="em", kp=400.0) if args.policy == "em"
+             else o.SurfaceDSGMR(**{**ROBOT_MODEL, **(args.robot_model or {})}))
     grids = ({m: [dict(eigen_scale=e, **g) for e in EIGEN_SCALES for g in grid] for m, grid in SIGMAS.items()}
              if args.policy == "em" else SIGMAS)
     problems = [(name, o.transfer(o.decompose(o.smooth(d)), policy_model=model, scale=args.scale,

@@ -158,6 +158,17 @@ def test_scale_is_shown_against_the_length_scale():
     assert _scale_text(0.5, None) == "0.5"      # a metrics.json of an older octoskill
 
 
+def test_policy_is_described_as_chosen():
+    from octoskill.report import _policy_text
+
+    grid = dict(layout="grid", n_components=28, grid_cells=[2, 14], cells_t_tried=[6, 10, 14])
+    assert _policy_text(grid) == ("a grid of 2 × 14 cells (K = 28), the fewest in t as good as the best of "
+                                  "6, 10, 14 by the tip error before refinement")
+    assert _policy_text({**grid, "cells_t_tried": None}) == "a grid of 2 × 14 cells (K = 28)"
+    assert _policy_text(dict(layout="em", n_components=3, grid_cells=None)) == "EM components, K = 3"
+    assert _policy_text(None) == "–"      # a metrics.json of an older octoskill
+
+
 def test_write_report_error_leaves_no_files(run, tmp_path):
     """A figure that fails in a worker: the error reaches the caller; no temporary file stays."""
     from octoskill.report import write_report

@@ -161,7 +161,11 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
                      "method": tr.method, "scale": tr.scale, "length_scale": tr.length_scale,
-                     "projected_time_steps": tr.n_projected},
+                     "projected_time_steps": tr.n_projected,
+                     "policy": {"layout": tr.model.layout, "n_components": tr.model.n_components_,
+                                "grid_cells": tr.model.grid_cells_,
+                                "cells_t_tried": None if tr.policy_selection is None
+                                else [sel["cells"][1] for sel in tr.policy_selection]}},
         "refinement": {m: {k: v for k, v in s.items() if k != "violations"} for m, s in summary.items()},
         "constraint_violations": int(sum(s["violations"] for s in summary.values())),
         "n_runs": runs, "n_iterations": iterations, "seed": seed,

@@ -126,6 +126,22 @@ def _scale_text(scale, length_scale) -> str:
     return text + f" ({ratio:.3g} × the scale that centres the module lengths)"
 
 
+def _policy_text(policy) -> str:
+    """The robot policy's model: its layout and size, and the grids tried when it was chosen."""
+    if not policy:
+        return _num(None)  # a metrics.json of an older octoskill
+    if policy.get("layout") != "grid" or not policy.get("grid_cells"):
+        layout = "EM" if policy.get("layout") == "em" else _num(policy.get("layout"))
+        return f"{layout} components, K = {_num(policy.get('n_components'))}"
+    n_s, n_t = policy["grid_cells"]
+    text = f"a grid of {n_s} × {n_t} cells (K = {_num(policy.get('n_components'))})"
+    tried = policy.get("cells_t_tried")
+    if tried and len(tried) > 1:
+        text += (f", the fewest in t as good as the best of {', '.join(str(t) for t in tried)} "
+                 "by the tip error before refinement")
+    return text
+
+
 def _pct(value) -> str:
     return _num(value, ".3g", "%")
 
@@ -276,6 +292,7 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
         ("limits", f"L0 ≤ L ≤ {_num(rb.get('max_stretch'), '.3g')} L0, β ≤ {_num(beta_deg, '.3g')}°")]
     parts.append(_kv_table(robot_rows + [
         ("module extraction", _num(tr.get("method"))),
+        ("robot policy", _policy_text(tr.get("policy"))),
         ("arm rescaled by", _scale_text(tr.get("scale"), tr.get("length_scale"))),
         ("tip error of the extracted module parameters", _pct(tr.get("extraction_tip_error_pct"))),
         ("tip error of the transferred policy (iteration 0 baseline)",
