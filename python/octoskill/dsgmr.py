@@ -68,6 +68,13 @@ EM_SIZES = (5, 10, 15, 20, 30, 40)
 CLOSE_PCT = 0.05
 
 
+def grid_candidates(n_s: int | None, n_t: int) -> list:
+    """The :data:`GRID_SIZES` no finer than the data: at most about one cell per point in s
+    (``n_s=None``: any) and per time step; the coarsest where none is."""
+    fine = [g for g in GRID_SIZES if (n_s is None or g[0] <= 1.2 * n_s) and g[1] - 1 <= 1.2 * (n_t - 1)]
+    return fine or [GRID_SIZES[0]]
+
+
 def close_to_best(errors) -> np.ndarray:
     """Which candidates are as good as the best: error (%) within 10 % of the best's, or :data:`CLOSE_PCT` of it.
 
@@ -397,9 +404,7 @@ class SurfaceDSGMR(BaseEstimator):
         kps = (300.0, 600.0, 1200.0) if self.kp == "auto" else (float(self.kp),)
         auto = self.n_components == "auto"
         if self.layout == "grid":
-            # Cells no finer than the data: at most about one per link and per frame.
-            sizes = ([g for g in GRID_SIZES if g[0] <= 1.2 * n_s and g[1] - 1 <= 1.2 * (n_t - 1)] or [GRID_SIZES[0]]
-                     if auto else [self._grid_cells(self.n_components)])
+            sizes = grid_candidates(n_s, n_t) if auto else [self._grid_cells(self.n_components)]
         elif auto:
             sizes = list(EM_SIZES)
         elif self.n_components == "bic":

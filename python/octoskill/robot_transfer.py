@@ -267,16 +267,17 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         default ``SurfaceDSGMR(**octoskill.defaults.ROBOT_MODEL)``; its GMM is
         the policy that refinement changes. With ``layout="grid"`` an int
         ``n_components`` is the number of cells in t, with one cell per
-        module in s; ``"auto"`` tries the numbers of cells in t of
-        :data:`~octoskill.dsgmr.GRID_SIZES` (no more than about one per time
-        step), smallest first, and judges each by its policy's tip error
-        before refinement above the floor no policy can beat (the targets'
+        module in s; ``"auto"`` tries the numbers of cells in t of the
+        octopus model's candidates (:func:`~octoskill.dsgmr.grid_candidates`),
+        smallest first, and judges each by its policy's tip error before
+        refinement above the floor no policy can beat (the targets'
         distances from ``problem.goals``): it stops at one within
         :data:`~octoskill.dsgmr.CLOSE_PCT` % of the arm length of that floor
         and keeps the smallest as good as the best
-        (:func:`~octoskill.dsgmr.close_to_best`, the rule the octopus model's
-        ``"auto"`` applies to its reproduction); refinement changes only what the cells output (the
-        centres' u, v, e: ``problem.refined``); their place and shape are
+        (:func:`~octoskill.dsgmr.close_to_best`, the rule the octopus
+        model's ``"auto"`` applies to its reproduction). Refinement changes
+        only what the cells output (the centres' u, v, e:
+        ``problem.refined``); their place and shape are
         the layout's; those outputs start where the robot's motion, from its
         initial state, follows the extracted motion in least squares
         (:meth:`RefinementProblem.imitate
@@ -296,7 +297,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     """
     from sklearn.base import clone
 
-    from .dsgmr import CLOSE_PCT, DSGMR, GRID_SIZES, SurfaceDSGMR, close_to_best
+    from .dsgmr import CLOSE_PCT, DSGMR, SurfaceDSGMR, close_to_best, grid_candidates
 
     goal = None
     if isinstance(chain_or_model, DSGMR):
@@ -394,7 +395,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     if template.layout == "grid" and n == "auto":
         # Cells in t from the octopus model's candidates, no finer than the frames; each is
         # judged by the tip error of its policy before refinement, which refinement must remove.
-        cells = [g[1] for g in GRID_SIZES if g[1] - 1 <= 1.2 * (chain.n_t - 1)] or [GRID_SIZES[0][1]]
+        cells = [g[1] for g in grid_candidates(None, chain.n_t)]
     elif template.layout == "grid" and isinstance(n, numbers.Integral) and not isinstance(n, bool):
         cells = [int(n)]
     else:
