@@ -55,13 +55,13 @@ EIGEN_SCALES = ("data", "component")
 #: rollout's distance from the goals.
 #: The initial spread and the minimal exploration (normalised policy units)
 #: are each method's own best of six settings tried with the same budget on
-#: the same reaches, with every other default (benches/refinement_tuning.py;
-#: CMA-ES has no minimal exploration, its step size is sigma_init); the scale
-#: of the eigencomponents, which only a policy of EM components refines, each
+#: the same reaches (benches/refinement_tuning.py; CMA-ES has no minimal
+#: exploration, its step size is sigma_init); the scale of the
+#: eigencomponents, which only a policy of EM components refines, each
 #: method's best of twelve settings (the same, ``--policy em``).
 REFINEMENT = dict(method="rwr", n_init=20, n_iter=40, n_best=20, anneal=True,
-                  sigma_init=dict(rwr=0.02, power=0.02, cmaes=0.005),
-                  sigma0=dict(rwr=0.005, power=0.02, cmaes=0.0),
+                  sigma_init=dict(rwr=0.05, power=0.02, cmaes=0.01),
+                  sigma0=dict(rwr=0.005, power=0.005, cmaes=0.0),
                   eigen_scale=dict(rwr="component", power="component", cmaes="data"))
 
 #: :func:`octoskill.run_experiment`: independent runs per method (the paper's 30).
