@@ -1,13 +1,14 @@
 """octoskill against numpy and the `gmr` package, measured in one run.
 
-    python benches/bench.py [--quick] [--em] [--fit] [--jacobians]
+    python benches/bench.py [--quick] [--em] [--fit] [--jacobians] [--rollouts]
 
 Prints, for the same inputs: throughput of octoskill's GMR kernel, of a
 careful vectorised numpy implementation (chunked, log domain, per-component
 matrices precomputed, GEMM-shaped) and of the `gmr` package; rollouts per
-second against a numpy rollout of the same policies; and the whole
-30-run RWR experiment with octoskill's rollouts against the same experiment
-with numpy rollouts; the Jacobians of a robot's module ends in closed form
+second against a numpy rollout of the same policies (the default policy,
+the 2 x 16 grid that was the default before, and an EM policy of K = 6), and
+the whole 30-run RWR experiment with octoskill's rollouts against the same
+experiment with numpy rollouts (``--rollouts``: that section only); the Jacobians of a robot's module ends in closed form
 against central differences of the batched kinematics (``--jacobians``:
 that section only); one EM iteration and one EM fit of
 octoskill.GaussianMixture against scikit-learn's (``--em``: that section
@@ -26,6 +27,7 @@ import time
 
 import numpy as np
 import octoskill as o
+from octoskill.defaults import ROBOT_MODEL
 from octoskill.problem import EVAL_TIMES
 from octoskill.refinement import refine, run_seeds
 
@@ -314,12 +316,15 @@ def main():
     ap.add_argument("--em", action="store_true", help="only the EM section")
     ap.add_argument("--fit", action="store_true", help="only the DS-GMR fit section")
     ap.add_argument("--jacobians", action="store_true", help="only the module-end Jacobians section")
+    ap.add_argument("--rollouts", action="store_true", help="only the rollouts section")
     ap.add_argument("--em-threads", type=int, help=argparse.SUPPRESS)  # one EM run, in a child process
     args = ap.parse_args()
     if args.em_threads:
         return em_bench(args.quick, args.em_threads)
     if args.jacobians:
         return jacobian_section(args.quick)
+    if args.rollouts:
+        return rollout_section(args.quick, np.random.default_rng(0))
     if args.em:
         return em_section(args.quick)
     if args.fit:
@@ -362,8 +367,18 @@ def main():
             print(line)
             rows.append((k, n, t_o, t_n))
 
+    rollout_section(args.quick, rng)
+    jacobian_section(args.quick)
+    em_section(args.quick)
+    fit_section(args.quick)
+
+
+def rollout_section(quick, rng):
+    """Rollouts of robot policies and one RWR experiment, against the numpy rollout."""
     chain = o.decompose(o.smooth(o.synthetic_reach()))
     policies = [("the default policy, a grid", None),
+                ("a grid of 2 x 16 cells, the default before",
+                 o.SurfaceDSGMR(**{**ROBOT_MODEL, "n_components": 16})),
                 ("the paper's kind, EM", o.SurfaceDSGMR(n_components=6, layout="em", kp=400.0))]
     for label, model in policies:
         prob = o.transfer(chain, policy_model=model).problem
@@ -371,7 +386,7 @@ def main():
         npr = NumpyRollouts(prob)
         # Policies as refinement explores them: the refined entries moved (for
         # the grid, the cells' outputs only, so that a batch shares one basis).
-        pol = np.tile(prob.policy0, (2000 if not args.quick else 500, 1))
+        pol = np.tile(prob.policy0, (2000 if not quick else 500, 1))
         pol[:, prob.refined] += rng.normal(0, 0.05, (len(pol), prob.refined.sum())) * prob.scale[prob.refined]
         out_o, out_n = prob.rollouts(pol[:50]), npr.rollouts(pol[:50])
         assert np.allclose(out_o["error"], out_n["error"], rtol=1e-9, atol=1e-12)
@@ -390,9 +405,6 @@ def main():
         t_n = best_time(lambda: refine(npr, "rwr", seeds=seeds), repeat=1, min_time=0)
         print(f"  octoskill {t_o:.3f} s, numpy rollouts {t_n:.2f} s: ratio {t_n / t_o:.1f}x "
               f"(largest difference of the error curves: {diff:.1e} %)")
-    jacobian_section(args.quick)
-    em_section(args.quick)
-    fit_section(args.quick)
 
 
 def jacobian_section(quick):
