@@ -215,19 +215,16 @@ fn end_jacobian_one(cfg: &[f64], out: &mut [f64]) {
     let n_m = cfg.len() / 3;
     let cols = 3 * n_m;
     out.fill(0.0);
-    // Frames at the base of every module, and the end points in the robot's frame.
-    let mut bases = Vec::with_capacity(n_m);
-    let mut acc = Isometry3::identity();
-    for m in cfg.chunks_exact(3) {
-        bases.push(acc);
-        acc *= transform(m[0], m[1], m[2]);
-    }
-    let ends: Vec<_> = chain_frames(cfg).map(|t| t.translation.vector).collect();
+    // The frame at the base of every module and at the tip: module k runs from
+    // frames[k] to frames[k + 1].
+    let mut frames = Vec::with_capacity(n_m + 1);
+    frames.push(Isometry3::identity());
+    frames.extend(chain_frames(cfg));
     for (k, m) in cfg.chunks_exact(3).enumerate() {
         let (a, b, l) = (m[0], m[1], m[2]);
         let (sa, ca) = a.sin_cos();
         let [off, along, d_off, d_along] = arc_profile(b);
-        let base = &bases[k];
+        let base = &frames[k];
         let rot = base.rotation;
         let p = Vector3::new(ca * off, sa * off, along) * l;
         let dp = [
@@ -236,15 +233,17 @@ fn end_jacobian_one(cfg: &[f64], out: &mut [f64]) {
             Vector3::new(ca * off, sa * off, along),
         ];
         let ez = Vector3::z();
-        let tilt = transform(a, b, l).rotation * ez;
+        let tilt = rot.inverse() * frames[k + 1].rotation * ez; // module k's end axis, in its base frame
         let omega = [ez - tilt, Vector3::new(-sa, ca, 0.0), Vector3::zeros()];
-        for (e, end) in ends.iter().enumerate().skip(k) {
-            // From module k's end to module e's end, in module k's base frame.
-            let w = rot.inverse_transform_vector(&(end - base.translation.vector)) - p;
+        for (e, end) in frames[k + 1..].iter().enumerate() {
+            // From module k's end to the end of module k + e, in module k's base frame.
+            let w = rot
+                .inverse_transform_vector(&(end.translation.vector - base.translation.vector))
+                - p;
             for j in 0..3 {
                 let d = rot * (dp[j] + omega[j].cross(&w));
                 for i in 0..3 {
-                    out[(e * 3 + i) * cols + 3 * k + j] = d[i];
+                    out[((k + e) * 3 + i) * cols + 3 * k + j] = d[i];
                 }
             }
         }

@@ -461,18 +461,33 @@ fn chains<'a>(a: &'a PyReadonlyArray3<'_, f64>) -> PyResult<(usize, usize, &'a [
     Ok((s[0], s[1], slice(a, "params")?))
 }
 
+/// A kernel over chains params (n, n_modules, 3), run with the GIL released, into
+/// n x `per_chain` values (a 0 in `per_chain` stands for n_modules); returns
+/// (n, n_modules, the values).
+fn on_chains(
+    py: Python<'_>,
+    params: &PyReadonlyArray3<'_, f64>,
+    per_chain: &[usize],
+    kernel: impl FnOnce(&[f64], usize, &mut [f64]) -> Result<(), Error> + Send,
+) -> PyResult<(usize, usize, Vec<f64>)> {
+    let (n, nm, ps) = chains(params)?;
+    let mut shape = vec![n];
+    shape.extend(per_chain.iter().map(|&d| if d == 0 { nm } else { d }));
+    let mut out = zeros(out_size("params", &shape)?)?;
+    let out = run(py, move || {
+        kernel(ps, nm, &mut out)?;
+        Ok(out)
+    })?;
+    Ok((n, nm, out))
+}
+
 /// Module end frames (n, n_modules, 4, 4), cumulative, of chains params (n, n_modules, 3).
 #[pyfunction]
 fn cc_frames<'py>(
     py: Python<'py>,
     params: PyReadonlyArray3<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray4<f64>>> {
-    let (n, nm, ps) = chains(&params)?;
-    let mut out = zeros(out_size("params", &[n, nm, 16])?)?;
-    let out = run(py, move || {
-        constant_curvature::module_frames(ps, nm, &mut out)?;
-        Ok(out)
-    })?;
+    let (n, nm, out) = on_chains(py, &params, &[0, 16], constant_curvature::module_frames)?;
     Ok(Array4::from_shape_vec((n, nm, 4, 4), out)
         .expect("shape matches length")
         .into_pyarray(py))
@@ -484,12 +499,7 @@ fn cc_tips<'py>(
     py: Python<'py>,
     params: PyReadonlyArray3<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let (n, nm, ps) = chains(&params)?;
-    let mut out = zeros(out_size("params", &[n, 3])?)?;
-    let out = run(py, move || {
-        constant_curvature::tips(ps, nm, &mut out)?;
-        Ok(out)
-    })?;
+    let (n, _, out) = on_chains(py, &params, &[3], constant_curvature::tips)?;
     Ok(Array2::from_shape_vec((n, 3), out)
         .expect("shape matches length")
         .into_pyarray(py))
@@ -502,12 +512,12 @@ fn cc_end_jacobians<'py>(
     py: Python<'py>,
     params: PyReadonlyArray3<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray4<f64>>> {
-    let (n, nm, ps) = chains(&params)?;
-    let mut out = zeros(out_size("params", &[n, nm, 3, 3, nm])?)?;
-    let out = run(py, move || {
-        constant_curvature::end_jacobians(ps, nm, &mut out)?;
-        Ok(out)
-    })?;
+    let (n, nm, out) = on_chains(
+        py,
+        &params,
+        &[0, 3, 3, 0],
+        constant_curvature::end_jacobians,
+    )?;
     Ok(Array4::from_shape_vec((n, nm, 3, 3 * nm), out)
         .expect("shape matches length")
         .into_pyarray(py))
