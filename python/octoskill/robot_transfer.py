@@ -101,6 +101,15 @@ def _at_eval_times(tips):
     return np.stack([np.interp(EVAL_TIMES, t, tips[:, k]) for k in range(3)], axis=1)
 
 
+def _targets(chain: LinkChain, scale: float, goal) -> np.ndarray:
+    """The targets of E at the arm's scale ``scale``: its tips at the evaluation times, or at t = 1
+    the goal asked for (a reach target, base frame, at the arm's own scale), not the model's estimate of it."""
+    targets = _at_eval_times(scale * chain.base_positions()[:, -1])
+    if goal is not None:
+        targets[-1] = scale * goal
+    return targets
+
+
 #: The arm's scales on the robot by name (:func:`transfer`).
 SCALES = ("auto", "lengths")
 
@@ -199,13 +208,13 @@ def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start
         w = np.ones(n_e)
         for _ in range(8):
             fit = least_squares(residuals, z, jac=jacobian, bounds=(lo, hi), args=(w, pull))
-            dist = np.linalg.norm(fit.fun[:-1].reshape(n_e, 3), axis=1) / w
+            off = np.linalg.norm(fit.fun[:-1].reshape(n_e, 3), axis=1) / w  # each target's distance
             done = abs(fit.x[-1] - z[-1]) < 1e-4
             z = fit.x
-            if dist.max() <= 10 * REACHED or done:
+            if off.max() <= 10 * REACHED or done:
                 break
-            w = 1 / np.sqrt(np.maximum(dist, 10 * REACHED))
-        return z, bool(dist.max() <= 10 * REACHED)
+            w = 1 / np.sqrt(np.maximum(off, 10 * REACHED))
+        return z, bool(off.max() <= 10 * REACHED)
 
     near, ok = solve(np.append(np.clip(scanned[k][1].ravel(), lo[:-1], hi[:-1]), np.log(_SCAN[k])), 0.0)
     u = near[-1]
@@ -327,9 +336,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     if isinstance(scale, str):
         choice, scale = scale, by_lengths
         if choice == "auto":
-            targets = scale * _at_eval_times(chain.base_positions()[:, -1])
-            if goal is not None:
-                targets[-1] = scale * goal
+            targets = _targets(chain, scale, goal)
             length = scale * chain.arm_length
             near, configs = robot.nearest_reachable(targets, atol=REACHED * length, return_params=True)
             if not np.array_equal(near, targets):
@@ -342,11 +349,8 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
 
     raw = extract_modules(octopus, n_m, method, robot)
     params, moved = robot.project(raw)
-    l0 = robot.module_length
     tips_oct = octopus.base_positions()[:, -1]
-    targets = _at_eval_times(tips_oct)
-    if goal is not None:  # reach the target asked for, not the model's estimate of it
-        targets[-1] = scale * goal
+    targets = _targets(chain, scale, goal)
     arm_length = octopus.arm_length
 
     # Robot model: piecewise-constant (u, v, e) surfaces over (t, s).
