@@ -29,7 +29,8 @@ member of each column (all errors in % of the arm length):
   the robot itself (``octoskill.StiffFlop``; default ``octoskill.defaults.ROBOT``,
   the paper's two 5 cm modules), ``--scale`` the transfer's ``scale`` (``auto``,
   the default, ``lengths`` or a number); the "scale / length scale" column is
-  the transfer's scale over the one that centres the module lengths.
+  the transfer's scale over the one that centres the module lengths, "policy
+  cells in t" the number of cells in t of a grid policy.
 """
 
 from __future__ import annotations
@@ -108,6 +109,8 @@ def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_f
         tr = o.transfer(chain, stiff_flop, policy_model=policy_model, scale=scale, random_state=0)
         row["robot_scale"] = tr.scale
         row["robot_scale_ratio"] = tr.scale / tr.length_scale     # 1 where the length scale reaches every target
+        if tr.model.grid_cells_ is not None:
+            row["robot_cells"] = tr.model.grid_cells_[1]            # the policy's cells in t
         row["robot_floor"] = tr.problem.reach_floor_pct()
         row["robot_before"] = tr.initial_tip_error_pct
         exp = o.run_experiment(tr.problem, n_runs=runs, random_state=0)
@@ -121,7 +124,7 @@ COLUMNS = [("smooth_rms", "smoothing RMS"), ("smooth_max", "smoothing max"), ("v
            ("attractor_rms", "from attractor RMS"), ("attractor_max", "from attractor max"),
            ("integrate-s_rms", "along s RMS"), ("integrate-s_max", "along s max"),
            ("end_to_end", "end to end RMS"), ("fit_s", "fit (s)"), ("K", "K"),
-           ("robot_scale_ratio", "scale / length scale"), ("robot_floor", "robot floor"), ("robot_before", "policy before"), ("rwr", "RWR"), ("power", "PoWER"),
+           ("robot_scale_ratio", "scale / length scale"), ("robot_cells", "policy cells in t"), ("robot_floor", "robot floor"), ("robot_before", "policy before"), ("rwr", "RWR"), ("power", "PoWER"),
            ("cmaes", "CMA-ES")]
 
 
@@ -178,7 +181,7 @@ def main():
     robot_rows = [r for r in rows if "robot_floor" in r]
     reach = [r for r in robot_rows if r["robot_floor"] < REACHED_PCT]
     beyond = [r for r in robot_rows if r["robot_floor"] >= REACHED_PCT]
-    keep = ("member", "robot_scale_ratio", "robot_floor", "robot_before", "rwr", "power", "cmaes")
+    keep = ("member", "robot_scale_ratio", "robot_cells", "robot_floor", "robot_before", "rwr", "power", "cmaes")
     for label, g in ((f"robot, floor below {REACHED_PCT} %", reach), (f"robot, floor {REACHED_PCT} % or more", beyond),
                      ("robot, every member", robot_rows)):
         if g:
