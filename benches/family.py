@@ -2,7 +2,7 @@
 
     python benches/family.py [--members sim-00,sim-03] [--runs 30] [--no-robot] [--json FILE]
                              [--robot-model '{"n_components": 8}'] [--robot '{"n_modules": 3}']
-                             [--scale lengths] [--rows a.json,b.json]
+                             [--scale lengths] [--mount fixed] [--rows a.json,b.json]
 
 For every member of ``octoskill.datasets.reaches()`` and of its tracker-like
 variants (``reaches(tracked=True)``), and for ``synthetic_reach(seed)``,
@@ -28,8 +28,10 @@ member of each column (all errors in % of the arm length):
   (``octoskill.defaults.ROBOT_MODEL``, given as JSON), ``--robot`` those of
   the robot itself (``octoskill.StiffFlop``; default ``octoskill.defaults.ROBOT``,
   the paper's two 5 cm modules), ``--scale`` the transfer's ``scale`` (``auto``,
-  the default, ``lengths`` or a number); the "scale / length scale" column is
-  the transfer's scale over the one that centres the module lengths, "policy
+  the default, ``lengths`` or a number), ``--mount`` its ``mount`` (``auto``,
+  the default, or ``fixed``); the "scale / length scale" column is the
+  transfer's scale over the one that centres the module lengths, "base turned"
+  the angle the robot's base was turned by (``Transfer.mount_deg``), "policy
   cells in t" the number of cells in t of a grid policy.
 """
 
@@ -44,7 +46,7 @@ import octoskill as o
 import octoskill.datasets as ds
 from octoskill.defaults import ROBOT, ROBOT_MODEL
 from octoskill.pipeline import imitation_errors
-from octoskill.robot_transfer import SCALES
+from transfer_options import add_transfer_options, robot_model_settings
 
 #: A floor below this (% of the arm length) counts as reaching every target.
 REACHED_PCT = 0.01
@@ -82,7 +84,8 @@ def end_to_end_pct(demo, rep, length):
     return 100 * np.sqrt(np.concatenate(sq).mean()) / length
 
 
-def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_flop=None, scale="auto"):
+def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_flop=None, scale="auto",
+             mount="auto"):
     row = dict(member=name)
     arm = o.smooth(demo)
     row["smooth_rms"], row["smooth_max"] = arm.residual_rms_pct, arm.residual_max_pct
@@ -106,9 +109,10 @@ def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_f
         row["end_to_end"] = np.nan
     if robot:
         policy_model = None if not robot_model else o.SurfaceDSGMR(**{**ROBOT_MODEL, **robot_model})
-        tr = o.transfer(chain, stiff_flop, policy_model=policy_model, scale=scale, random_state=0)
+        tr = o.transfer(chain, stiff_flop, policy_model=policy_model, scale=scale, mount=mount, random_state=0)
         row["robot_scale"] = tr.scale
         row["robot_scale_ratio"] = tr.scale / tr.length_scale     # 1 where the length scale reaches every target
+        row["robot_mount_deg"] = tr.mount_deg
         if tr.model.grid_cells_ is not None:
             row["robot_cells"] = tr.model.grid_cells_[1]            # the policy's cells in t
         row["robot_floor"] = tr.problem.reach_floor_pct()
@@ -124,7 +128,8 @@ COLUMNS = [("smooth_rms", "smoothing RMS"), ("smooth_max", "smoothing max"), ("v
            ("attractor_rms", "from attractor RMS"), ("attractor_max", "from attractor max"),
            ("integrate-s_rms", "along s RMS"), ("integrate-s_max", "along s max"),
            ("end_to_end", "end to end RMS"), ("fit_s", "fit (s)"), ("K", "K"),
-           ("robot_scale_ratio", "scale / length scale"), ("robot_cells", "policy cells in t"), ("robot_floor", "robot floor"), ("robot_before", "policy before"), ("rwr", "RWR"), ("power", "PoWER"),
+           ("robot_scale_ratio", "scale / length scale"), ("robot_mount_deg", "base turned (deg)"),
+           ("robot_cells", "policy cells in t"), ("robot_floor", "robot floor"), ("robot_before", "policy before"), ("rwr", "RWR"), ("power", "PoWER"),
            ("cmaes", "CMA-ES")]
 
 
@@ -149,12 +154,9 @@ def main():
     ap.add_argument("--runs", type=int, default=30, help="refinement runs per method (default 30)")
     ap.add_argument("--no-robot", action="store_true", help="only smoothing and imitation")
     ap.add_argument("--json", help="also write the rows to this JSON file")
-    ap.add_argument("--robot-model", type=json.loads, default=None, metavar="JSON",
-                    help="settings of the robot's model, e.g. '{\"n_components\": 8, \"kp\": 200}'")
     ap.add_argument("--robot", type=json.loads, default=None, metavar="JSON",
                     help="settings of the robot, e.g. '{\"n_modules\": 3}' (octoskill.StiffFlop)")
-    ap.add_argument("--scale", default="auto", type=lambda v: v if v in SCALES else float(v),
-                    help="the transfer's scale: auto (default), lengths or a number")
+    add_transfer_options(ap)
     ap.add_argument("--rows", metavar="FILE,...",
                     help="print the tables of rows saved with --json (e.g. of runs over parts of the family), "
                          "running nothing")
@@ -163,12 +165,12 @@ def main():
         rows = [r for f in args.rows.split(",") for r in json.load(open(f))]
     else:
         stiff_flop = o.StiffFlop(**{**ROBOT, **(args.robot or {})})
-        robot_model = {k: tuple(v) if isinstance(v, list) else v for k, v in (args.robot_model or {}).items()}
+        robot_model = robot_model_settings(args)
         rows = []
         selected = None if not args.members else set(args.members.split(","))
         for name, demo, twin in members(selected):
             rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs, robot_model=robot_model,
-                                 stiff_flop=stiff_flop, scale=args.scale))
+                                 stiff_flop=stiff_flop, scale=args.scale, mount=args.mount))
             print(json.dumps(rows[-1]), flush=True)
     groups = [("clean", [r for r in rows if r["member"].startswith("sim") and "tracked" not in r["member"]]),
               ("tracked", [r for r in rows if "tracked" in r["member"]]),
@@ -181,7 +183,7 @@ def main():
     robot_rows = [r for r in rows if "robot_floor" in r]
     reach = [r for r in robot_rows if r["robot_floor"] < REACHED_PCT]
     beyond = [r for r in robot_rows if r["robot_floor"] >= REACHED_PCT]
-    keep = ("member", "robot_scale_ratio", "robot_cells", "robot_floor", "robot_before", "rwr", "power", "cmaes")
+    keep = ("member", "robot_scale_ratio", "robot_mount_deg", "robot_cells", "robot_floor", "robot_before", "rwr", "power", "cmaes")
     for label, g in ((f"robot, floor below {REACHED_PCT} %", reach), (f"robot, floor {REACHED_PCT} % or more", beyond),
                      ("robot, every member", robot_rows)):
         if g:

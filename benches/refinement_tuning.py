@@ -1,7 +1,7 @@
 """The three refinement methods tuned with the same budget, on the same reaches.
 
     python benches/refinement_tuning.py [--runs 30] [--members sim-02,sim-05,...] [--policy default|em]
-                                        [--methods rwr,power,cmaes] [--scale lengths]
+                                        [--methods rwr,power,cmaes] [--scale lengths] [--mount fixed]
                                         [--robot-model '{"n_components": 16}']
 
 Each method gets six settings of its own exploration (the same number for
@@ -28,9 +28,12 @@ conditions on the goals; PoWER and CMA-ES see only the scalar reward (or
 the error) of each rollout.
 
 ``--scale`` is the transfer's (``auto``, the default, ``lengths`` or a
-number). The defaults were chosen with ``--scale lengths`` and a grid of 16
-cells in t (``--robot-model '{"n_components": 16}'``), the transfer's then:
-at ``auto`` the robot reaches the targets of sim-00, 04, 10 and 12 too.
+number), ``--mount`` its mount (``auto``, the default, or ``fixed``). The
+defaults were chosen with ``--scale lengths``, the base fixed (``--mount
+fixed``) and a grid of 16 cells in t (``--robot-model '{"n_components":
+16}'``), the transfer's then: at ``auto`` the robot reaches the targets of
+sim-00, 04, 10 and 12 too, and with its base turned those of sim-03, 07,
+08 and 13.
 ``--robot-model`` changes settings of the default policy's model
 (``octoskill.defaults.ROBOT_MODEL``, as JSON).
 """
@@ -38,13 +41,12 @@ at ``auto`` the robot reaches the targets of sim-00, 04, 10 and 12 too.
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 import octoskill as o
 import octoskill.datasets as ds
 from octoskill.defaults import EIGEN_SCALES, ROBOT_MODEL
-from octoskill.robot_transfer import SCALES
+from transfer_options import add_transfer_options, robot_model_settings
 
 SIGMAS = {
     "rwr": [dict(sigma_init=a, sigma0=b) for a in (0.02, 0.05) for b in (0.005, 0.01, 0.02)],
@@ -65,10 +67,7 @@ def main():
     ap.add_argument("--members", default=",".join(REACHABLE + BEYOND))
     ap.add_argument("--policy", choices=("default", "em"), default="default")
     ap.add_argument("--methods", default="rwr,power,cmaes", help="the methods to tune (default: all three)")
-    ap.add_argument("--scale", default="auto", type=lambda v: v if v in SCALES else float(v),
-                    help="the transfer's scale: auto (default), lengths or a number")
-    ap.add_argument("--robot-model", type=json.loads, default=None, metavar="JSON",
-                    help="settings of the default policy's model, e.g. '{\"n_components\": 16}'")
+    add_transfer_options(ap)
     args = ap.parse_args()
     if args.robot_model and args.policy == "em":
         ap.error("--robot-model changes the default policy; --policy em is its own")
@@ -76,11 +75,11 @@ def main():
     recs = [(f"synthetic {s}", o.synthetic_reach(seed=s)) for s in (0, 1)]
     recs += [(n, named[n]) for n in args.members.split(",") if n]
     model = (o.SurfaceDSGMR(n_components=6, layout="em", kp=400.0) if args.policy == "em"
-             else o.SurfaceDSGMR(**{**ROBOT_MODEL, **(args.robot_model or {})}))
+             else o.SurfaceDSGMR(**{**ROBOT_MODEL, **robot_model_settings(args)}))
     grids = ({m: [dict(eigen_scale=e, **g) for e in EIGEN_SCALES for g in grid] for m, grid in SIGMAS.items()}
              if args.policy == "em" else SIGMAS)
     problems = [(name, o.transfer(o.decompose(o.smooth(d)), policy_model=model, scale=args.scale,
-                                  random_state=0).problem)
+                                  mount=args.mount, random_state=0).problem)
                 for name, d in recs]
     floors = [p.reach_floor_pct() for _, p in problems]
     best = {}

@@ -628,7 +628,9 @@ for arg, bad, exc in [("method", "x", V), ("method", None, V), ("scale", "x", V)
                       ("scale", 0.0, V), ("scale", NAN, V), ("scale", True, T), ("policy_model", "em", T),
                       ("policy_model", o.DSGMR, T), ("gamma", 0.0, V), ("gamma", -30.0, V), ("gamma", NAN, V),
                       ("n_links", 1, V),
-                      ("n_links", 2.5, T), ("random_state", "x", T)]:
+                      ("n_links", 2.5, T), ("random_state", "x", T), ("mount", "tilted", V), ("mount", None, T),
+                      ("mount", np.eye(2), V), ("mount", 2 * np.eye(3), V), ("mount", -np.eye(3), V),
+                      ("mount", np.full((3, 3), NAN), V)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.transfer(c.chain, **{a: b}), exc, arg)
 case(E, "gamma='x'", lambda c: o.transfer(c.chain, gamma="x"), VT, "gamma")
 for arg, bad, exc in [("n_components", 0, V), ("n_components", True, T), ("n_components", 10_000, V),

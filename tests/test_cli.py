@@ -120,10 +120,23 @@ def test_scale_option_reaches_the_transfer(tmp_path):
     assert o.RobotPolicy.load(tmp_path / "p.npz").meta["transfer_scale"] == 0.45
 
 
+def test_mount_option_reaches_the_transfer(tmp_path):
+    """--mount: at a scale where the synthetic reach's targets are out of reach as mounted (floor
+    28 %), auto turns the robot's base (59 degrees measured) and fixed does not."""
+    for mount in ("auto", "fixed"):
+        r = cli("transfer", "--synthetic", "--out", str(tmp_path / f"{mount}.npz"), "--iterations", "0", "--quiet",
+                "--scale", "0.3", "--mount", mount)
+        assert r.returncode == 0, r.stderr
+    turned = o.RobotPolicy.load(tmp_path / "auto.npz").as_transfer()
+    assert turned.mount_deg > 10 and turned.problem.reach_floor_pct() == 0.0
+    assert o.RobotPolicy.load(tmp_path / "fixed.npz").as_transfer().mount_deg == 0.0
+
+
 @pytest.mark.parametrize("args, name", [(["--modules", "0"], "--modules"), (["--module-length", "-1"], "--module-length"),
                                         (["--module-length", "nan"], "--module-length"),
                                         (["--modules", "2.5"], "--modules"), (["--scale", "big"], "--scale"),
-                                        (["--scale", "-1"], "--scale"), (["--scale", "nan"], "--scale")])
+                                        (["--scale", "-1"], "--scale"), (["--scale", "nan"], "--scale"),
+                                        (["--mount", "tilted"], "--mount")])
 @pytest.mark.parametrize("command", ["demo", "transfer"])
 def test_bad_robot_options_name_the_option(tmp_path, command, args, name):
     out = ["--out", str(tmp_path / "o")] if command == "demo" else ["--synthetic", "--out", str(tmp_path / "p.npz")]

@@ -217,6 +217,27 @@ def test_decompose_accepts_given_base_rotation():
 
 
 @pytest.mark.parametrize("frames", ["parallel", "frenet"])
+def test_remounted_is_the_same_arm_seen_from_a_turned_base(frames):
+    """``remounted(M)``: base-frame positions turn by M (numpy: ``p @ M``), world positions and
+    link lengths stay, and only the first link's angles change."""
+    pts = smooth_curve(4)
+    chain = decompose(pts, frames=frames, base_rotation=Rotation.random(random_state=2).as_matrix())
+    m = Rotation.from_rotvec([0.9, -0.4, 2.5]).as_matrix()    # a turn of 2.7 rad
+    new = chain.remounted(m)
+    tol = ROUND_TRIP * arm_length(pts)
+    np.testing.assert_allclose(new.base_positions(), chain.base_positions() @ m, rtol=0, atol=tol)
+    np.testing.assert_allclose(new.positions(), chain.positions(), rtol=0, atol=tol)
+    np.testing.assert_allclose(new.base_rotation, chain.base_rotation @ m, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(new.x[:, 1:], chain.x[:, 1:])
+    np.testing.assert_array_equal(new.x[..., 3], chain.x[..., 3])
+    assert np.abs(new.x[:, 0, :3] - chain.x[:, 0, :3]).max() > 0.1
+    np.testing.assert_allclose(chain.remounted(np.eye(3)).x, chain.x, rtol=0, atol=1e-15)
+    for bad in (2 * np.eye(3), -np.eye(3), np.eye(2)):
+        with pytest.raises(ValueError, match="rotation"):
+            chain.remounted(bad)
+
+
+@pytest.mark.parametrize("frames", ["parallel", "frenet"])
 @pytest.mark.parametrize("seed", range(10))
 def test_decompose_matches_the_numpy_reference(seed, frames):
     """The Rust decomposition against the numpy one it replaced (SVD re-orthonormalisation).

@@ -36,7 +36,8 @@ def run():
                       "kp": model.kp},
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct, "method": tr.method,
-                     "scale": tr.scale, "length_scale": tr.length_scale, "projected_time_steps": tr.n_projected},
+                     "scale": tr.scale, "length_scale": tr.length_scale, "mount_deg": tr.mount_deg,
+                     "projected_time_steps": tr.n_projected},
         "refinement": {m: {k: v for k, v in s.items() if k != "violations"}
                        for m, s in summary.items()},
         "constraint_violations": int(sum(s["violations"] for s in summary.values())),
@@ -106,6 +107,7 @@ def test_write_report(run, tmp_path):
     assert "<th>robot modules</th><td>2</td>" in html and "<td>50 mm</td>" in html and "β ≤ 120°" in html
     # the synthetic reach is within reach at the scale that centres its module lengths
     assert f"{metrics['transfer']['scale']:.4g} (the scale that centres the module lengths" in html
+    assert "<th>robot base turned by</th><td>0° (mounted along the arm's base frame)</td>" in html
     # text is escaped; no "seconds" in the metrics is fine
     assert "<b>escaped</b>" not in html and "&lt;b&gt;escaped&lt;/b&gt;" in html
 
@@ -167,6 +169,14 @@ def test_policy_is_described_as_chosen():
     assert _policy_text({**grid, "cells_t_tried": None}) == "a grid of 2 × 14 cells (K = 28)"
     assert _policy_text(dict(layout="em", n_components=3, grid_cells=None)) == "EM components, K = 3"
     assert _policy_text(None) == "–"      # a metrics.json of an older octoskill
+
+
+def test_mount_is_shown_with_why_it_was_turned():
+    from octoskill.report import _mount_text
+
+    assert _mount_text(0.0) == "0° (mounted along the arm's base frame)"
+    assert _mount_text(8.6123) == "8.61° from the arm's base frame, so that the robot's tip reaches the targets"
+    assert _mount_text(None) == "–"      # a metrics.json of an older octoskill
 
 
 def test_write_report_error_leaves_no_files(run, tmp_path):

@@ -498,8 +498,9 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     import octoskill.datasets
 
     named = {d.name: d for d in octoskill.datasets.reaches()}
-    # At the scale that centres the module lengths; "auto" scales this arm where the robot reaches it.
-    tr = o.transfer(o.decompose(o.smooth(named["sim-12"])), scale="lengths", random_state=0)
+    # At the scale that centres the module lengths, the base not turned; "auto" scales this arm
+    # where the robot reaches it.
+    tr = o.transfer(o.decompose(o.smooth(named["sim-12"])), scale="lengths", mount="fixed", random_state=0)
     prob = tr.problem
     floor = prob.reach_floor_pct()
     assert floor > 0.5 and not np.array_equal(prob.goals, prob.targets)
@@ -527,7 +528,52 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
 def simulated():
     import octoskill.datasets
 
-    return {d.name: o.decompose(o.smooth(d)) for d in octoskill.datasets.reaches() if d.name in ("sim-00", "sim-04", "sim-09")}
+    return {d.name: o.decompose(o.smooth(d)) for d in octoskill.datasets.reaches()
+            if d.name in ("sim-00", "sim-03", "sim-04", "sim-09")}
+
+
+def test_auto_mount_turns_the_base_only_as_far_as_the_targets_need(simulated, transferred, tmp_path):
+    """sim-03 coils further than two modules bend at any scale (floor 0.19 %): ``mount="auto"``
+    turns the robot's base (8.6 degrees measured) until its tip reaches every target, and the
+    targets and the octopus motion are the arm's own, measured from the turned base. sim-09,
+    beyond reach however the base is turned, comes closer (5.5 -> 1.6 %); a reach the robot
+    reaches as mounted (the synthetic one) keeps the base as it is."""
+    from octoskill.robot_transfer import MOUNT_MARGIN, _targets
+    from scipy.spatial.transform import Rotation
+
+    chain = simulated["sim-03"]
+    fixed = o.transfer(chain, mount="fixed", random_state=0)
+    auto = o.transfer(chain, random_state=0)
+    assert fixed.mount_deg == 0.0 and fixed.problem.reach_floor_pct() > 0.1
+    assert auto.problem.reach_floor_pct() == 0.0
+    np.testing.assert_array_equal(auto.problem.goals, auto.problem.targets)
+    assert 0 < auto.mount_deg < 30, auto.mount_deg
+    # The arm's targets and motion at its scale, in the turned frame: turned back they are the arm's.
+    m = auto.mount
+    np.testing.assert_allclose(m.T @ m, np.eye(3), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(auto.targets @ m.T, _targets(chain, auto.scale, None), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(auto.octopus.base_positions() @ m.T, auto.scale * chain.base_positions(),
+                               rtol=0, atol=1e-15)
+    # The least turn: at the same scale, a turn along the same axis a margin short of the edge
+    # (itself MOUNT_MARGIN or less inside) does not reach; the turn given explicitly gives the
+    # same transfer.
+    w = Rotation.from_matrix(m).as_rotvec()
+    short = Rotation.from_rotvec(w * (1 - 2 * MOUNT_MARGIN / np.linalg.norm(w))).as_matrix()
+    assert o.transfer(chain, scale=auto.scale, mount=short, random_state=0).problem.reach_floor_pct() > 0.0
+    again = o.transfer(chain, scale=auto.scale, mount=m, random_state=0)
+    assert again.initial_tip_error_pct == auto.initial_tip_error_pct
+    np.testing.assert_array_equal(again.problem.targets, auto.problem.targets)
+    # A saved policy keeps the turn.
+    back = o.RobotPolicy.load(o.RobotPolicy.from_transfer(auto).save(tmp_path / "p.npz"))
+    np.testing.assert_array_equal(back.mount, m)
+    assert back.as_transfer().mount_deg == auto.mount_deg
+    # Beyond reach: closer than without the turn.
+    far = simulated["sim-09"]
+    assert (o.transfer(far, random_state=0).problem.reach_floor_pct()
+            < o.transfer(far, mount="fixed", random_state=0).problem.reach_floor_pct() - 3.0)
+    # Within reach as mounted: not turned.
+    np.testing.assert_array_equal(transferred.mount, np.eye(3))
+    assert transferred.mount_deg == 0.0
 
 
 def test_auto_scale_is_the_nearest_at_which_the_robot_reaches_the_targets(simulated, transferred, chain):
@@ -536,8 +582,9 @@ def test_auto_scale_is_the_nearest_at_which_the_robot_reaches_the_targets(simula
     from octoskill.robot_transfer import REACH_MARGIN
 
     sim = simulated["sim-00"]
-    by_lengths = o.transfer(sim, scale="lengths", random_state=0)
+    by_lengths = o.transfer(sim, scale="lengths", mount="fixed", random_state=0)
     auto = o.transfer(sim, random_state=0)
+    assert auto.mount_deg == 0.0  # reached by the scale alone
     assert by_lengths.problem.reach_floor_pct() > 0.3
     assert auto.problem.reach_floor_pct() == 0.0
     np.testing.assert_array_equal(auto.problem.goals, auto.problem.targets)
@@ -547,8 +594,8 @@ def test_auto_scale_is_the_nearest_at_which_the_robot_reaches_the_targets(simula
     # The nearest such scale, stepped REACH_MARGIN further: a scale a quarter of a per cent
     # short of that boundary is out of reach, one a quarter past it is not.
     inner, outer = (by_lengths.scale * m * np.exp(-REACH_MARGIN + d) for d in (-0.0025, 0.0025))
-    assert o.transfer(sim, scale=inner, random_state=0).problem.reach_floor_pct() > 0.0
-    assert o.transfer(sim, scale=outer, random_state=0).problem.reach_floor_pct() == 0.0
+    assert o.transfer(sim, scale=inner, mount="fixed", random_state=0).problem.reach_floor_pct() > 0.0
+    assert o.transfer(sim, scale=outer, mount="fixed", random_state=0).problem.reach_floor_pct() == 0.0
     # Where the length scale reaches every target (the synthetic reach), "auto" is that scale.
     assert transferred.scale == o.transfer(chain, scale="lengths", random_state=0).scale
     # Each transfer knows the length scale, whatever its own; a saved policy keeps it.
@@ -562,8 +609,8 @@ def test_auto_scale_comes_closest_where_no_scale_reaches(simulated):
     mean distance of the targets from the robot's reach (the floor of E) is least. (The plain
     least-squares scale, which weighs their squares, is 1.36 times the length scale, floor 7.1 %.)"""
     chain = simulated["sim-09"]
-    by_lengths = o.transfer(chain, scale="lengths", random_state=0)
-    prob = o.transfer(chain, random_state=0).problem
+    by_lengths = o.transfer(chain, scale="lengths", mount="fixed", random_state=0)
+    prob = o.transfer(chain, mount="fixed", random_state=0).problem
     floor = prob.reach_floor_pct()
     # Measured: 10.19 % at the length scale, 5.50 % at 1.31 times it.
     assert 0.0 < floor < by_lengths.problem.reach_floor_pct() - 4.0
@@ -587,8 +634,8 @@ def test_auto_scale_is_not_caught_in_a_local_minimum():
     length = 0.12678331054491312
     near, start = robot.nearest_reachable(targets, atol=REACHED * length, return_params=True)
     assert np.linalg.norm(near - targets, axis=1).max() > 0.01   # out of reach at 1
-    m = _reach_scale(robot, targets, length, start)
-    assert 1.7 < m < 1.8, m
+    m, reached = _reach_scale(robot, targets, length, start)
+    assert reached and 1.7 < m < 1.8, m
     np.testing.assert_array_equal(robot.nearest_reachable(m * targets, atol=REACHED * m * length), m * targets)
 
 
@@ -596,8 +643,8 @@ def test_modules_that_do_not_stretch(chain):
     """max_stretch = 1 (modules of one length): least squares gets a box of some width in L, and
     the transfer keeps every module at L0 (it failed in scipy's bounds check before)."""
     robot = o.StiffFlop(n_modules=1, max_stretch=1.0)
-    by_lengths = o.transfer(chain, robot, scale="lengths", random_state=0)
-    auto = o.transfer(chain, robot, random_state=0)
+    by_lengths = o.transfer(chain, robot, scale="lengths", mount="fixed", random_state=0)
+    auto = o.transfer(chain, robot, mount="fixed", random_state=0)
     for tr in (by_lengths, auto):
         assert (tr.params[..., 2] == robot.module_length).all()
         assert np.isfinite(tr.initial_tip_error_pct)
@@ -630,7 +677,7 @@ def test_auto_policy_grid_is_chosen_by_the_error_before_refinement(chain, simula
     that number of cells; it keeps the smallest as good as the best tried (``close_to_best``) and
     stops at the first within ``CLOSE_PCT`` of the arm length, as the octopus model's ``"auto"``
     does. On sim-04 the best (56 cells) is not the smallest as good (36); sim-09, beyond reach
-    (floor 5.5 %), stops where its error is that close to its floor."""
+    (floor 1.6 % with its base turned), stops where its error is that close to its floor."""
     from octoskill.dsgmr import CLOSE_PCT, GRID_SIZES
 
     for c in (chain, simulated["sim-04"], simulated["sim-09"]):
@@ -638,7 +685,7 @@ def test_auto_policy_grid_is_chosen_by_the_error_before_refinement(chain, simula
         sel = tr.policy_selection
         assert [s["cells"] for s in sel] == [(2, g[1]) for g in GRID_SIZES[:len(sel)]]
         floor = tr.problem.reach_floor_pct()
-        assert (floor > 5) == (c is simulated["sim-09"])
+        assert (floor > 1) == (c is simulated["sim-09"])
         err = np.array([s["initial_tip_error_pct"] for s in sel]) - floor
         assert (err[:-1] > CLOSE_PCT).all() and (err[-1] <= CLOSE_PCT or len(sel) == len(GRID_SIZES))
         assert (len(sel) == len(GRID_SIZES)) == (c is simulated["sim-04"])  # none finer than the 50 frames

@@ -137,6 +137,9 @@ def _robot_arguments(p):
     p.add_argument("--scale", default="auto", metavar="auto|lengths|FACTOR",
                    help="the arm's scale on the robot: auto (default: where the robot reaches the octopus tips), "
                         "lengths (the module lengths centred in the limits) or a factor")
+    p.add_argument("--mount", default="auto", metavar="auto|fixed",
+                   help="the robot's base: auto (default: turned only where the robot cannot otherwise reach "
+                        "the octopus tips) or fixed (along the arm's base frame, the paper's)")
 
 
 def _robot(args):
@@ -150,6 +153,15 @@ def _robot(args):
     if not (math.isfinite(args.module_length) and args.module_length > 0):
         raise ValueError(f"--module-length must be a positive length in metres, got {args.module_length:g}")
     return StiffFlop(args.modules, args.module_length)
+
+
+def _mount(args):
+    """``--mount`` as transfer's ``mount``, checked under the option's name."""
+    from .robot_transfer import MOUNTS
+
+    if args.mount not in MOUNTS:
+        raise ValueError(f"--mount must be auto or fixed, got {args.mount!r}")
+    return args.mount
 
 
 def _scale(args):
@@ -261,7 +273,7 @@ def _reach(args):
     from .robot_transfer import transfer
 
     out = check_out_dir(args.out, args.force)
-    robot, scale = _robot(args), _scale(args)
+    robot, scale, mount = _robot(args), _scale(args), _mount(args)
     if args.runs < 1 or args.iterations < 0:
         raise ValueError(f"--runs must be >= 1 and --iterations >= 0, got {args.runs} and {args.iterations}")
     model = DSGMR.load(args.model)
@@ -277,7 +289,7 @@ def _reach(args):
     demonstrated = model.contexts_ @ rb.T
     with warnings.catch_warnings():  # said once, just above
         warnings.simplefilter("ignore", ExtrapolationWarning)
-        tr = transfer(model, robot, context=target, scale=scale, random_state=args.seed)
+        tr = transfer(model, robot, context=target, scale=scale, mount=mount, random_state=args.seed)
     exp = run_experiment(tr.problem, n_runs=args.runs, n_iter=args.iterations, methods=("rwr",),
                          random_state=args.seed)
     final = exp.errors("rwr")[:, -1]
@@ -375,11 +387,11 @@ def _transfer(args):
     from .robot_transfer import transfer
 
     out = _out_file(args.out, args.force)
-    robot, scale = _robot(args), _scale(args)
+    robot, scale, mount = _robot(args), _scale(args), _mount(args)
     if args.iterations < 0:
         raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
     (chain,) = _chains(args)
-    tr = transfer(chain, robot, method=args.method, scale=scale, random_state=args.seed)
+    tr = transfer(chain, robot, method=args.method, scale=scale, mount=mount, random_state=args.seed)
     result = None
     if args.refine != "none":
         result = refine(tr.problem, args.refine, n_iter=args.iterations, random_state=args.seed)
@@ -503,7 +515,8 @@ def _main(argv) -> int:
             from .pipeline import run_demo
             m = run_demo(args.data, args.out, runs=args.runs, iterations=args.iterations,
                          seed=args.seed, force=args.force, progress=not args.quiet,
-                         figures=not args.no_figures, robot=_robot(args), scale=_scale(args))
+                         figures=not args.no_figures, robot=_robot(args), scale=_scale(args),
+                         mount=_mount(args))
             if not args.quiet:
                 r = m["refinement"]
                 print(f"imitation RMS {m['imitation']['rms_pct']:.2f} % of arm length; transfer "

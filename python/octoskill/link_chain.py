@@ -105,6 +105,23 @@ class LinkChain:
         """
         return self.positions() @ self.base_rotation
 
+    def remounted(self, rotation) -> "LinkChain":
+        """The same motion measured from a base frame turned by ``rotation`` (3, 3).
+
+        ``rotation``'s columns are the new base axes in the old base frame
+        (a robot mounted at the base, tilted): the result's
+        :meth:`base_positions` are ``self.base_positions() @ rotation``. Only
+        the first link's angles change (its rotation from the base becomes
+        ``rotation^T R_1``) and ``base_rotation`` becomes ``base_rotation @
+        rotation``: the arm's shape and its world positions are the same.
+        """
+        m = as_float_array(rotation, "rotation", shape=(3, 3))
+        _check_rotation(m, "rotation")
+        _, frames = self.positions(return_frames=True)
+        x = self.x.copy()
+        x[:, 0, :3] = euler_zyx_angles(m.T @ self.base_rotation.T @ frames[:, 0])
+        return LinkChain(x, self.base_rotation @ m, duration=self.duration, frames=self.frames)
+
     def __repr__(self) -> str:
         return (f"LinkChain(n_t={self.n_t}, n_links={self.n_links}, "
                 f"arm_length={self.arm_length:.4g} m, frames={self.frames!r})")

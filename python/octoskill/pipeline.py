@@ -24,7 +24,7 @@ from .experiment import run_experiment
 from .link_chain import decompose
 from .policy import RobotPolicy
 from .robot import StiffFlop
-from .robot_transfer import check_scale, transfer
+from .robot_transfer import check_mount, check_scale, transfer
 from .smoothing import smooth
 
 __all__ = ["run_demo", "imitation_errors", "MODEL_FILE", "POLICY_FILE"]
@@ -43,7 +43,7 @@ def imitation_errors(chain, reproduction) -> dict:
 def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"],
              iterations: int = REFINEMENT["n_iter"], seed: int = 0,
              force: bool = False, progress: bool = False, figures: bool = True,
-             robot: StiffFlop | None = None, scale="auto") -> dict:
+             robot: StiffFlop | None = None, scale="auto", mount="auto") -> dict:
     """Run the whole pipeline; write ``metrics.json``, ``model.npz``, ``policy.npz``, figures, report.
 
     Parameters
@@ -69,6 +69,8 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         modules) by default.
     scale : {"auto", "lengths"} or float
         The arm's scale on the robot, see :func:`octoskill.transfer`.
+    mount : {"auto", "fixed"} or array_like, shape (3, 3)
+        How the robot's base is turned, see :func:`octoskill.transfer`.
 
     Returns
     -------
@@ -86,7 +88,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
     seed = check_int(seed, "seed", minimum=0)
     if robot is not None and not isinstance(robot, StiffFlop):  # said before the work, not after it
         raise TypeError(f"robot must be a StiffFlop, got {type(robot).__name__}")
-    scale = check_scale(scale)
+    scale, mount = check_scale(scale), check_mount(mount)
     out = check_out_dir(out, force)
     work = None
     if figures:
@@ -131,7 +133,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         work.submit_ready(demo=demo, arm=arm, chain=chain, reproduction=reproduction,
                           primitives={"bend propagation": bend, "elongation": stretch,
                                       "bend + 0.5 elongation": combine({bend: 1.0, stretch: 0.5})})
-    tr = transfer(chain, robot, scale=scale, random_state=seed)
+    tr = transfer(chain, robot, scale=scale, mount=mount, random_state=seed)
     lap("transfer")
     if work:
         work.submit_ready(transfer=tr)
@@ -161,6 +163,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
                      "method": tr.method, "scale": tr.scale, "length_scale": tr.length_scale,
+                     "mount": tr.mount.tolist(), "mount_deg": tr.mount_deg,
                      "projected_time_steps": tr.n_projected,
                      "policy": {"layout": tr.model.layout, "n_components": tr.model.n_components_,
                                 "grid_cells": tr.model.grid_cells_,

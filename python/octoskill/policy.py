@@ -28,7 +28,7 @@ from .extraction import link_surfaces
 from .link_chain import LinkChain
 from .problem import RefinementProblem
 from .robot import StiffFlop
-from .robot_transfer import Transfer
+from .robot_transfer import Transfer, check_mount
 
 __all__ = ["RobotPolicy"]
 
@@ -57,6 +57,9 @@ class RobotPolicy:
         for drawing and comparison.
     params : ndarray, shape (n_t, n_modules, 3), optional
         The module parameters extracted from it (``Transfer.params``).
+    mount : ndarray, shape (3, 3), optional
+        The robot's base axes in the arm's base frame (``Transfer.mount``):
+        the frame of ``targets`` and ``octopus``.
 
     Notes
     -----
@@ -65,7 +68,7 @@ class RobotPolicy:
     ``s``, ``module_of_link``, ``targets``, ``eval_times`` and, if present,
     ``x0``, ``v0`` (the rollouts' initial state; files without them start
     from the attractor at rest), ``octopus_x``, ``octopus_base_rotation``,
-    ``extracted_params``; the
+    ``extracted_params``, ``mount``; the
     metadata holds ``robot`` (the :class:`StiffFlop` settings), ``problem``
     (``n_t``, ``kp``, ``kv``, ``gamma``, ``arm_length``), ``octopus``
     (``duration``, ``frames``) and ``info`` (``meta``).
@@ -76,6 +79,7 @@ class RobotPolicy:
     meta: dict = field(default_factory=dict)
     octopus: LinkChain | None = None
     params: np.ndarray | None = None
+    mount: np.ndarray | None = None
 
     def __post_init__(self):
         if not isinstance(self.problem, RefinementProblem):
@@ -95,6 +99,8 @@ class RobotPolicy:
         if self.params is not None:
             self.params = as_float_array(self.params, "params",
                                          shape=(None, self.problem.robot.n_modules, 3))
+        if self.mount is not None:
+            self.mount = check_mount(as_float_array(self.mount, "mount", shape=(3, 3)))
 
     @classmethod
     def from_transfer(cls, tr: "Transfer", result=None, **meta) -> "RobotPolicy":
@@ -116,7 +122,7 @@ class RobotPolicy:
                         n_iter=len(result.error_pct) - 1,
                         error_pct=float(result.error_pct[-1]))
         info.update(meta)
-        return cls(tr.problem, policy, info, tr.octopus, tr.params)
+        return cls(tr.problem, policy, info, tr.octopus, tr.params, tr.mount)
 
     @property
     def robot(self) -> StiffFlop:
@@ -150,7 +156,8 @@ class RobotPolicy:
             link_surfaces=None if self.params is None else link_surfaces(self.params, len(p.s)),
             model=None, extraction_error_pct=self.meta.get("extraction_error_pct"),
             initial_tip_error_pct=float(p.rollouts(p.policy0)["error_pct"][0]),
-            length_scale=self.meta.get("transfer_length_scale"))
+            length_scale=self.meta.get("transfer_length_scale"),
+            mount=self.mount)
 
     # -- persistence -------------------------------------------------------
     def save(self, path, *, overwrite: bool = False):
@@ -176,6 +183,8 @@ class RobotPolicy:
             meta["octopus"] = dict(duration=self.octopus.duration, frames=self.octopus.frames)
         if self.params is not None:
             arrays["extracted_params"] = self.params
+        if self.mount is not None:
+            arrays["mount"] = self.mount
         return save_arrays(path, "RobotPolicy", arrays, meta, overwrite=overwrite)
 
     @classmethod
@@ -199,6 +208,6 @@ class RobotPolicy:
             octopus = None
             if "octopus_x" in a:
                 octopus = LinkChain(a["octopus_x"], a["octopus_base_rotation"], **meta["octopus"])
-            return cls(problem, a["policy"], meta["info"], octopus, a.get("extracted_params"))
+            return cls(problem, a["policy"], meta["info"], octopus, a.get("extracted_params"), a.get("mount"))
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{path} is not a valid RobotPolicy file ({exc})") from None

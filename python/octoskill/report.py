@@ -126,6 +126,15 @@ def _scale_text(scale, length_scale) -> str:
     return text + f" ({ratio:.3g} × the scale that centres the module lengths)"
 
 
+def _mount_text(deg) -> str:
+    """How far the robot's base is turned from the arm's, and why."""
+    if deg is None:
+        return _num(None)  # a metrics.json of an older octoskill
+    if float(deg) == 0.0:
+        return "0° (mounted along the arm's base frame)"
+    return f"{_num(deg, '.3g')}° from the arm's base frame, so that the robot's tip reaches the targets"
+
+
 def _policy_text(policy) -> str:
     """The robot policy's model: its layout and size, and the grids tried when it was chosen."""
     if not policy:
@@ -294,6 +303,7 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
         ("module extraction", _num(tr.get("method"))),
         ("robot policy", _policy_text(tr.get("policy"))),
         ("arm rescaled by", _scale_text(tr.get("scale"), tr.get("length_scale"))),
+        ("robot base turned by", _mount_text(tr.get("mount_deg"))),
         ("tip error of the extracted module parameters", _pct(tr.get("extraction_tip_error_pct"))),
         ("tip error of the transferred policy (iteration 0 baseline)",
          _pct(tr.get("initial_tip_error_pct"))),

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import check_choice, check_float, check_int
+from ._validation import as_float_array, check_choice, check_float, check_int
 from .defaults import ROBOT_MODEL, TRANSFER
 from .dynamics import initial_velocity
 from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
@@ -71,6 +71,11 @@ class Transfer:
         With a grid policy of ``n_components="auto"``: every grid tried,
         smallest first (``cells``, ``n_components``,
         ``initial_tip_error_pct``); ``None`` otherwise.
+    mount : ndarray, shape (3, 3), or None
+        The robot's base axes in the arm's base frame (``transfer(...,
+        mount=...)``): the identity unless the base was turned. ``targets``,
+        ``octopus`` and ``octopus_tips`` are in the robot's frame; ``targets
+        @ mount.T`` are they in the arm's.
 
     The refinement aims at ``problem.goals``: the targets, or where one is
     out of reach, the nearest point the robot's tip can reach.
@@ -93,6 +98,14 @@ class Transfer:
     initial_tip_error_pct: float
     length_scale: float | None = None
     policy_selection: list | None = None
+    mount: np.ndarray | None = None
+
+    @property
+    def mount_deg(self) -> float:
+        """The angle the robot's base is turned by from the arm's base frame (``mount``), degrees."""
+        if self.mount is None:
+            return 0.0
+        return float(np.degrees(np.arccos(np.clip((np.trace(self.mount) - 1) / 2, -1.0, 1.0))))
 
 
 def _at_eval_times(tips):
@@ -123,8 +136,9 @@ _SCAN = np.exp(np.linspace(np.log(0.4), np.log(2.5), 21))
 
 
 def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start: np.ndarray, *,
-                 random_state=0) -> float:
-    """The factor ``m`` nearest 1 at which ``robot`` reaches ``m * targets``, or comes closest to them.
+                 random_state=0) -> tuple[float, bool]:
+    """The factor ``m`` nearest 1 at which ``robot`` reaches ``m * targets``, or comes closest to them,
+    and whether it reaches them.
 
     First a scan: the targets' distances from the robot's reach at each
     factor of :data:`_SCAN` (:meth:`StiffFlop.nearest_reachable`, started
@@ -219,14 +233,149 @@ def _reach_scale(robot: StiffFlop, targets: np.ndarray, arm_length: float, start
     near, ok = solve(np.append(np.clip(scanned[k][1].ravel(), lo[:-1], hi[:-1]), np.log(_SCAN[k])), 0.0)
     u = near[-1]
     if not ok:
-        return float(np.exp(u))  # no scale reaches them all: this one comes closest
+        return float(np.exp(u)), False  # no scale reaches them all: this one comes closest
     away = np.sign(u)
     far, ok = solve(near, u + away * np.log(2.0))
     width = abs(far[-1] - u) if ok else 0.0
     inside = u + away * min(REACH_MARGIN, width / 2)
     if not distances(np.exp(inside), configs(near), quick=False)[0].any():  # every target returned as it is
-        return float(np.exp(inside))
-    return float(np.exp(u))
+        return float(np.exp(inside)), True
+    return float(np.exp(u)), True
+
+
+#: How far (radians) ``mount="auto"`` turns the robot's base beyond the least
+#: tilt at which it reaches every target, so that they do not sit on its limits.
+MOUNT_MARGIN = 0.05
+
+#: The tilts ``mount="auto"`` starts from besides none: (x, y) of rotation
+#: vectors about axes across the base direction.
+_MOUNT_STARTS = np.array([[a * np.cos(p), a * np.sin(p)]
+                          for a in (np.pi / 4, np.pi / 2, 3 * np.pi / 4)
+                          for p in np.arange(4) * np.pi / 2])
+
+
+def _mount(robot: StiffFlop, targets: np.ndarray, arm_length: float, start: np.ndarray, *,
+           scale_pull: float | None = None) -> tuple[np.ndarray, float]:
+    """The tilt of the robot's base, and unless ``scale_pull`` is None the factor ``m``, at which it reaches
+    ``targets``.
+
+    A tilt is a turn about an axis across the base direction: the robot
+    reaches the same points turned about its own base axis (its first
+    module's alpha is free), so no other turn reaches more. Bounded least
+    squares over a configuration per target, the tilt's rotation vector
+    ``w = (w_x, w_y, 0)`` (the base axes ``M`` in the arm's base frame) and,
+    given ``scale_pull``, ``u = log m``: the residuals are each target's
+    distance from the robot's tip brought into the arm's frame, ``M tip(c_i)
+    / m - target_i``, in arm lengths, and weak ``1e-3 w`` and ``1e-3 (u -
+    scale_pull)`` that pick, among the tilts (and scales) that reach every
+    target, the one nearest none (and ``u = scale_pull``), in radians and
+    log scale alike. From no tilt (configurations ``start``, (n_targets,
+    n_modules, 3)) and from :data:`_MOUNT_STARTS`. The least tilt that
+    reaches them all, continued :data:`MOUNT_MARGIN` (or half, or a quarter
+    of it) further where the robot still reaches them there; where none
+    does, the one that comes closest (reweighted, as in :func:`_reach_scale`),
+    if closer than none. Returns ``(M, m)``; ``(identity, 1)`` where nothing
+    is closer.
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    n_e, n_m = len(targets), robot.n_modules
+    n_c = 3 * n_m * n_e
+    lo, hi = robot.bounds()
+    n_u = int(scale_pull is not None)
+    pull = np.zeros(2 + n_u)
+    pull[2:] = scale_pull if n_u else 0.0
+    lb = np.concatenate([np.tile(lo, n_e), np.full(2, -np.pi), np.full(n_u, np.log(0.25 * _SCAN[0]))])
+    ub = np.concatenate([np.tile(hi, n_e), np.full(2, np.pi), np.full(n_u, np.log(4.0 * _SCAN[-1]))])
+    weight = 1e-3
+
+    def parts(z):
+        return (z[:n_c].reshape(n_e, n_m, 3), Rotation.from_rotvec(np.append(z[n_c:n_c + 2], 0.0)).as_matrix(),
+                np.exp(z[n_c + 2:].sum()))
+
+    def off(z):
+        """Each target's distance from the robot's tip in the arm's frame, arm lengths, (n_e, 3)."""
+        c, m_rot, m = parts(z)
+        return (robot.tip(c) @ m_rot.T / m - targets) / arm_length
+
+    def residuals(z, w):
+        return np.concatenate([(w[:, None] * off(z)).ravel(), weight * (z[n_c:] - pull)])
+
+    def distances(z):
+        return np.linalg.norm(off(z), axis=1)
+
+    def jacobian(z, w):
+        c, m_rot, m = parts(z)
+        rot = np.append(z[n_c:n_c + 2], 0.0)
+        jac = np.zeros((3 * n_e + 2 + n_u, len(z)))
+        tips = robot.tip(c) @ m_rot.T / (m * arm_length)                    # (n_e, 3), arm's frame
+        ends = m_rot @ robot.end_jacobians(c)[:, -1] / (m * arm_length)     # (n_e, 3, 3 n_m)
+        # d(M p)/dw = -[M p]_x J_l(w), J_l the left Jacobian of the rotation vector.
+        a = np.linalg.norm(rot)
+        k = _cross_matrix(rot)
+        left = np.eye(3) + (0.5 * np.eye(3) @ k if a < 1e-8 else
+                            (1 - np.cos(a)) / a ** 2 * k + (a - np.sin(a)) / a ** 3 * k @ k)
+        for i in range(n_e):
+            jac[3 * i:3 * i + 3, 3 * n_m * i:3 * n_m * (i + 1)] = w[i] * ends[i]
+            jac[3 * i:3 * i + 3, n_c:n_c + 2] = -w[i] * (_cross_matrix(tips[i]) @ left)[:, :2]
+            if n_u:
+                jac[3 * i:3 * i + 3, -1] = -w[i] * tips[i]
+        jac[3 * n_e:, n_c:] = weight * np.eye(2 + n_u)
+        return jac
+
+    def fit(z, w=None):
+        w = np.ones(n_e) if w is None else w
+        return least_squares(residuals, z, jac=jacobian, bounds=(lb, ub), args=(w,)).x
+
+    c0 = np.clip(start.ravel(), lb[:n_c], ub[:n_c])
+    none = distances(np.concatenate([c0, np.zeros(2 + n_u)])).mean()
+    found = [fit(np.concatenate([c0, w0, np.zeros(n_u)])) for w0 in np.vstack([np.zeros(2), _MOUNT_STARTS])]
+    reach = [z for z in found if distances(z).max() <= 10 * REACHED]
+    if reach:
+        z = min(reach, key=lambda z: float(np.sum((z[n_c:] - pull) ** 2)))
+    else:
+        # None reaches them all: the mean distance least, as in the tip error E, by reweighting
+        # (Weiszfeld) the three that come closest in least squares.
+        def closest(z):
+            for _ in range(8):
+                z = fit(z, 1 / np.sqrt(np.maximum(distances(z), 10 * REACHED)))
+            return z
+
+        z = min((closest(z) for z in sorted(found, key=lambda z: distances(z).mean())[:3]),
+                key=lambda z: distances(z).mean())
+        if distances(z).mean() >= none - 10 * REACHED:
+            return np.eye(3), 1.0
+        return parts(z)[1], float(parts(z)[2])
+    # A little further along the same turn, where the robot still reaches every target.
+    c, m_rot, m = parts(z)
+    w = np.append(z[n_c:n_c + 2], 0.0)
+    angle = np.linalg.norm(w)
+    for margin in MOUNT_MARGIN / 2.0 ** np.arange(3) if angle > 0 else ():
+        further = Rotation.from_rotvec(w * (angle + margin) / angle).as_matrix()
+        pts = m * targets @ further
+        if np.array_equal(robot.nearest_reachable(pts, atol=REACHED * m * arm_length, x0=c), pts):
+            return further, float(m)
+    return m_rot, float(m)
+
+
+def _cross_matrix(v: np.ndarray) -> np.ndarray:
+    """``[v]_x``: ``_cross_matrix(v) @ p == np.cross(v, p)``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+#: The robot's base mounts by name (:func:`transfer`).
+MOUNTS = ("auto", "fixed")
+
+
+def check_mount(mount):
+    """``mount`` of :func:`transfer` checked: ``"auto"``, ``"fixed"`` or a rotation matrix (3, 3)."""
+    if isinstance(mount, str):
+        return check_choice(mount, "mount", MOUNTS)
+    m = as_float_array(mount, "mount", shape=(3, 3))
+    if np.abs(m.T @ m - np.eye(3)).max() > 1e-9 or np.linalg.det(m) < 0:
+        raise ValueError("mount must be 'auto', 'fixed' or a rotation matrix (orthonormal, det +1)")
+    return m
 
 
 def check_scale(scale):
@@ -237,7 +386,7 @@ def check_scale(scale):
 
 
 def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
-             method: str = TRANSFER["method"], scale="auto", policy_model=None,
+             method: str = TRANSFER["method"], scale="auto", mount="auto", policy_model=None,
              gamma: float = TRANSFER["gamma"], n_links: int | None = None, random_state=0) -> Transfer:
     """Move a learnt arm motion onto a robot of constant-curvature modules.
 
@@ -270,6 +419,18 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         across it), or where none does, the scale at which the robot comes
         closest to them (the least floor of E,
         :meth:`~octoskill.problem.RefinementProblem.reach_floor_pct`).
+    mount : {"auto", "fixed"} or array_like, shape (3, 3)
+        How the robot's base is turned from the arm's base frame (its axes
+        in that frame; the robot's base stays at the arm's). ``"fixed"``: not
+        at all, the paper's transfer. ``"auto"``: not at all where the robot
+        reaches the targets at the chosen scale; otherwise the least turn
+        (with ``scale="auto"``, together with the scale nearest the length
+        scale) at which it reaches every target, :data:`MOUNT_MARGIN`
+        further where it still does, or where none does, the turn that
+        brings it closest (a STIFF-FLOP sits on a positioning arm; an arm
+        that coils further than the modules bend asks for its base turned).
+        The targets, the octopus motion and the goal are then all measured
+        in the turned frame; ``Transfer.mount`` records the turn.
     policy_model : SurfaceDSGMR, optional
         The robot's DS-GMR model over ``[s, t, u, v, e]``, unfitted: its
         settings are used (it is cloned, and given ``random_state``). By
@@ -330,19 +491,32 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     mol_arm = module_of_link(chain.n_links, n_m)
     lengths = np.stack([chain.x[:, mol_arm == m, 3].sum(axis=1) for m in range(n_m)], axis=1)
     reached = False
-    scale = check_scale(scale)
+    scale, mount = check_scale(scale), check_mount(mount)
     l0 = robot.module_length
     by_lengths = float(np.sqrt(l0 * robot.max_stretch * l0) / np.sqrt(lengths.min() * lengths.max()))
-    if isinstance(scale, str):
-        choice, scale = scale, by_lengths
-        if choice == "auto":
-            targets = _targets(chain, scale, goal)
-            length = scale * chain.arm_length
-            near, configs = robot.nearest_reachable(targets, atol=REACHED * length, return_params=True)
-            if not np.array_equal(near, targets):
-                scale *= _reach_scale(robot, targets, length, configs)
-            else:
-                reached = True  # and at round-off from these, the targets below
+    choice, scale = (scale, by_lengths) if isinstance(scale, str) else (None, scale)
+    turn = isinstance(mount, str) and mount == "auto"
+    mount = np.eye(3) if isinstance(mount, str) else mount
+    if choice == "auto" or turn:
+        targets = _targets(chain, scale, goal)
+        near, configs = robot.nearest_reachable(targets, atol=REACHED * scale * chain.arm_length,
+                                                return_params=True)
+        reached = np.array_equal(near, targets)  # and at round-off from these, the targets below
+        if not reached and choice == "auto":
+            factor, by_scale = _reach_scale(robot, targets, scale * chain.arm_length, configs)
+            scale *= factor
+            turn = turn and not by_scale
+            if turn:
+                targets = _targets(chain, scale, goal)
+                configs = robot.nearest_reachable(targets, atol=REACHED * scale * chain.arm_length,
+                                                  return_params=True)[1]
+        if not reached and turn:
+            mount, factor = _mount(robot, targets, scale * chain.arm_length, configs,
+                                   scale_pull=np.log(by_lengths / scale) if choice == "auto" else None)
+            scale *= factor
+    if not np.array_equal(mount, np.eye(3)):
+        chain = chain.remounted(mount)
+        goal = None if goal is None else goal @ mount
     x = chain.x.copy()
     x[..., 3] *= scale
     octopus = LinkChain(x, chain.base_rotation, duration=chain.duration, frames=chain.frames)
@@ -425,4 +599,5 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
                     octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,
                     n_projected=int(moved.sum()), link_surfaces=link_surfaces(params, n_links),
                     model=model, extraction_error_pct=float(100 * e.mean() / arm_length),
-                    initial_tip_error_pct=initial_error, length_scale=by_lengths, policy_selection=selection)
+                    initial_tip_error_pct=initial_error, length_scale=by_lengths, policy_selection=selection,
+                    mount=mount)
