@@ -319,5 +319,12 @@ def test_transfer_to_a_new_target(family):
     t = np.linspace(0, 1, rep.n_t)
     np.testing.assert_allclose(tr.targets[:2], [[np.interp(e, t, tips[:, k]) for k in range(3)] for e in (0.2, 0.5)],
                                rtol=1e-12)
+    # From a turned base the goal turns with the motion: the same targets, seen from it.
+    from scipy.spatial.transform import Rotation
+
+    turn = Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix()
+    fixed, turned = (o.transfer(m, context=target, scale=tr.scale, mount=b, random_state=0) for b in ("fixed", turn))
+    np.testing.assert_allclose(turned.targets, fixed.targets @ turn, rtol=0, atol=1e-15)
+    assert np.abs(turned.targets - fixed.targets).max() > 1e-3
     with pytest.raises(ValueError, match="context"):
         o.transfer(m)

@@ -18,7 +18,7 @@ from ._validation import as_float_array, check_choice, check_float, check_int
 from .defaults import ROBOT_MODEL, TRANSFER
 from .dynamics import initial_velocity
 from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
-from .link_chain import LinkChain
+from .link_chain import LinkChain, _check_rotation
 from .problem import EVAL_TIMES, OUTPUTS, REACHED, RefinementProblem, policy_vector, split_covariances
 from .robot import StiffFlop
 
@@ -373,8 +373,7 @@ def check_mount(mount):
     if isinstance(mount, str):
         return check_choice(mount, "mount", MOUNTS)
     m = as_float_array(mount, "mount", shape=(3, 3))
-    if np.abs(m.T @ m - np.eye(3)).max() > 1e-9 or np.linalg.det(m) < 0:
-        raise ValueError("mount must be 'auto', 'fixed' or a rotation matrix (orthonormal, det +1)")
+    _check_rotation(m, "mount")
     return m
 
 
