@@ -262,6 +262,8 @@ def test_fit_several_reaches_then_reach_a_new_target(tmp_path):
     pol = o.RobotPolicy.load(out / "policy.npz")
     assert pol.rollout()["error_pct"] == pytest.approx(m["robot_tip_error_pct_after"], rel=1e-12)
     assert m["robot"] == pol.robot.settings() == o.StiffFlop().settings()
+    np.testing.assert_array_equal(m["robot_mount"], pol.as_transfer().mount)
+    assert m["robot_mount_deg"] == pol.as_transfer().mount_deg
     # Onto a robot of three modules.
     r = cli("reach", "m.npz", "--target", *map(str, target), "--out", "new3", "--runs", "1", "--iterations", "2",
             "--modules", "3", cwd=tmp_path)

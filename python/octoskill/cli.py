@@ -300,6 +300,7 @@ def _reach(args):
                    robot_tip_error_pct_before=tr.initial_tip_error_pct,
                    robot_tip_error_pct_after=float(final.min()),
                    robot_tip_error_pct_mean=float(final.mean()), robot=robot.settings(),
+                   robot_mount=tr.mount.tolist(), robot_mount_deg=tr.mount_deg,
                    n_runs=args.runs, n_iterations=args.iterations, seed=args.seed)
     figures = [("arm_poses.png", lambda: plots.plot_arm_poses(octopus)),
                ("tips.png", lambda: plots.plot_tips(tr, best.policy)),
