@@ -563,6 +563,9 @@ def test_auto_mount_turns_the_base_only_as_far_as_the_targets_need(simulated, tr
     again = o.transfer(chain, scale=auto.scale, mount=m, random_state=0)
     assert again.initial_tip_error_pct == auto.initial_tip_error_pct
     np.testing.assert_array_equal(again.problem.targets, auto.problem.targets)
+    # Given a turn and scale="auto", the scale is chosen from the turned base.
+    assert (o.transfer(chain, mount=m, random_state=0).scale
+            == o.transfer(chain.remounted(m), mount="fixed", random_state=0).scale)
     # A saved policy keeps the turn.
     back = o.RobotPolicy.load(o.RobotPolicy.from_transfer(auto).save(tmp_path / "p.npz"))
     np.testing.assert_array_equal(back.mount, m)

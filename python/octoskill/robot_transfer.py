@@ -75,7 +75,7 @@ class Transfer:
         The robot's base axes in the arm's base frame (``transfer(...,
         mount=...)``): the identity unless the base was turned. ``targets``,
         ``octopus`` and ``octopus_tips`` are in the robot's frame; ``targets
-        @ mount.T`` are they in the arm's.
+        @ mount.T`` are the same targets in the arm's.
 
     The refinement aims at ``problem.goals``: the targets, or where one is
     out of reach, the nearest point the robot's tip can reach.
@@ -377,6 +377,13 @@ def check_mount(mount):
     return m
 
 
+def _remounted(chain: LinkChain, goal, mount: np.ndarray):
+    """``chain`` and ``goal`` (or None) measured from the base turned by ``mount``."""
+    if np.array_equal(mount, np.eye(3)):
+        return chain, goal
+    return chain.remounted(mount), None if goal is None else goal @ mount
+
+
 def check_scale(scale):
     """``scale`` of :func:`transfer` checked: ``"auto"``, ``"lengths"`` or a positive factor."""
     if isinstance(scale, str):
@@ -422,14 +429,16 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         How the robot's base is turned from the arm's base frame (its axes
         in that frame; the robot's base stays at the arm's). ``"fixed"``: not
         at all, the paper's transfer. ``"auto"``: not at all where the robot
-        reaches the targets at the chosen scale; otherwise the least turn
-        (with ``scale="auto"``, together with the scale nearest the length
-        scale) at which it reaches every target, :data:`MOUNT_MARGIN`
-        further where it still does, or where none does, the turn that
-        brings it closest (a STIFF-FLOP sits on a positioning arm; an arm
-        that coils further than the modules bend asks for its base turned).
-        The targets, the octopus motion and the goal are then all measured
-        in the turned frame; ``Transfer.mount`` records the turn.
+        reaches the targets at the chosen scale; otherwise the least tilt (a
+        turn about an axis across the base direction; with ``scale="auto"``,
+        together with the scale nearest the length scale) at which it
+        reaches every target, :data:`MOUNT_MARGIN` further where it still
+        does, or where none does, the tilt that brings it closest (a
+        STIFF-FLOP sits on a positioning arm; an arm that coils further than
+        the modules bend asks for its base turned). A rotation matrix: that
+        turn, and the scale chosen from it. The targets, the octopus motion
+        and the goal are then all measured in the turned frame;
+        ``Transfer.mount`` records the turn.
     policy_model : SurfaceDSGMR, optional
         The robot's DS-GMR model over ``[s, t, u, v, e]``, unfitted: its
         settings are used (it is cloned, and given ``random_state``). By
@@ -495,7 +504,10 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     by_lengths = float(np.sqrt(l0 * robot.max_stretch * l0) / np.sqrt(lengths.min() * lengths.max()))
     choice, scale = (scale, by_lengths) if isinstance(scale, str) else (None, scale)
     turn = isinstance(mount, str) and mount == "auto"
-    mount = np.eye(3) if isinstance(mount, str) else mount
+    if isinstance(mount, str):
+        mount = np.eye(3)
+    else:  # the turn given: the scale is chosen from it
+        chain, goal = _remounted(chain, goal, mount)
     if choice == "auto" or turn:
         targets = _targets(chain, scale, goal)
         near, configs = robot.nearest_reachable(targets, atol=REACHED * scale * chain.arm_length,
@@ -513,9 +525,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
             mount, factor = _mount(robot, targets, scale * chain.arm_length, configs,
                                    scale_pull=np.log(by_lengths / scale) if choice == "auto" else None)
             scale *= factor
-    if not np.array_equal(mount, np.eye(3)):
-        chain = chain.remounted(mount)
-        goal = None if goal is None else goal @ mount
+            chain, goal = _remounted(chain, goal, mount)
     x = chain.x.copy()
     x[..., 3] *= scale
     octopus = LinkChain(x, chain.base_rotation, duration=chain.duration, frames=chain.frames)
