@@ -20,6 +20,8 @@ member of each column (all errors in % of the arm length):
 * end to end: RMS distance of every recorded point from the reproduced arm
   at its time;
 * fit: seconds of ``DSGMR().fit`` (model selection included) and the K it chose;
+* transfer: seconds of ``octoskill.transfer`` (the scale, the base's tilt and
+  the policy's grid chosen);
 * robot (unless ``--no-robot``): the floor no policy can beat
   (``RefinementProblem.reach_floor_pct``: the closest the robot's limits let
   its tip come to the targets), the transferred policy before refinement,
@@ -109,7 +111,9 @@ def evaluate(name, demo, twin, *, robot=True, runs=30, robot_model=None, stiff_f
         row["end_to_end"] = np.nan
     if robot:
         policy_model = None if not robot_model else o.SurfaceDSGMR(**{**ROBOT_MODEL, **robot_model})
+        t0 = time.perf_counter()
         tr = o.transfer(chain, stiff_flop, policy_model=policy_model, scale=scale, mount=mount, random_state=0)
+        row["transfer_s"] = time.perf_counter() - t0
         row["robot_scale"] = tr.scale
         row["robot_scale_ratio"] = tr.scale / tr.length_scale     # 1 where the length scale reaches every target
         row["robot_mount_deg"] = tr.mount_deg
@@ -128,7 +132,8 @@ COLUMNS = [("smooth_rms", "smoothing RMS"), ("smooth_max", "smoothing max"), ("v
            ("attractor_rms", "from attractor RMS"), ("attractor_max", "from attractor max"),
            ("integrate-s_rms", "along s RMS"), ("integrate-s_max", "along s max"),
            ("end_to_end", "end to end RMS"), ("fit_s", "fit (s)"), ("K", "K"),
-           ("robot_scale_ratio", "scale / length scale"), ("robot_mount_deg", "base turned (deg)"),
+           ("transfer_s", "transfer (s)"), ("robot_scale_ratio", "scale / length scale"),
+           ("robot_mount_deg", "base turned (deg)"),
            ("robot_cells", "policy cells in t"), ("robot_floor", "robot floor"), ("robot_before", "policy before"), ("rwr", "RWR"), ("power", "PoWER"),
            ("cmaes", "CMA-ES")]
 
@@ -183,7 +188,7 @@ def main():
     robot_rows = [r for r in rows if "robot_floor" in r]
     reach = [r for r in robot_rows if r["robot_floor"] < REACHED_PCT]
     beyond = [r for r in robot_rows if r["robot_floor"] >= REACHED_PCT]
-    keep = ("member", "robot_scale_ratio", "robot_mount_deg", "robot_cells", "robot_floor", "robot_before", "rwr", "power", "cmaes")
+    keep = ("member", "transfer_s", "robot_scale_ratio", "robot_mount_deg", "robot_cells", "robot_floor", "robot_before", "rwr", "power", "cmaes")
     for label, g in ((f"robot, floor below {REACHED_PCT} %", reach), (f"robot, floor {REACHED_PCT} % or more", beyond),
                      ("robot, every member", robot_rows)):
         if g:
