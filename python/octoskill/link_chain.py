@@ -127,6 +127,11 @@ class LinkChain:
                 f"arm_length={self.arm_length:.4g} m, frames={self.frames!r})")
 
 
+def cross_matrix(v) -> np.ndarray:
+    """``[v]_x``, shape (3, 3): ``cross_matrix(v) @ p == np.cross(v, p)``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
 def _check_rotation(r: np.ndarray, name: str) -> None:
     if np.abs(r.T @ r - np.eye(3)).max() > 1e-9 or np.linalg.det(r) < 0:
         raise ValueError(f"{name} must be a rotation matrix (orthonormal, det +1)")

@@ -18,7 +18,7 @@ from ._validation import as_float_array, check_choice, check_float, check_int
 from .defaults import ROBOT_MODEL, TRANSFER
 from .dynamics import initial_velocity
 from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
-from .link_chain import LinkChain, _check_rotation
+from .link_chain import LinkChain, _check_rotation, cross_matrix
 from .problem import EVAL_TIMES, OUTPUTS, REACHED, RefinementProblem, policy_vector, split_covariances
 from .robot import StiffFlop
 
@@ -313,12 +313,11 @@ def _mount(robot: StiffFlop, targets: np.ndarray, arm_length: float, start: np.n
         ends = m_rot @ robot.end_jacobians(c)[:, -1] / (m * arm_length)     # (n_e, 3, 3 n_m)
         # d(M p)/dw = -[M p]_x J_l(w), J_l the left Jacobian of the rotation vector.
         a = np.linalg.norm(rot)
-        k = _cross_matrix(rot)
-        left = np.eye(3) + (0.5 * np.eye(3) @ k if a < 1e-8 else
-                            (1 - np.cos(a)) / a ** 2 * k + (a - np.sin(a)) / a ** 3 * k @ k)
+        k = cross_matrix(rot)
+        left = np.eye(3) + (0.5 * k if a < 1e-8 else (1 - np.cos(a)) / a ** 2 * k + (a - np.sin(a)) / a ** 3 * k @ k)
         for i in range(n_e):
             jac[3 * i:3 * i + 3, 3 * n_m * i:3 * n_m * (i + 1)] = w[i] * ends[i]
-            jac[3 * i:3 * i + 3, n_c:n_c + 2] = -w[i] * (_cross_matrix(tips[i]) @ left)[:, :2]
+            jac[3 * i:3 * i + 3, n_c:n_c + 2] = -w[i] * (cross_matrix(tips[i]) @ left)[:, :2]
             if n_u:
                 jac[3 * i:3 * i + 3, -1] = -w[i] * tips[i]
         jac[3 * n_e:, n_c:] = weight * np.eye(2 + n_u)
@@ -346,7 +345,8 @@ def _mount(robot: StiffFlop, targets: np.ndarray, arm_length: float, start: np.n
                 key=lambda z: distances(z).mean())
         if distances(z).mean() >= none - 10 * REACHED:
             return np.eye(3), 1.0
-        return parts(z)[1], float(parts(z)[2])
+        _, m_rot, m = parts(z)
+        return m_rot, float(m)
     # A little further along the same turn, where the robot still reaches every target.
     c, m_rot, m = parts(z)
     w = np.append(z[n_c:n_c + 2], 0.0)
@@ -357,11 +357,6 @@ def _mount(robot: StiffFlop, targets: np.ndarray, arm_length: float, start: np.n
         if np.array_equal(robot.nearest_reachable(pts, atol=REACHED * m * arm_length, x0=c), pts):
             return further, float(m)
     return m_rot, float(m)
-
-
-def _cross_matrix(v: np.ndarray) -> np.ndarray:
-    """``[v]_x``: ``_cross_matrix(v) @ p == np.cross(v, p)``."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 #: The robot's base mounts by name (:func:`transfer`).
@@ -517,7 +512,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
             factor, by_scale = _reach_scale(robot, targets, scale * chain.arm_length, configs)
             scale *= factor
             turn = turn and not by_scale
-            if turn:
+            if turn:  # no scale reaches every target: the base is turned, from the nearest at this one
                 targets = _targets(chain, scale, goal)
                 configs = robot.nearest_reachable(targets, atol=REACHED * scale * chain.arm_length,
                                                   return_params=True)[1]

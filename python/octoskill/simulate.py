@@ -94,6 +94,7 @@ import numpy as np
 
 from ._validation import as_float_array, check_float, check_int
 from .data import Demonstration, _base_rotation
+from .link_chain import cross_matrix
 
 __all__ = ["BASE_ROTATION", "PARAMETERS", "Simulation", "convergence", "default_time_step", "main", "reach",
            "reach_parameters", "simulate"]
@@ -293,15 +294,11 @@ class _Activation:
         return self.stiff_vor
 
 
-def _skew(w):
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
 def _expm_so3(w):
     theta = float(np.linalg.norm(w))
     if theta < 1e-14:
-        return np.eye(3) + _skew(w)
-    k = _skew(w / theta)
+        return np.eye(3) + cross_matrix(w)
+    k = cross_matrix(w / theta)
     return np.eye(3) + math.sin(theta) * k + (1.0 - math.cos(theta)) * k @ k
 
 
