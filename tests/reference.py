@@ -426,3 +426,16 @@ def rollout_motion_reference(priors, residual_cov, s, module_of_link, n_t, kp, k
     :func:`rollout_uve_reference` mapped to [alpha, beta, L] and clipped onto the limits."""
     x = rollout_uve_reference(priors, residual_cov, s, module_of_link, n_t, kp, kv, substeps, policy, x0, v0)
     return clip_modules_reference(from_uve_reference(x, l0), l0, max_stretch, max_bending)[0]
+
+
+def tips_between_steps_reference(motion, l0, times):
+    """Tips (n_times, 3) of a motion [alpha, beta, L] (n_t, n_modules, 3) over normalised time,
+    at ``times``: each module's [u, v, e] interpolated linearly between the time steps."""
+    motion = np.asarray(motion, dtype=float)
+    t = np.linspace(0, 1, len(motion))
+    uve = to_uve_reference(motion, l0)
+    out = []
+    for te in times:
+        q = np.array([[np.interp(te, t, uve[:, m, c]) for c in range(3)] for m in range(motion.shape[1])])
+        out.append(cc_chain_reference(from_uve_reference(q, l0))[-1][:3, 3])
+    return np.array(out)

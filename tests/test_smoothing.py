@@ -642,8 +642,9 @@ def test_large_grid(small_reach):
     np.testing.assert_array_equal(rep.positions()[0], chain.positions()[0])  # starts where the arm starts
     tr = o.transfer(chain, o.StiffFlop(), random_state=0)
     assert tr.problem.n_t == 80
-    # The chord extraction puts the robot's tip on the arm's: round-off (4e-15 % measured).
-    assert tr.extraction_error_pct < 1e-9
+    # The "tip" extraction puts the robot's tip on the arm's at every time step: the solver's
+    # tolerance (measured 6e-10 of the arm length at most).
+    assert np.linalg.norm(tr.robot.tip(tr.params) - tr.octopus_tips, axis=1).max() < 1e-6 * tr.octopus.arm_length
 
 
 def _truth_rms_pct(m, arm_length=0.2):

@@ -8,7 +8,13 @@ import pytest
 from octoskill.defaults import ROBOT_MODEL
 from octoskill.extraction import extract_modules, from_uve, to_uve
 from octoskill.problem import EVAL_TIMES, RefinementProblem
-from reference import from_uve_reference, rollout_motion_reference, rollout_uve_reference, to_uve_reference
+from reference import (
+    from_uve_reference,
+    rollout_motion_reference,
+    rollout_uve_reference,
+    tips_between_steps_reference,
+    to_uve_reference,
+)
 
 
 def test_chord_extraction_puts_the_tip_on_the_arm(chain):
@@ -215,6 +221,32 @@ def test_tip_extraction_puts_the_tip_on_the_octopus_where_it_can(transferred, ch
     assert tip_err["tip"] < 0.5 * tip_err["chord"], tip_err
 
 
+def test_tip_extraction_keeps_the_robot_on_the_arm_between_time_steps(transferred, simulated):
+    """Of the robot's redundant configurations that put its tip on the arm's, the "tip" extraction
+    takes the one nearest the previous time step's in (u, v, e): the robot moves between steps
+    along the line between theirs (as a rollout places it), so a jump to another branch puts the tip
+    off the arm's path between two steps even where it lies on it at both. E of the extracted motion
+    (the tip between time steps) measured without / with the pull: synthetic reach, two modules,
+    0.0128 -> 0.0082 %; sim-09 on three modules (it coils: modules on their limits swing), 3.94 ->
+    2.70 %. At every time step the tip stays on the arm's where it reaches it (the pull's last, weak
+    step; 2e-9 of the arm length measured) and no further from it where it does not."""
+    from octoskill.extraction import _tip_first
+
+    three = o.transfer(simulated["sim-09"], o.StiffFlop(n_modules=3), random_state=0)
+    for tr in (transferred, three):
+        octopus, robot = tr.octopus, tr.robot
+        pulled, free = _tip_first(octopus, robot.n_modules, robot), _tip_first(octopus, robot.n_modules, robot, 0.0)
+        np.testing.assert_array_equal(pulled, extract_modules(octopus, robot.n_modules, "tip", robot))
+        e = {k: np.linalg.norm(tips_between_steps_reference(p, robot.module_length, EVAL_TIMES) - tr.targets,
+                               axis=1).mean() for k, p in (("pulled", pulled), ("free", free))}
+        assert e["pulled"] < 0.8 * e["free"], e  # measured 0.64 and 0.68
+        at_steps = [np.linalg.norm(robot.tip(p) - tr.octopus_tips, axis=1) for p in (pulled, free)]
+        reached = at_steps[1] < 1e-6 * octopus.arm_length
+        assert reached.sum() > 0.5 * len(reached)
+        assert at_steps[0][reached].max() < 1e-6 * octopus.arm_length
+        assert (at_steps[0][~reached] <= at_steps[1][~reached] + 1e-6 * octopus.arm_length).all()
+
+
 def test_initial_state_bad_input(transferred):
     prob = transferred.problem
     with pytest.raises(ValueError, match="x0"):
@@ -308,16 +340,17 @@ def test_policy_rollout_matches_python_kinematics(transferred):
     motion = prob.motion(prob.policy0)
     out = prob.rollouts(prob.policy0)
     # Tips at the evaluation times from the Rust motion, interpolated in (u, v, L).
-    t = np.linspace(0, 1, motion.shape[0])
-    uve = to_uve(motion, prob.robot.module_length)
-    tips = []
-    for te in EVAL_TIMES:
-        q = np.array([[np.interp(te, t, uve[:, m, c]) for c in range(3)] for m in range(2)])
-        tips.append(prob.robot.tip(from_uve(q, prob.robot.module_length)))
-    np.testing.assert_allclose(out["tips"][0], np.array(tips), atol=1e-12)
-    err = np.linalg.norm(np.array(tips) - prob.targets, axis=1)
+    tips = tips_between_steps_reference(motion, prob.robot.module_length, EVAL_TIMES)
+    np.testing.assert_allclose(out["tips"][0], tips, atol=1e-12)
+    err = np.linalg.norm(tips - prob.targets, axis=1)
     np.testing.assert_allclose(out["error"][0], err.mean(), rtol=1e-12)
     np.testing.assert_allclose(out["reward"][0], np.exp(-prob.gamma * err).mean(), rtol=1e-12)
+    # The extraction's own E is measured as a rollout measures it.
+    tr = transferred
+    between = tips_between_steps_reference(tr.params, tr.robot.module_length, EVAL_TIMES)
+    np.testing.assert_allclose(tr.extraction_error_pct,
+                               100 * np.linalg.norm(between - tr.targets, axis=1).mean() / tr.octopus.arm_length,
+                               rtol=1e-9)
 
 
 def test_rollouts_never_leave_the_limits(transferred):
@@ -513,11 +546,12 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     plain = prob._replace(goals=prob.targets)
     at_targets = o.run_experiment(plain, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
     at_goals = o.run_experiment(prob, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
-    # Measured (5 runs): 1.37 +- 0.14 % aiming at the targets, 1.054 +- 0.003 % at
-    # the goals (worst run 1.060 %), against a floor of 1.04 %. Aiming at the
-    # targets instead, the same seeds give the same runs and the second bound fails.
+    # Measured (5 runs): 1.115 +- 0 % aiming at the targets (no run improves on the
+    # transferred policy), 1.048 +- 0.0005 % at the goals (worst run 1.049 %), against
+    # a floor of 1.04 %. Aiming at the targets instead, the same seeds give the same
+    # runs and the second bound fails.
     assert at_goals.mean() < floor + 0.1, (at_goals, floor)
-    assert at_goals.max() < at_targets.mean() - 0.1, (at_goals, at_targets)
+    assert at_goals.max() < at_targets.min() - 0.03, (at_goals, at_targets)
     # A saved policy keeps both.
     back = o.RobotPolicy.load(o.RobotPolicy.from_transfer(tr).save(tmp_path / "p.npz")).problem
     np.testing.assert_array_equal(back.goals, prob.goals)
@@ -679,23 +713,25 @@ def test_auto_policy_grid_is_chosen_by_the_error_before_refinement(chain, simula
     refinement, above the floor no policy beats. Every error it records is that of a transfer given
     that number of cells; it keeps the smallest as good as the best tried (``close_to_best``) and
     stops at the first within ``CLOSE_PCT`` of the arm length, as the octopus model's ``"auto"``
-    does. On sim-04 the best (56 cells) is not the smallest as good (36); sim-09, beyond reach
-    (floor 1.6 % with its base turned), stops where its error is that close to its floor."""
+    does. sim-03 tries every grid (none comes that close) and sim-04 stops at 44 cells, and on
+    both the best (44) is not the smallest as good (28, 36); sim-09, beyond reach (floor 1.6 %
+    with its base turned), stops where its error is that close to its floor."""
     from octoskill.dsgmr import CLOSE_PCT, GRID_SIZES
 
-    for c in (chain, simulated["sim-04"], simulated["sim-09"]):
+    sim03, sim04, sim09 = (simulated[k] for k in ("sim-03", "sim-04", "sim-09"))
+    for c in (chain, sim03, sim04, sim09):
         tr = o.transfer(c, policy_model=_robot_model(n_components="auto"), random_state=0)
         sel = tr.policy_selection
         assert [s["cells"] for s in sel] == [(2, g[1]) for g in GRID_SIZES[:len(sel)]]
         floor = tr.problem.reach_floor_pct()
-        assert (floor > 1) == (c is simulated["sim-09"])
+        assert (floor > 1) == (c is sim09)
         err = np.array([s["initial_tip_error_pct"] for s in sel]) - floor
         assert (err[:-1] > CLOSE_PCT).all() and (err[-1] <= CLOSE_PCT or len(sel) == len(GRID_SIZES))
-        assert (len(sel) == len(GRID_SIZES)) == (c is simulated["sim-04"])  # none finer than the 50 frames
+        assert (len(sel) == len(GRID_SIZES)) == (c is sim03)  # none finer than the 50 frames
         close = max(1.1 * err.min(), err.min() + CLOSE_PCT)
         chosen = [s["cells"] for s in sel].index(tr.model.grid_cells_)
         assert err[chosen] <= close and (err[:chosen] > close).all()
-        assert (chosen < int(np.argmin(err))) == (c is simulated["sim-04"])
+        assert (chosen < int(np.argmin(err))) == (c is sim03 or c is sim04)
         assert tr.initial_tip_error_pct == sel[chosen]["initial_tip_error_pct"]
         # The recorded errors are those of a transfer given the cells: the smallest and the chosen.
         for i in (0, chosen):

@@ -31,6 +31,14 @@ __all__ = ["EXTRACTIONS", "module_of_link", "extract_modules", "to_uve", "from_u
 # robot can reach it, large enough to choose among the robot's redundant
 # solutions (six numbers for three coordinates) the one shaped like the arm.
 _SHAPE_WEIGHT = 0.02
+#: Weight in the "tip" extraction of a time step's change of ``(u, v, e)``
+#: from the previous step's solution (times L0, against the tip's distance):
+#: it chooses among the robot's redundant configurations, and a last, far
+#: weaker pull towards that choice puts the tip back where the limits let it.
+#: Chosen across the shipped family on two, three and four modules (0, 0.03,
+#: 0.1, 0.3 and 1 tried) by the policy's tip error before refinement
+#: (``benches/continuity.py``).
+CONTINUITY_WEIGHT = 0.1
 
 
 def module_of_link(n_links: int, n_modules: int) -> np.ndarray:
@@ -59,11 +67,15 @@ def extract_modules(chain: LinkChain, n_modules: int, method: str = "chord",
         ``"tip"``: per time step, the configuration within the robot's
         limits whose tip is closest to the arm's tip, and among those the
         one whose module ends are closest to the arm's points at the module
-        boundaries (bounded least squares, started from the previous time
-        step's solution and from the chord's). Where the arm bends further
-        than the limits allow, the chord's modules are clipped one by one
-        and the tip error accumulates; this one spends the limits where the
-        tip needs them.
+        boundaries and whose ``(u, v, e)`` are closest to the previous time
+        step's (bounded least squares, started from the previous time step's
+        solution and from the chord's; :data:`CONTINUITY_WEIGHT`). Where the
+        arm bends further than the limits allow, the chord's modules are
+        clipped one by one and the tip error accumulates; this one spends
+        the limits where the tip needs them. The pull towards the previous
+        step matters because the robot moves between time steps along the
+        line between their ``(u, v, e)``: a jump to another of its redundant
+        configurations puts the tip off the arm's path between two steps.
     robot : StiffFlop, optional
         For ``"chord"``, the limits each module's solution is projected onto
         before the next module starts from it; required by ``"tip"``.
@@ -110,9 +122,22 @@ def extract_modules(chain: LinkChain, n_modules: int, method: str = "chord",
     return out
 
 
-def _tip_first(chain: LinkChain, n_modules: int, robot: StiffFlop) -> np.ndarray:
-    """The ``"tip"`` extraction of :func:`extract_modules`."""
+def _uve_jacobian(params: np.ndarray, l0: float) -> np.ndarray:
+    """Derivatives of :func:`to_uve` by ``[alpha, beta, L]``, shape params.shape[:-1] + (3, 3)."""
+    a, b = params[..., 0], params[..., 1]
+    jac = np.zeros(params.shape[:-1] + (3, 3))
+    jac[..., 0, 0], jac[..., 0, 1] = -b * np.sin(a), np.cos(a)
+    jac[..., 1, 0], jac[..., 1, 1] = b * np.cos(a), np.sin(a)
+    jac[..., 2, 2] = 1.0 / l0
+    return jac
+
+
+def _tip_first(chain: LinkChain, n_modules: int, robot: StiffFlop, continuity: float | None = None) -> np.ndarray:
+    """The ``"tip"`` extraction of :func:`extract_modules` (``continuity``: :data:`CONTINUITY_WEIGHT`)."""
+    from scipy.linalg import block_diag
     from scipy.optimize import least_squares
+
+    continuity = CONTINUITY_WEIGHT if continuity is None else continuity
 
     pts = chain.base_positions()
     mol = module_of_link(chain.n_links, n_modules)
@@ -126,21 +151,43 @@ def _tip_first(chain: LinkChain, n_modules: int, robot: StiffFlop) -> np.ndarray
     # Rows as the residuals': the tip, then the weighted module ends before it.
     rows = np.concatenate([[n_modules - 1], np.arange(n_modules - 1)])
     weight = np.concatenate([[1.0], np.full(n_modules - 1, _SHAPE_WEIGHT)])[:, None, None]
+    l0 = robot.module_length
 
-    def jacobian(p):
-        return (weight * robot.end_jacobians(p.reshape(n_modules, 3))[rows]).reshape(3 * n_modules, -1)
+    def solve(x, target, boundary, towards, pull):
+        """Bounded least squares from x: the tip on ``target``, the module ends near ``boundary``
+        (None: not at all) and ``(u, v, e)`` near ``towards`` (None: not at all), ``pull`` L0 a unit."""
+        n_rows = 1 if boundary is None else n_modules
+
+        def residuals(p):
+            q = p.reshape(n_modules, 3)
+            frames = robot.module_frames(q)[:, :3, 3]
+            r = [frames[-1] - target]
+            if boundary is not None:
+                r.append(_SHAPE_WEIGHT * (frames[:-1] - boundary).ravel())
+            if towards is not None:
+                r.append(pull * l0 * (to_uve(q, l0) - towards).ravel())
+            return np.concatenate(r)
+
+        def jacobian(p):
+            q = p.reshape(n_modules, 3)
+            jac = (weight[:n_rows] * robot.end_jacobians(q)[rows[:n_rows]]).reshape(-1, 3 * n_modules)
+            if towards is None:
+                return jac
+            return np.vstack([jac, pull * l0 * block_diag(*_uve_jacobian(q, l0))])
+
+        return least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), xtol=1e-12, ftol=1e-12, gtol=1e-12)
 
     for j in range(chain.n_t):
         target, boundary = pts[j, -1], pts[j, ends]
-
-        def residuals(p, target=target, boundary=boundary):
-            frames = robot.module_frames(p.reshape(n_modules, 3))[:, :3, 3]
-            return np.concatenate([frames[-1] - target, _SHAPE_WEIGHT * (frames[:-1] - boundary).ravel()])
-
+        before = None if prev is None or continuity == 0 else to_uve(prev.reshape(n_modules, 3), l0)
         starts = [np.clip(chord[j].ravel(), *inside)] + ([] if prev is None else [prev])
-        best = min((least_squares(residuals, x, jac=jacobian, bounds=(lo, hi),
-                                  xtol=1e-12, ftol=1e-12, gtol=1e-12)
-                    for x in starts), key=lambda r: r.cost)
+        best = min((solve(x, target, boundary, before, continuity) for x in starts), key=lambda r: r.cost)
+        if before is not None:
+            # The pull towards the previous frame chose among the robot's redundant
+            # configurations; a far weaker one towards that choice, without the shape
+            # term, puts the tip back on the arm's where the limits let it.
+            best = solve(np.clip(best.x, *inside), target, None,
+                         to_uve(best.x.reshape(n_modules, 3), l0), 1e-2 * continuity)
         prev = np.clip(best.x, *inside)
         out[j] = best.x.reshape(n_modules, 3)
     return robot.clip_modules(out)[0]

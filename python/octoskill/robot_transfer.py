@@ -17,7 +17,7 @@ import numpy as np
 from ._validation import as_float_array, check_choice, check_float, check_int
 from .defaults import ROBOT_MODEL, TRANSFER
 from .dynamics import initial_velocity
-from .extraction import extract_modules, link_surfaces, module_of_link, to_uve
+from .extraction import extract_modules, from_uve, link_surfaces, module_of_link, to_uve
 from .link_chain import LinkChain, _check_rotation, cross_matrix
 from .problem import EVAL_TIMES, OUTPUTS, REACHED, RefinementProblem, policy_vector, split_covariances
 from .robot import StiffFlop
@@ -60,7 +60,8 @@ class Transfer:
         for a transfer rebuilt from a saved policy); for a grid layout the
         policy's outputs are then re-chosen (``policy_model``).
     extraction_error_pct : float or None
-        Tip error E of ``params`` itself (before any model), % of arm length.
+        Tip error E of ``params`` itself (before any model), % of arm length,
+        with the robot between time steps where a rollout puts it.
     initial_tip_error_pct : float
         Tip error E of the transferred policy rolled out, % of arm length.
     length_scale : float or None
@@ -108,10 +109,21 @@ class Transfer:
         return float(np.degrees(np.arccos(np.clip((np.trace(self.mount) - 1) / 2, -1.0, 1.0))))
 
 
-def _at_eval_times(tips):
-    """Tips (n_t, 3) over normalised time [0, 1], interpolated at :data:`EVAL_TIMES`: (n_eval, 3)."""
-    t = np.linspace(0, 1, len(tips))
-    return np.stack([np.interp(EVAL_TIMES, t, tips[:, k]) for k in range(3)], axis=1)
+def _at_eval_times(values):
+    """Values (n_t, ...) over normalised time [0, 1], interpolated at :data:`EVAL_TIMES`: (n_eval, ...)."""
+    v = np.asarray(values, dtype=float)
+    t = np.linspace(0, 1, len(v))
+    flat = v.reshape(len(v), -1)
+    return np.stack([np.interp(EVAL_TIMES, t, flat[:, k]) for k in range(flat.shape[1])], axis=1).reshape(
+        (len(EVAL_TIMES),) + v.shape[1:])
+
+
+def _robot_tips(robot: StiffFlop, params: np.ndarray) -> np.ndarray:
+    """The robot's tips (n_eval, 3) at :data:`EVAL_TIMES` for a motion ``[alpha, beta, L]`` (n_t, n_m, 3), as
+    a rollout places them: between time steps the robot moves along the line between their ``(u, v, e)``
+    (not between their tips: an arm's tip between two poses is not the mean of theirs)."""
+    l0 = robot.module_length
+    return robot.tip(from_uve(_at_eval_times(to_uve(params, l0)), l0))
 
 
 def _targets(chain: LinkChain, scale: float, goal) -> np.ndarray:
@@ -597,7 +609,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     model, problem, initial_error = tried[keep]
     selection = [dict(cells=m.grid_cells_, n_components=m.n_components_, initial_tip_error_pct=err)
                  for m, _, err in tried] if len(cells) > 1 else None
-    e = np.linalg.norm(_at_eval_times(robot.tip(params)) - targets, axis=1)
+    e = np.linalg.norm(_robot_tips(robot, params) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),
                     octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,

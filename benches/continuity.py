@@ -1,0 +1,77 @@
+"""The "tip" extraction's pull towards the previous time step, weight by weight, across the family.
+
+    python benches/continuity.py [--weights 0,0.03,0.1,0.3,1] [--modules 2,3,4] [--members sim-03,sim-09]
+                                 [--jobs 2]
+
+For every simulated member of the shipped family and its tracker-like
+variant (32 reaches), every robot of ``--modules`` two-, three- or
+four-module STIFF-FLOPs (5 cm modules) and every weight
+(``octoskill.extraction.CONTINUITY_WEIGHT``, 0: no pull), it transfers the
+smoothed demonstration with every other default and prints, per robot and
+weight, the median and the worst member of (errors in % of the arm length):
+
+* the policy before refinement (``Transfer.initial_tip_error_pct``), what
+  refinement must remove and what the weight was chosen by;
+* E of the extracted motion itself (``Transfer.extraction_error_pct``): the
+  robot between time steps where a rollout puts it;
+* the tip's distance from the arm's at the time steps where the robot
+  reaches it without the pull (the pull must leave it there);
+* the transfer's seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import octoskill as o
+import octoskill.datasets as ds
+import octoskill.extraction
+from joblib import Parallel, delayed
+
+
+def members(selected=None):
+    out = [(d.name, d) for d in ds.reaches()] + [(d.name + " tracked", d) for d in ds.reaches(tracked=True)]
+    return [m for m in out if not selected or m[0] in selected or m[0].split()[0] in selected]
+
+
+def row(name, demo, n_modules, weight):
+    octoskill.extraction.CONTINUITY_WEIGHT = weight  # in this worker
+    chain = o.decompose(o.smooth(demo))
+    t0 = time.perf_counter()
+    tr = o.transfer(chain, o.StiffFlop(n_modules=n_modules), random_state=0)
+    seconds = time.perf_counter() - t0
+    at_steps = np.linalg.norm(tr.robot.tip(tr.params) - tr.octopus_tips, axis=1)
+    free = octoskill.extraction._tip_first(tr.octopus, n_modules, tr.robot, 0.0)
+    reached = np.linalg.norm(tr.robot.tip(free) - tr.octopus_tips, axis=1) < 1e-6 * tr.octopus.arm_length
+    return dict(member=name, modules=n_modules, weight=weight, before=tr.initial_tip_error_pct,
+                extracted=tr.extraction_error_pct, seconds=seconds,
+                at_steps=100 * float(at_steps[reached].max(initial=0.0)) / tr.octopus.arm_length)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--weights", default="0,0.03,0.1,0.3,1", help="comma-separated weights (default 0,0.03,0.1,0.3,1)")
+    ap.add_argument("--modules", default="2,3,4", help="comma-separated numbers of modules (default 2,3,4)")
+    ap.add_argument("--members", help="comma-separated names (e.g. sim-03,sim-09 tracked); default: all 32")
+    ap.add_argument("--jobs", type=int, default=1, help="processes (default 1)")
+    args = ap.parse_args()
+    weights = [float(w) for w in args.weights.split(",")]
+    modules = [int(m) for m in args.modules.split(",")]
+    todo = [(n, d, m, w) for m in modules for w in weights
+            for n, d in members(None if not args.members else set(args.members.split(",")))]
+    rows = Parallel(n_jobs=args.jobs)(delayed(row)(*t) for t in todo)
+    print(f"{len(rows) // (len(weights) * len(modules))} members; median / worst, % of the arm length\n")
+    print("| modules | weight | policy before | extracted motion | tip at reached steps | transfer (s) |")
+    print("|---|---|---|---|---|---|")
+    for m in modules:
+        for w in weights:
+            g = [r for r in rows if r["modules"] == m and r["weight"] == w]
+            cells = [f"{np.median([r[k] for r in g]):.3g} / {max(r[k] for r in g):.3g}"
+                     for k in ("before", "extracted", "at_steps", "seconds")]
+            print(f"| {m} | {w:g} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
