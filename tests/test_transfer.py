@@ -41,6 +41,20 @@ def test_uve_roundtrip():
                                atol=1e-15)
 
 
+def test_uve_jacobian_matches_central_differences():
+    """The derivatives of to_uve the tip extraction's least squares is given, against central
+    differences of the Rust map (step 1e-6: truncation error ~1e-12; measured 3e-10 at most, the
+    round-off of a difference of step 1e-6)."""
+    from octoskill.extraction import _uve_jacobian
+
+    rng = np.random.default_rng(0)
+    p = np.stack([rng.uniform(-4, 4, 50), rng.uniform(0, 2.1, 50), rng.uniform(0.05, 0.09, 50)], axis=1)
+    h = 1e-6
+    numeric = np.stack([(to_uve(p + h * np.eye(3)[j], 0.05) - to_uve(p - h * np.eye(3)[j], 0.05)) / (2 * h)
+                        for j in range(3)], axis=-1)
+    np.testing.assert_allclose(_uve_jacobian(p, 0.05), numeric, rtol=0, atol=1e-8)
+
+
 def test_uve_maps_match_the_numpy_reference():
     """to_uve is numpy's arithmetic exactly; from_uve's arctan2 differs from numpy's by at most
     one ulp of pi (measured 4.4e-16 on 6,000 triples)."""
