@@ -11,6 +11,8 @@ F64 = npt.NDArray[np.float64]
 
 MAX_STEP: float
 MAX_SUBSTEPS: int
+#: Dimension of the robot policy's GMM, ``[s, t, u, v, e]``.
+POLICY_DIM: int
 
 def gmr(priors: F64, means: F64, covariances: F64, x: F64, in_dims: list[int], out_dims: list[int],
         return_cov: bool = False, cov_mode: str = "moment") -> F64 | tuple[F64, F64]:

@@ -19,8 +19,8 @@ __all__ = ["EVAL_TIMES", "RefinementProblem", "split_covariances", "policy_vecto
 #: Times at which robot and octopus tips are compared (the paper's Fig. 6).
 EVAL_TIMES = (0.2, 0.5, 1.0)
 
-#: A policy centre's entries: the inputs (s, t), then the outputs (u, v, e).
-DIM = 5
+#: A policy centre's entries: the inputs (s, t), then the outputs (u, v, e) (the core's).
+DIM = _core.POLICY_DIM
 OUTPUTS = slice(2, DIM)
 
 

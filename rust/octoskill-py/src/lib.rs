@@ -995,5 +995,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<RolloutProblem>()?;
     m.add("MAX_STEP", dynamics::MAX_STEP)?;
     m.add("MAX_SUBSTEPS", dynamics::MAX_SUBSTEPS)?;
+    m.add("POLICY_DIM", DIM)?;
     Ok(())
 }
