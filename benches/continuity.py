@@ -1,4 +1,4 @@
-"""The "tip" extraction's pull towards the previous time step, weight by weight, across the family.
+"""The "tip" extraction's pull towards the previous time step (0 by default), weight by weight, across the family.
 
     python benches/continuity.py [--weights 0,0.03,0.1,0.3,1] [--modules 2,3,4] [--members sim-03,sim-09]
                                  [--jobs 2]
@@ -16,6 +16,10 @@ weight, the median and the worst member of (errors in % of the arm length):
   robot between time steps where a rollout puts it;
 * the tip's distance from the arm's at the time steps where the robot
   reaches it without the pull (the pull must leave it there);
+* the shape: the mean distance of the module ends (the tip left out) from
+  the arm's points at the module boundaries, which the extraction otherwise
+  keeps close;
+* the paper's policy (EM, K = 3 components) before refinement;
 * the transfer's seconds.
 """
 
@@ -29,6 +33,7 @@ import octoskill as o
 import octoskill.datasets as ds
 import octoskill.extraction
 from joblib import Parallel, delayed
+from octoskill.defaults import ROBOT_MODEL
 
 
 def members(selected=None):
@@ -45,9 +50,16 @@ def row(name, demo, n_modules, weight):
     at_steps = np.linalg.norm(tr.robot.tip(tr.params) - tr.octopus_tips, axis=1)
     free = octoskill.extraction._tip_first(tr.octopus, n_modules, tr.robot, 0.0)
     reached = np.linalg.norm(tr.robot.tip(free) - tr.octopus_tips, axis=1) < 1e-6 * tr.octopus.arm_length
+    mol = octoskill.extraction.module_of_link(tr.octopus.n_links, n_modules)
+    ends = [np.flatnonzero(mol == m)[-1] + 1 for m in range(n_modules - 1)]
+    off = tr.robot.module_frames(tr.params)[:, :-1, :3, 3] - tr.octopus.base_positions()[:, ends]
+    paper = o.transfer(chain, o.StiffFlop(n_modules=n_modules), random_state=0,
+                       policy_model=o.SurfaceDSGMR(**{**ROBOT_MODEL, "n_components": 3, "layout": "em"}))
+    length = tr.octopus.arm_length
     return dict(member=name, modules=n_modules, weight=weight, before=tr.initial_tip_error_pct,
                 extracted=tr.extraction_error_pct, seconds=seconds,
-                at_steps=100 * float(at_steps[reached].max(initial=0.0)) / tr.octopus.arm_length)
+                at_steps=100 * float(at_steps[reached].max(initial=0.0)) / length,
+                shape=100 * float(np.linalg.norm(off, axis=-1).mean()) / length, paper=paper.initial_tip_error_pct)
 
 
 def main():
@@ -63,13 +75,14 @@ def main():
             for n, d in members(None if not args.members else set(args.members.split(",")))]
     rows = Parallel(n_jobs=args.jobs)(delayed(row)(*t) for t in todo)
     print(f"{len(rows) // (len(weights) * len(modules))} members; median / worst, % of the arm length\n")
-    print("| modules | weight | policy before | extracted motion | tip at reached steps | transfer (s) |")
-    print("|---|---|---|---|---|---|")
+    print("| modules | weight | policy before | extracted motion | tip at reached steps | module ends off the arm "
+          "| paper's policy (EM, K = 3) before | transfer (s) |")
+    print("|---|---|---|---|---|---|---|---|")
     for m in modules:
         for w in weights:
             g = [r for r in rows if r["modules"] == m and r["weight"] == w]
             cells = [f"{np.median([r[k] for r in g]):.3g} / {max(r[k] for r in g):.3g}"
-                     for k in ("before", "extracted", "at_steps", "seconds")]
+                     for k in ("before", "extracted", "at_steps", "shape", "paper", "seconds")]
             print(f"| {m} | {w:g} | " + " | ".join(cells) + " |")
 
 

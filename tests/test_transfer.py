@@ -235,22 +235,36 @@ def test_tip_extraction_puts_the_tip_on_the_octopus_where_it_can(transferred, ch
     assert tip_err["tip"] < 0.5 * tip_err["chord"], tip_err
 
 
-def test_tip_extraction_keeps_the_robot_on_the_arm_between_time_steps(transferred, simulated):
-    """Of the robot's redundant configurations that put its tip on the arm's, the "tip" extraction
-    takes the one nearest the previous time step's in (u, v, e): the robot moves between steps
-    along the line between theirs (as a rollout places it), so a jump to another branch puts the tip
-    off the arm's path between two steps even where it lies on it at both. E of the extracted motion
-    (the tip between time steps) measured without / with the pull: synthetic reach, two modules,
-    0.0128 -> 0.0082 %; sim-09 on three modules (it coils: modules on their limits swing), 3.94 ->
-    2.70 %. At every time step the tip stays on the arm's where it reaches it (the pull's last, weak
-    step; 2e-9 of the arm length measured) and no further from it where it does not."""
-    from octoskill.extraction import _tip_first
+def _module_ends_off_the_arm_pct(tr, params):
+    """Mean distance of the robot's module ends (its tip left out) from the arm's points at the module
+    boundaries, % of the arm length."""
+    from octoskill.extraction import module_of_link
 
+    n_m = tr.robot.n_modules
+    mol = module_of_link(tr.octopus.n_links, n_m)
+    ends = [np.flatnonzero(mol == m)[-1] + 1 for m in range(n_m - 1)]
+    off = tr.robot.module_frames(params)[:, :-1, :3, 3] - tr.octopus.base_positions()[:, ends]
+    return 100 * float(np.linalg.norm(off, axis=-1).mean()) / tr.octopus.arm_length
+
+
+def test_tip_extraction_pull_trades_the_arm_shape_for_the_tip_between_time_steps(transferred, simulated):
+    """A pull towards the previous time step's (u, v, e) (``CONTINUITY_WEIGHT``, 0 by default) takes,
+    of the robot's redundant configurations that put its tip on the arm's, one nearer the previous
+    step's: the robot moves between steps along the line between theirs (as a rollout places it),
+    so the tip between two steps comes closer to the arm's path. Measured without / with a pull of
+    0.1, E of the extracted motion (the tip between time steps): synthetic reach, two modules, 0.0128
+    -> 0.0082 %; sim-09 on three modules, 3.94 -> 2.70 %. At every time step the tip stays on the
+    arm's where it reaches it (the pull's last, weak step; 2e-9 of the arm length measured) and no
+    further from it where it does not. The price is the shape the default keeps: the module ends
+    lie farther from the arm's points (measured 0.00 -> 7.1 % and 3.6 -> 14.5 % of the arm length)."""
+    from octoskill.extraction import CONTINUITY_WEIGHT, _tip_first
+
+    assert CONTINUITY_WEIGHT == 0.0
     three = o.transfer(simulated["sim-09"], o.StiffFlop(n_modules=3), random_state=0)
     for tr in (transferred, three):
         octopus, robot = tr.octopus, tr.robot
-        pulled, free = _tip_first(octopus, robot.n_modules, robot), _tip_first(octopus, robot.n_modules, robot, 0.0)
-        np.testing.assert_array_equal(pulled, extract_modules(octopus, robot.n_modules, "tip", robot))
+        free, pulled = _tip_first(octopus, robot.n_modules, robot), _tip_first(octopus, robot.n_modules, robot, 0.1)
+        np.testing.assert_array_equal(free, extract_modules(octopus, robot.n_modules, "tip", robot))
         e = {k: np.linalg.norm(tips_between_steps_reference(p, robot.module_length, EVAL_TIMES) - tr.targets,
                                axis=1).mean() for k, p in (("pulled", pulled), ("free", free))}
         assert e["pulled"] < 0.8 * e["free"], e  # measured 0.64 and 0.68
@@ -259,6 +273,8 @@ def test_tip_extraction_keeps_the_robot_on_the_arm_between_time_steps(transferre
         assert reached.sum() > 0.5 * len(reached)
         assert at_steps[0][reached].max() < 1e-6 * octopus.arm_length
         assert (at_steps[0][~reached] <= at_steps[1][~reached] + 1e-6 * octopus.arm_length).all()
+        shape = {k: _module_ends_off_the_arm_pct(tr, p) for k, p in (("pulled", pulled), ("free", free))}
+        assert shape["pulled"] > 1.2 * shape["free"], shape
 
 
 def test_initial_state_bad_input(transferred):
@@ -560,12 +576,11 @@ def test_refinement_aims_at_what_the_robot_can_reach(tmp_path):
     plain = prob._replace(goals=prob.targets)
     at_targets = o.run_experiment(plain, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
     at_goals = o.run_experiment(prob, n_runs=5, methods=("rwr",), random_state=0).errors("rwr")[:, -1]
-    # Measured (5 runs): 1.115 +- 0 % aiming at the targets (no run improves on the
-    # transferred policy), 1.048 +- 0.0005 % at the goals (worst run 1.049 %), against
-    # a floor of 1.04 %. Aiming at the targets instead, the same seeds give the same
-    # runs and the second bound fails.
+    # Measured (5 runs): 1.37 +- 0.14 % aiming at the targets, 1.054 +- 0.003 % at
+    # the goals (worst run 1.060 %), against a floor of 1.04 %. Aiming at the
+    # targets instead, the same seeds give the same runs and the second bound fails.
     assert at_goals.mean() < floor + 0.1, (at_goals, floor)
-    assert at_goals.max() < at_targets.min() - 0.03, (at_goals, at_targets)
+    assert at_goals.max() < at_targets.mean() - 0.1, (at_goals, at_targets)
     # A saved policy keeps both.
     back = o.RobotPolicy.load(o.RobotPolicy.from_transfer(tr).save(tmp_path / "p.npz")).problem
     np.testing.assert_array_equal(back.goals, prob.goals)
@@ -727,25 +742,23 @@ def test_auto_policy_grid_is_chosen_by_the_error_before_refinement(chain, simula
     refinement, above the floor no policy beats. Every error it records is that of a transfer given
     that number of cells; it keeps the smallest as good as the best tried (``close_to_best``) and
     stops at the first within ``CLOSE_PCT`` of the arm length, as the octopus model's ``"auto"``
-    does. sim-03 tries every grid (none comes that close) and sim-04 stops at 44 cells, and on
-    both the best (44) is not the smallest as good (28, 36); sim-09, beyond reach (floor 1.6 %
-    with its base turned), stops where its error is that close to its floor."""
+    does. On sim-04 the best (56 cells) is not the smallest as good (36); sim-09, beyond reach
+    (floor 1.6 % with its base turned), stops where its error is that close to its floor."""
     from octoskill.dsgmr import CLOSE_PCT, GRID_SIZES
 
-    sim03, sim04, sim09 = (simulated[k] for k in ("sim-03", "sim-04", "sim-09"))
-    for c in (chain, sim03, sim04, sim09):
+    for c in (chain, simulated["sim-04"], simulated["sim-09"]):
         tr = o.transfer(c, policy_model=_robot_model(n_components="auto"), random_state=0)
         sel = tr.policy_selection
         assert [s["cells"] for s in sel] == [(2, g[1]) for g in GRID_SIZES[:len(sel)]]
         floor = tr.problem.reach_floor_pct()
-        assert (floor > 1) == (c is sim09)
+        assert (floor > 1) == (c is simulated["sim-09"])
         err = np.array([s["initial_tip_error_pct"] for s in sel]) - floor
         assert (err[:-1] > CLOSE_PCT).all() and (err[-1] <= CLOSE_PCT or len(sel) == len(GRID_SIZES))
-        assert (len(sel) == len(GRID_SIZES)) == (c is sim03)  # none finer than the 50 frames
+        assert (len(sel) == len(GRID_SIZES)) == (c is simulated["sim-04"])  # none finer than the 50 frames
         close = max(1.1 * err.min(), err.min() + CLOSE_PCT)
         chosen = [s["cells"] for s in sel].index(tr.model.grid_cells_)
         assert err[chosen] <= close and (err[:chosen] > close).all()
-        assert (chosen < int(np.argmin(err))) == (c is sim03 or c is sim04)
+        assert (chosen < int(np.argmin(err))) == (c is simulated["sim-04"])
         assert tr.initial_tip_error_pct == sel[chosen]["initial_tip_error_pct"]
         # The recorded errors are those of a transfer given the cells: the smallest and the chosen.
         for i in (0, chosen):

@@ -32,13 +32,18 @@ __all__ = ["EXTRACTIONS", "module_of_link", "extract_modules", "to_uve", "from_u
 # solutions (six numbers for three coordinates) the one shaped like the arm.
 _SHAPE_WEIGHT = 0.02
 #: Weight in the "tip" extraction of a time step's change of ``(u, v, e)``
-#: from the previous step's solution (times L0, against the tip's distance):
-#: it chooses among the robot's redundant configurations, and a last, far
-#: weaker pull towards that choice puts the tip back where the limits let it.
-#: Chosen across the shipped family on two, three and four modules (0, 0.03,
-#: 0.1, 0.3 and 1 tried) by the policy's tip error before refinement
-#: (``benches/continuity.py``).
-CONTINUITY_WEIGHT = 0.1
+#: from the previous step's solution (times L0, against the tip's distance);
+#: 0, the default, for none. A pull chooses, among the robot's redundant
+#: configurations, one nearer the previous step's (a last, far weaker pull
+#: towards that choice puts the tip back where the limits let it): the robot
+#: moves between time steps along the line between their ``(u, v, e)``, so
+#: its tip between two steps comes closer to the arm's path. It does so at
+#: the cost of the shape: across the shipped family (``benches/continuity.py``)
+#: 0.1 brought the policy's error before refinement from 0.088 to 0.071 % in
+#: the median (two modules) and put the module ends 12.3 instead of 7.2 % of
+#: the arm length from the arm's, and the paper's three-component policy
+#: started farther away (8.6 against 6.2 %).
+CONTINUITY_WEIGHT = 0.0
 
 
 def module_of_link(n_links: int, n_modules: int) -> np.ndarray:
@@ -67,15 +72,12 @@ def extract_modules(chain: LinkChain, n_modules: int, method: str = "chord",
         ``"tip"``: per time step, the configuration within the robot's
         limits whose tip is closest to the arm's tip, and among those the
         one whose module ends are closest to the arm's points at the module
-        boundaries and whose ``(u, v, e)`` are closest to the previous time
-        step's (bounded least squares, started from the previous time step's
-        solution and from the chord's; :data:`CONTINUITY_WEIGHT`). Where the
-        arm bends further than the limits allow, the chord's modules are
-        clipped one by one and the tip error accumulates; this one spends
-        the limits where the tip needs them. The pull towards the previous
-        step matters because the robot moves between time steps along the
-        line between their ``(u, v, e)``: a jump to another of its redundant
-        configurations puts the tip off the arm's path between two steps.
+        boundaries (bounded least squares, started from the previous time
+        step's solution and from the chord's; :data:`CONTINUITY_WEIGHT`
+        pulls it towards the previous step's too). Where the arm bends
+        further than the limits allow, the chord's modules are clipped one
+        by one and the tip error accumulates; this one spends the limits
+        where the tip needs them.
     robot : StiffFlop, optional
         For ``"chord"``, the limits each module's solution is projected onto
         before the next module starts from it; required by ``"tip"``.
