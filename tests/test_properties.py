@@ -137,7 +137,12 @@ def test_gmr_priors_are_scale_free(problem, log_scale):
     out the log weights are about -d^2/2 and carry rounding errors of
     eps d^2 / 2 (about 1 at d = 1e8 sigma), so the responsibilities there move
     with any change of rounding, this one included; that they stay finite and
-    normalised is checked above.
+    normalised is checked above. Within that range the log weights reach d^2/2 =
+    5e5, whose rounding, eps d^2/2 = 1e-10 of each weight, moves the output by as
+    much of the conditional means it mixes; those reach far beyond the centres
+    (the slopes carry the query's distance), so the absolute tolerance is 1e-9
+    of the largest output, not of the centres (1e-9 of the centres failed at
+    2.8e-9 relative on an output of -0.002 mixed from outputs of up to 93).
     """
     priors, means, cov, x, in_dims, out_dims = problem
     scaled = priors * 10.0**log_scale
@@ -147,9 +152,9 @@ def test_gmr_priors_are_scale_free(problem, log_scale):
     d2 = np.einsum("nki,kij,nkj->nk", diff, np.linalg.inv(s_ii), diff)
     near = d2.min(axis=1) <= 1e6
     assume(near.any())
-    np.testing.assert_allclose(gmr(scaled, means, cov, x, in_dims, out_dims)[near],
-                               gmr(priors, means, cov, x, in_dims, out_dims)[near], rtol=1e-9,
-                               atol=1e-9 * np.abs(means).max())
+    want = gmr(priors, means, cov, x, in_dims, out_dims)[near]
+    np.testing.assert_allclose(gmr(scaled, means, cov, x, in_dims, out_dims)[near], want, rtol=1e-9,
+                               atol=1e-9 * np.abs(want).max())
 
 
 def test_gmr_huge_priors():
