@@ -48,7 +48,7 @@ def row(name, demo, n_modules, weight):
     tr = o.transfer(chain, o.StiffFlop(n_modules=n_modules), random_state=0)
     seconds = time.perf_counter() - t0
     at_steps = np.linalg.norm(tr.robot.tip(tr.params) - tr.octopus_tips, axis=1)
-    free = octoskill.extraction._tip_first(tr.octopus, n_modules, tr.robot, 0.0)
+    free = tr.params if weight == 0 else octoskill.extraction._tip_first(tr.octopus, n_modules, tr.robot, 0.0)
     reached = np.linalg.norm(tr.robot.tip(free) - tr.octopus_tips, axis=1) < 1e-6 * tr.octopus.arm_length
     mol = octoskill.extraction.module_of_link(tr.octopus.n_links, n_modules)
     ends = [np.flatnonzero(mol == m)[-1] + 1 for m in range(n_modules - 1)]

@@ -113,9 +113,8 @@ def _at_eval_times(values):
     """Values (n_t, ...) over normalised time [0, 1], interpolated at :data:`EVAL_TIMES`: (n_eval, ...)."""
     v = np.asarray(values, dtype=float)
     t = np.linspace(0, 1, len(v))
-    flat = v.reshape(len(v), -1)
-    return np.stack([np.interp(EVAL_TIMES, t, flat[:, k]) for k in range(flat.shape[1])], axis=1).reshape(
-        (len(EVAL_TIMES),) + v.shape[1:])
+    columns = v.reshape(len(v), -1).T
+    return np.stack([np.interp(EVAL_TIMES, t, c) for c in columns], axis=1).reshape((len(EVAL_TIMES),) + v.shape[1:])
 
 
 def _robot_tips(robot: StiffFlop, params: np.ndarray) -> np.ndarray:
