@@ -30,15 +30,10 @@ import time
 
 import numpy as np
 import octoskill as o
-import octoskill.datasets as ds
 import octoskill.extraction
 from joblib import Parallel, delayed
+from members import select, simulated
 from octoskill.defaults import ROBOT_MODEL
-
-
-def members(selected=None):
-    out = [(d.name, d) for d in ds.reaches()] + [(d.name + " tracked", d) for d in ds.reaches(tracked=True)]
-    return [m for m in out if not selected or m[0] in selected or m[0].split()[0] in selected]
 
 
 def row(name, demo, n_modules, weight):
@@ -72,7 +67,7 @@ def main():
     weights = [float(w) for w in args.weights.split(",")]
     modules = [int(m) for m in args.modules.split(",")]
     todo = [(n, d, m, w) for m in modules for w in weights
-            for n, d in members(None if not args.members else set(args.members.split(",")))]
+            for n, d, _ in select(simulated(), set(args.members.split(",")) if args.members else None)]
     rows = Parallel(n_jobs=args.jobs)(delayed(row)(*t) for t in todo)
     print(f"{len(rows) // (len(weights) * len(modules))} members; median / worst, % of the arm length\n")
     print("| modules | weight | policy before | extracted motion | tip at reached steps | module ends off the arm "

@@ -45,7 +45,7 @@ import time
 
 import numpy as np
 import octoskill as o
-import octoskill.datasets as ds
+from members import select, simulated
 from octoskill.defaults import ROBOT, ROBOT_MODEL
 from octoskill.pipeline import imitation_errors
 from transfer_options import add_transfer_options, robot_model_settings
@@ -54,16 +54,10 @@ from transfer_options import add_transfer_options, robot_model_settings
 REACHED_PCT = 0.01
 
 
-def members(selected=None):
-    clean = ds.reaches()
-    tracked = ds.reaches(tracked=True)
-    out = [(d.name, d, None) for d in clean]
-    out += [(d.name + " tracked", t, d) for d, t in zip(clean, tracked)]
-    out += [(f"synthetic {s}", o.synthetic_reach(seed=s), o.synthetic_reach(seed=s, noise=0.0, dropout=False))
-            for s in (0, 1)]
-    if selected:
-        out = [m for m in out if m[0] in selected or m[0].split()[0] in selected]
-    return out
+def family(selected=None):
+    synthetic = [(f"synthetic {s}", o.synthetic_reach(seed=s), o.synthetic_reach(seed=s, noise=0.0, dropout=False))
+                 for s in (0, 1)]
+    return select(simulated() + synthetic, selected)
 
 
 def end_to_end_pct(demo, rep, length):
@@ -173,7 +167,7 @@ def main():
         robot_model = robot_model_settings(args)
         rows = []
         selected = None if not args.members else set(args.members.split(","))
-        for name, demo, twin in members(selected):
+        for name, demo, twin in family(selected):
             rows.append(evaluate(name, demo, twin, robot=not args.no_robot, runs=args.runs, robot_model=robot_model,
                                  stiff_flop=stiff_flop, scale=args.scale, mount=args.mount))
             print(json.dumps(rows[-1]), flush=True)
