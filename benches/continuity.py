@@ -6,7 +6,7 @@
 For every simulated member of the shipped family and its tracker-like
 variant (32 reaches), every robot of ``--modules`` two-, three- or
 four-module STIFF-FLOPs (5 cm modules) and every weight
-(``octoskill.extraction.CONTINUITY_WEIGHT``, 0: no pull), it transfers the
+(``octoskill.transfer(..., continuity=...)``, 0: no pull), it transfers the
 smoothed demonstration with every other default and prints, per robot and
 weight, the median and the worst member of (errors in % of the arm length):
 
@@ -16,9 +16,9 @@ weight, the median and the worst member of (errors in % of the arm length):
   robot between time steps where a rollout puts it;
 * the tip's distance from the arm's at the time steps where the robot
   reaches it without the pull (the pull must leave it there);
-* the shape: the mean distance of the module ends (the tip left out) from
-  the arm's points at the module boundaries, which the extraction otherwise
-  keeps close;
+* the shape (``Transfer.shape_error_pct``): the mean distance of the
+  module ends (the tip left out) from the arm's points at the module
+  boundaries, which the extraction otherwise keeps close;
 * the paper's policy (EM, K = 3 components) before refinement;
 * the transfer's seconds.
 """
@@ -30,31 +30,27 @@ import time
 
 import numpy as np
 import octoskill as o
-import octoskill.extraction
 from joblib import Parallel, delayed
 from members import select, simulated
 from octoskill.defaults import ROBOT_MODEL
+from octoskill.extraction import extract_modules
 
 
 def row(name, demo, n_modules, weight):
-    octoskill.extraction.CONTINUITY_WEIGHT = weight  # in this worker
     chain = o.decompose(o.smooth(demo))
     t0 = time.perf_counter()
-    tr = o.transfer(chain, o.StiffFlop(n_modules=n_modules), random_state=0)
+    tr = o.transfer(chain, o.StiffFlop(n_modules=n_modules), continuity=weight, random_state=0)
     seconds = time.perf_counter() - t0
     at_steps = np.linalg.norm(tr.robot.tip(tr.params) - tr.octopus_tips, axis=1)
-    free = tr.params if weight == 0 else octoskill.extraction._tip_first(tr.octopus, n_modules, tr.robot, 0.0)
+    free = tr.params if weight == 0 else extract_modules(tr.octopus, n_modules, "tip", tr.robot)
     reached = np.linalg.norm(tr.robot.tip(free) - tr.octopus_tips, axis=1) < 1e-6 * tr.octopus.arm_length
-    mol = octoskill.extraction.module_of_link(tr.octopus.n_links, n_modules)
-    ends = [np.flatnonzero(mol == m)[-1] + 1 for m in range(n_modules - 1)]
-    off = tr.robot.module_frames(tr.params)[:, :-1, :3, 3] - tr.octopus.base_positions()[:, ends]
     paper = o.transfer(chain, o.StiffFlop(n_modules=n_modules), random_state=0,
                        policy_model=o.SurfaceDSGMR(**{**ROBOT_MODEL, "n_components": 3, "layout": "em"}))
     length = tr.octopus.arm_length
     return dict(member=name, modules=n_modules, weight=weight, before=tr.initial_tip_error_pct,
                 extracted=tr.extraction_error_pct, seconds=seconds,
                 at_steps=100 * float(at_steps[reached].max(initial=0.0)) / length,
-                shape=100 * float(np.linalg.norm(off, axis=-1).mean()) / length, paper=paper.initial_tip_error_pct)
+                shape=tr.shape_error_pct, paper=paper.initial_tip_error_pct)
 
 
 def main():

@@ -35,7 +35,8 @@ def run():
         "imitation": {**imitation_errors(chain, rep), "n_components": model.n_components_,
                       "kp": model.kp},
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
-                     "extraction_tip_error_pct": tr.extraction_error_pct, "method": tr.method,
+                     "extraction_tip_error_pct": tr.extraction_error_pct, "shape_error_pct": tr.shape_error_pct,
+                     "method": tr.method,
                      "scale": tr.scale, "length_scale": tr.length_scale, "mount_deg": tr.mount_deg,
                      "projected_time_steps": tr.n_projected},
         "refinement": {m: {k: v for k, v in s.items() if k != "violations"}

@@ -5,7 +5,7 @@ import pickle
 import numpy as np
 import octoskill as o
 import pytest
-from octoskill.defaults import ROBOT_MODEL
+from octoskill.defaults import ROBOT_MODEL, TRANSFER
 from octoskill.extraction import extract_modules, from_uve, to_uve
 from octoskill.problem import EVAL_TIMES, RefinementProblem
 from reference import (
@@ -248,7 +248,7 @@ def _module_ends_off_the_arm_pct(tr, params):
 
 
 def test_tip_extraction_pull_trades_the_arm_shape_for_the_tip_between_time_steps(transferred, simulated):
-    """A pull towards the previous time step's (u, v, e) (``CONTINUITY_WEIGHT``, 0 by default) takes,
+    """A pull towards the previous time step's (u, v, e) (``continuity``, 0 by default) takes,
     of the robot's redundant configurations that put its tip on the arm's, one nearer the previous
     step's: the robot moves between steps along the line between theirs (as a rollout places it),
     so the tip between two steps comes closer to the arm's path. Measured without / with a pull of
@@ -257,14 +257,13 @@ def test_tip_extraction_pull_trades_the_arm_shape_for_the_tip_between_time_steps
     arm's where it reaches it (the pull's last, weak step; 2e-9 of the arm length measured) and no
     further from it where it does not. The price is the shape the default keeps: the module ends
     lie farther from the arm's points (measured 0.00 -> 7.1 % and 3.6 -> 14.5 % of the arm length)."""
-    from octoskill.extraction import CONTINUITY_WEIGHT, _tip_first
-
-    assert CONTINUITY_WEIGHT == 0.0
+    assert TRANSFER["continuity"] == 0.0
     three = o.transfer(simulated["sim-09"], o.StiffFlop(n_modules=3), random_state=0)
     for tr in (transferred, three):
         octopus, robot = tr.octopus, tr.robot
-        free, pulled = _tip_first(octopus, robot.n_modules, robot), _tip_first(octopus, robot.n_modules, robot, 0.1)
-        np.testing.assert_array_equal(free, extract_modules(octopus, robot.n_modules, "tip", robot))
+        free = extract_modules(octopus, robot.n_modules, "tip", robot)
+        pulled = extract_modules(octopus, robot.n_modules, "tip", robot, continuity=0.1)
+        np.testing.assert_array_equal(free, tr.params)
         e = {k: np.linalg.norm(tips_between_steps_reference(p, robot.module_length, EVAL_TIMES) - tr.targets,
                                axis=1).mean() for k, p in (("pulled", pulled), ("free", free))}
         assert e["pulled"] < 0.8 * e["free"], e  # measured 0.64 and 0.68
@@ -275,6 +274,21 @@ def test_tip_extraction_pull_trades_the_arm_shape_for_the_tip_between_time_steps
         assert (at_steps[0][~reached] <= at_steps[1][~reached] + 1e-6 * octopus.arm_length).all()
         shape = {k: _module_ends_off_the_arm_pct(tr, p) for k, p in (("pulled", pulled), ("free", free))}
         assert shape["pulled"] > 1.2 * shape["free"], shape
+
+
+def test_shape_error_is_the_module_ends_distance_from_the_arm(transferred, simulated, chain):
+    """``Transfer.shape_error_pct`` against a numpy measure written here: the synthetic reach's module
+    ends lie on the arm (measured 2e-15 %), three-module sim-09's do not (measured 3.6 %), and the
+    paper's "journal" extraction, which measures module 1 from the arm's swinging first link, is
+    farther from the arm's shape than the default (a pull, which raises it, is checked above)."""
+    three = o.transfer(simulated["sim-09"], o.StiffFlop(n_modules=3), random_state=0)
+    journal = o.transfer(chain, method="journal", random_state=0)
+    for tr in (transferred, three, journal):
+        np.testing.assert_allclose(tr.shape_error_pct, _module_ends_off_the_arm_pct(tr, tr.params), rtol=1e-12)
+    assert transferred.shape_error_pct < 1e-6 < three.shape_error_pct
+    assert journal.shape_error_pct > 1.0 + transferred.shape_error_pct
+    single = o.transfer(chain, o.StiffFlop(n_modules=1), random_state=0)
+    assert single.shape_error_pct is None
 
 
 def test_initial_state_bad_input(transferred):
@@ -506,6 +520,12 @@ def test_transfer_bad_arguments(chain):
         o.transfer(chain, method="best")
     with pytest.raises(ValueError, match="scale"):
         o.transfer(chain, scale=-1.0)
+    with pytest.raises(ValueError, match="continuity"):
+        o.transfer(chain, continuity=-0.1)
+    with pytest.raises(TypeError, match="continuity"):
+        o.transfer(chain, continuity="smooth")
+    with pytest.raises(ValueError, match="continuity applies to method='tip'"):
+        o.transfer(chain, method="chord", continuity=0.1)
     with pytest.raises(ValueError, match="n_modules"):
         o.StiffFlop(n_modules=0)
     with pytest.raises(ValueError, match="module_length"):

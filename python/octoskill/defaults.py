@@ -28,8 +28,9 @@ MODEL = dict(n_components="auto", kp=600.0, layout="grid", initial="demonstratio
 ROBOT = dict(n_modules=2, module_length=0.05)
 
 #: :func:`octoskill.transfer`: module extraction (the tip first, within the
-#: limits); reward bandwidth gamma (1/m).
-TRANSFER = dict(method="tip", gamma=30.0)
+#: limits); reward bandwidth gamma (1/m); no pull between time steps in the
+#: extraction (it costs the arm's shape, ``benches/continuity.py``).
+TRANSFER = dict(method="tip", gamma=30.0, continuity=0.0)
 
 #: Module extraction methods of :func:`octoskill.extraction.extract_modules`.
 EXTRACTIONS = ("tip", "chord", "base", "journal")

@@ -305,6 +305,7 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
         ("arm rescaled by", _scale_text(tr.get("scale"), tr.get("length_scale"))),
         ("robot base turned by", _mount_text(tr.get("mount_deg"))),
         ("tip error of the extracted module parameters", _pct(tr.get("extraction_tip_error_pct"))),
+        ("module ends' mean distance from the arm (shape)", _pct(tr.get("shape_error_pct"))),
         ("tip error of the transferred policy (iteration 0 baseline)",
          _pct(tr.get("initial_tip_error_pct"))),
         ("time steps projected onto the limits", _num(tr.get("projected_time_steps"))),

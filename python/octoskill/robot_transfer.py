@@ -17,7 +17,7 @@ import numpy as np
 from ._validation import as_float_array, check_choice, check_float, check_int
 from .defaults import ROBOT_MODEL, TRANSFER
 from .dynamics import initial_velocity
-from .extraction import extract_modules, from_uve, link_surfaces, module_of_link, to_uve
+from .extraction import extract_modules, from_uve, link_surfaces, module_ends, module_of_link, to_uve
 from .link_chain import LinkChain, _check_rotation, cross_matrix
 from .problem import EVAL_TIMES, OUTPUTS, REACHED, RefinementProblem, policy_vector, split_covariances
 from .robot import StiffFlop
@@ -62,6 +62,9 @@ class Transfer:
     extraction_error_pct : float or None
         Tip error E of ``params`` itself (before any model), % of arm length,
         with the robot between time steps where a rollout puts it.
+    shape_error_pct : float or None
+        The module ends' mean distance from the arm, % of arm length (a
+        property, see there).
     initial_tip_error_pct : float
         Tip error E of the transferred policy rolled out, % of arm length.
     length_scale : float or None
@@ -107,6 +110,22 @@ class Transfer:
         if self.mount is None:
             return 0.0
         return float(np.degrees(np.arccos(np.clip((np.trace(self.mount) - 1) / 2, -1.0, 1.0))))
+
+    @property
+    def shape_error_pct(self) -> float | None:
+        """How far the robot is from the arm's shape: the mean distance of its module ends (the tip
+        left out) from the arm's points at the module boundaries (:func:`~octoskill.extraction.module_ends`),
+        over the time steps of ``params``, % of the arm length.
+
+        ``None`` for a single module (no end but the tip) or without ``params`` and ``octopus``.
+        The ``"tip"`` extraction keeps it small where the limits allow; a pull between time
+        steps (``transfer(..., continuity=...)``) raises it.
+        """
+        if self.params is None or self.octopus is None or self.robot.n_modules == 1:
+            return None
+        ends = module_ends(self.octopus.n_links, self.robot.n_modules)[:-1]
+        off = self.robot.module_frames(self.params)[:, :-1, :3, 3] - self.octopus.base_positions()[:, ends]
+        return float(100 * np.linalg.norm(off, axis=-1).mean() / self.octopus.arm_length)
 
 
 def _at_eval_times(values):
@@ -399,7 +418,8 @@ def check_scale(scale):
 
 def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
              method: str = TRANSFER["method"], scale="auto", mount="auto", policy_model=None,
-             gamma: float = TRANSFER["gamma"], n_links: int | None = None, random_state=0) -> Transfer:
+             gamma: float = TRANSFER["gamma"], continuity: float = TRANSFER["continuity"],
+             n_links: int | None = None, random_state=0) -> Transfer:
     """Move a learnt arm motion onto a robot of constant-curvature modules.
 
     Parameters
@@ -470,6 +490,13 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         first eigencomponents of the covariances (the paper's policy).
     gamma : float
         Reward bandwidth, 1/m.
+    continuity : float, default 0
+        For ``method="tip"``, a pull of every time step's module parameters
+        towards the previous step's (see
+        :func:`~octoskill.extraction.extract_modules`): the robot between
+        time steps comes closer to the arm's tip, its module ends farther
+        from the arm (``Transfer.shape_error_pct``). 0, the default, keeps
+        the shape.
     n_links : int, optional
         Arm-index resolution of the robot surfaces; defaults to the chain's.
     random_state : int, optional
@@ -495,6 +522,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     else:
         raise TypeError(f"chain_or_model must be a LinkChain or a fitted DSGMR, got {type(chain_or_model).__name__}")
     gamma = check_float(gamma, "gamma", positive=True)
+    continuity = check_float(continuity, "continuity", nonnegative=True)
     robot = StiffFlop() if robot is None else robot
     if not isinstance(robot, StiffFlop):
         raise TypeError(f"robot must be a StiffFlop, got {type(robot).__name__}")
@@ -536,7 +564,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     x[..., 3] *= scale
     octopus = LinkChain(x, chain.base_rotation, duration=chain.duration, frames=chain.frames)
 
-    raw = extract_modules(octopus, n_m, method, robot)
+    raw = extract_modules(octopus, n_m, method, robot, continuity)
     params, moved = robot.project(raw)
     tips_oct = octopus.base_positions()[:, -1]
     targets = _targets(chain, scale, goal)
