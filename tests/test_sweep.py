@@ -62,6 +62,15 @@ def test_settings_reach_their_function(recording):
     assert tip[1] <= tip[0] and tip[3] <= tip[2]  # best so far: more iterations never worse
 
 
+def test_continuity_reaches_the_transfer_and_costs_the_shape(recording):
+    """``transfer.continuity`` reaches the extraction: a pull between time steps moves the module ends
+    off the arm (``transfer.shape_error_pct``), which the default keeps on it where the limits allow
+    (measured on this reach: 3e-15 and 6.8 %)."""
+    r = sweep({**SMALL, "transfer.continuity": [0.0, 0.1]}, recordings=[recording], until="transfer")
+    shape = r.column("transfer.shape_error_pct")
+    assert shape[1] > shape[0] + 1.0, shape
+
+
 def test_robot_settings_reach_the_transfer(recording):
     """``robot.*`` builds the robot the transfer goes to, and runs the sweep as far as the transfer."""
     r = sweep({**SMALL, "robot.n_modules": [2, 3], "robot.module_length": [0.04]}, recordings=[recording])
@@ -69,8 +78,9 @@ def test_robot_settings_reach_the_transfer(recording):
     assert np.isfinite(tip).all() and np.isnan(r.column("refine.tip_error_pct")).all()
     chain = o.decompose(o.smooth(o.load_demonstration(recording), n_s=12, n_t=15))
     for row, n in zip(r.rows, (2, 3)):
-        by_hand = o.transfer(chain, o.StiffFlop(n, 0.04), random_state=0).initial_tip_error_pct
-        assert row["transfer.tip_error_pct"] == pytest.approx(by_hand, rel=1e-12)
+        by_hand = o.transfer(chain, o.StiffFlop(n, 0.04), random_state=0)
+        assert row["transfer.tip_error_pct"] == pytest.approx(by_hand.initial_tip_error_pct, rel=1e-12)
+        assert row["transfer.shape_error_pct"] == pytest.approx(by_hand.shape_error_pct, rel=1e-12, abs=1e-12)
     assert tip[0] != tip[1]
     with pytest.raises(ValueError, match="robot.bogus"):
         sweep({**SMALL, "robot.bogus": [1]}, recordings=[recording])
