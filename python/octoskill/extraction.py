@@ -31,6 +31,8 @@ __all__ = ["EXTRACTIONS", "module_of_link", "module_ends", "extract_modules", "t
 # robot can reach it, large enough to choose among the robot's redundant
 # solutions (six numbers for three coordinates) the one shaped like the arm.
 _SHAPE_WEIGHT = 0.02
+
+
 def module_of_link(n_links: int, n_modules: int) -> np.ndarray:
     """Module index of every link: equal shares of the arm, base to tip."""
     return (np.arange(n_links) * n_modules) // n_links

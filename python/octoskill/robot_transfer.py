@@ -117,7 +117,7 @@ class Transfer:
         left out) from the arm's points at the module boundaries (:func:`~octoskill.extraction.module_ends`),
         over the time steps of ``params``, % of the arm length.
 
-        ``None`` for a single module (no end but the tip) or without ``params`` and ``octopus``.
+        ``None`` for a single module (no end but the tip), or where ``params`` or ``octopus`` is missing.
         The ``"tip"`` extraction keeps it small where the limits allow; a pull between time
         steps (``transfer(..., continuity=...)``) raises it.
         """
