@@ -122,14 +122,21 @@ def test_scale_option_reaches_the_transfer(tmp_path):
 
 def test_mount_option_reaches_the_transfer(tmp_path):
     """--mount: at a scale where the synthetic reach's targets are out of reach as mounted (floor
-    28 %), auto turns the robot's base (59 degrees measured) and fixed does not."""
+    28 %), auto turns the robot's base (59 degrees measured) and fixed does not. The one-line
+    summary says where no policy can reach the targets, and by how much."""
+    said = {}
     for mount in ("auto", "fixed"):
-        r = cli("transfer", "--synthetic", "--out", str(tmp_path / f"{mount}.npz"), "--iterations", "0", "--quiet",
+        r = cli("transfer", "--synthetic", "--out", str(tmp_path / f"{mount}.npz"), "--iterations", "0",
                 "--scale", "0.3", "--mount", mount)
         assert r.returncode == 0, r.stderr
+        said[mount] = r.stderr.strip().splitlines()[-1]
     turned = o.RobotPolicy.load(tmp_path / "auto.npz").as_transfer()
-    assert turned.mount_deg > 10 and turned.problem.reach_floor_pct() == 0.0
-    assert o.RobotPolicy.load(tmp_path / "fixed.npz").as_transfer().mount_deg == 0.0
+    assert turned.mount_deg > 10 and turned.problem.reach_floor_pct() == 0.0 == turned.reach_floor_pct
+    fixed = o.RobotPolicy.load(tmp_path / "fixed.npz").as_transfer()
+    assert fixed.mount_deg == 0.0
+    assert fixed.reach_floor_pct == pytest.approx(fixed.problem.reach_floor_pct(), rel=1e-9)
+    assert f"no policy below {fixed.reach_floor_pct:.2f} %" in said["fixed"] and fixed.reach_floor_pct > 10
+    assert "beyond the robot's reach" not in said["auto"], said["auto"]
 
 
 @pytest.mark.parametrize("args, name", [(["--modules", "0"], "--modules"), (["--module-length", "-1"], "--module-length"),

@@ -36,7 +36,7 @@ def run():
                       "kp": model.kp},
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct, "shape_error_pct": tr.shape_error_pct,
-                     "method": tr.method,
+                     "reach_floor_pct": tr.reach_floor_pct, "method": tr.method,
                      "scale": tr.scale, "length_scale": tr.length_scale, "mount_deg": tr.mount_deg,
                      "projected_time_steps": tr.n_projected},
         "refinement": {m: {k: v for k, v in s.items() if k != "violations"}

@@ -772,6 +772,8 @@ def test_auto_policy_grid_is_chosen_by_the_error_before_refinement(chain, simula
         assert [s["cells"] for s in sel] == [(2, g[1]) for g in GRID_SIZES[:len(sel)]]
         floor = tr.problem.reach_floor_pct()
         assert (floor > 1) == (c is simulated["sim-09"])
+        # The transfer's own floor, from the goals it aims at, is the one solved for again.
+        assert tr.reach_floor_pct == pytest.approx(floor, rel=1e-9, abs=1e-12)
         err = np.array([s["initial_tip_error_pct"] for s in sel]) - floor
         assert (err[:-1] > CLOSE_PCT).all() and (err[-1] <= CLOSE_PCT or len(sel) == len(GRID_SIZES))
         assert (len(sel) == len(GRID_SIZES)) == (c is simulated["sim-04"])  # none finer than the 50 frames

@@ -298,6 +298,7 @@ def _reach(args):
                    demonstrated_targets_m=demonstrated.tolist(),
                    octopus_end_tip_error_pct=float(100 * np.linalg.norm(end - target) / octopus.arm_length),
                    robot_tip_error_pct_before=tr.initial_tip_error_pct,
+                   robot_reach_floor_pct=tr.reach_floor_pct,
                    robot_tip_error_pct_after=float(final.min()),
                    robot_tip_error_pct_mean=float(final.mean()), robot=robot.settings(),
                    robot_mount=tr.mount.tolist(), robot_mount_deg=tr.mount_deg,
@@ -313,7 +314,8 @@ def _reach(args):
         atomic_write(tmp / "metrics.json", json.dumps(metrics, indent=2).encode())
     if not args.quiet:
         print(f"octopus model ends {metrics['octopus_end_tip_error_pct']:.2f} % of arm length from the target; "
-              f"robot tip error {tr.initial_tip_error_pct:.2f} % -> {best.error_pct[-1]:.3g} % after "
+              f"robot tip error {tr.initial_tip_error_pct:.2f} % -> {best.error_pct[-1]:.3g} %"
+              f"{_floor_text(tr.reach_floor_pct)} after "
               f"{args.iterations} iterations of RWR (best of {args.runs} runs); written to {out}", file=sys.stderr)
 
 
@@ -382,6 +384,11 @@ def _heldout(args):
               file=sys.stderr)
 
 
+def _floor_text(floor_pct: float) -> str:
+    """What the one-line summaries add where a target is beyond the robot's reach (the floor of E)."""
+    return f" (beyond the robot's reach: no policy below {floor_pct:.2f} %)" if floor_pct >= 0.005 else ""
+
+
 def _transfer(args):
     from .policy import RobotPolicy
     from .refinement import refine
@@ -399,7 +406,7 @@ def _transfer(args):
     policy = RobotPolicy.from_transfer(tr, result)
     policy.save(out, overwrite=args.force)
     if not args.quiet:
-        msg = f"transfer ({tr.method}) tip error {tr.initial_tip_error_pct:.2f} %"
+        msg = f"transfer ({tr.method}) tip error {tr.initial_tip_error_pct:.2f} %{_floor_text(tr.reach_floor_pct)}"
         if result is not None:
             msg += f"; after {args.iterations} iterations of {args.refine}: {result.error_pct[-1]:.3g} %"
         print(f"{msg} of arm length; policy written to {out}", file=sys.stderr)
@@ -521,7 +528,8 @@ def _main(argv) -> int:
             if not args.quiet:
                 r = m["refinement"]
                 print(f"imitation RMS {m['imitation']['rms_pct']:.2f} % of arm length; transfer "
-                      f"{m['transfer']['initial_tip_error_pct']:.2f} %; after {m['n_iterations']} "
+                      f"{m['transfer']['initial_tip_error_pct']:.2f} %{_floor_text(m['transfer']['reach_floor_pct'])}; "
+                      f"after {m['n_iterations']} "
                       "iterations: " + ", ".join(
                           f"{k} {v['tip_error_pct_mean'][-1]:.2f} +- {v['tip_error_pct_std'][-1]:.2f} %"
                           for k, v in r.items()) + f"; written to {args.out}", file=sys.stderr)

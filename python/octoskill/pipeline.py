@@ -162,6 +162,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         "robot": tr.robot.settings(),  # lengths in metres, angles in radians
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
+                     "reach_floor_pct": tr.reach_floor_pct,
                      "shape_error_pct": tr.shape_error_pct,
                      "method": tr.method, "scale": tr.scale, "length_scale": tr.length_scale,
                      "mount": tr.mount.tolist(), "mount_deg": tr.mount_deg,

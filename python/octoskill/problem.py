@@ -19,6 +19,13 @@ __all__ = ["EVAL_TIMES", "RefinementProblem", "split_covariances", "policy_vecto
 #: Times at which robot and octopus tips are compared (the paper's Fig. 6).
 EVAL_TIMES = (0.2, 0.5, 1.0)
 
+
+
+def tip_error_pct(tips, targets, arm_length: float) -> float:
+    """E in % of ``arm_length``: the mean distance of ``tips`` (n_eval, 3) from ``targets`` (n_eval, 3)."""
+    return 100 * float(np.linalg.norm(np.asarray(tips) - targets, axis=1).mean()) / arm_length
+
+
 #: A policy centre's entries: the inputs (s, t), then the outputs (u, v, e) (the core's).
 DIM = _core.POLICY_DIM
 OUTPUTS = slice(2, DIM)
@@ -299,8 +306,7 @@ class RefinementProblem:
         averaged as E is. No policy can do better: where the arm curls
         tighter than the modules may bend, this floor is above zero.
         """
-        goals = self.reachable_goals(starts, random_state)
-        return 100 * float(np.linalg.norm(goals - self.targets, axis=1).mean()) / self.arm_length
+        return tip_error_pct(self.reachable_goals(starts, random_state), self.targets, self.arm_length)
 
 
 #: A target this close to a reachable tip (fraction of the arm length) is reached.

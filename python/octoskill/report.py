@@ -308,6 +308,7 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
         ("module ends' mean distance from the arm (shape)", _pct(tr.get("shape_error_pct"))),
         ("tip error of the transferred policy (iteration 0 baseline)",
          _pct(tr.get("initial_tip_error_pct"))),
+        ("least tip error within the robot's limits (no policy does better)", _pct(tr.get("reach_floor_pct"))),
         ("time steps projected onto the limits", _num(tr.get("projected_time_steps"))),
     ]))
     fig("robot_surfaces.png")

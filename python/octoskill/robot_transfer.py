@@ -19,7 +19,15 @@ from .defaults import ROBOT_MODEL, TRANSFER
 from .dynamics import initial_velocity
 from .extraction import extract_modules, from_uve, link_surfaces, module_ends, module_of_link, to_uve
 from .link_chain import LinkChain, _check_rotation, cross_matrix
-from .problem import EVAL_TIMES, OUTPUTS, REACHED, RefinementProblem, policy_vector, split_covariances
+from .problem import (
+    EVAL_TIMES,
+    OUTPUTS,
+    REACHED,
+    RefinementProblem,
+    policy_vector,
+    split_covariances,
+    tip_error_pct,
+)
 from .robot import StiffFlop
 
 __all__ = ["Transfer", "transfer"]
@@ -62,6 +70,8 @@ class Transfer:
     extraction_error_pct : float or None
         Tip error E of ``params`` itself (before any model), % of arm length,
         with the robot between time steps where a rollout puts it.
+    reach_floor_pct : float
+        The least E any policy can reach, % of arm length (a property).
     shape_error_pct : float or None
         The module ends' mean distance from the arm, % of arm length (a
         property, see there).
@@ -110,6 +120,14 @@ class Transfer:
         if self.mount is None:
             return 0.0
         return float(np.degrees(np.arccos(np.clip((np.trace(self.mount) - 1) / 2, -1.0, 1.0))))
+
+    @property
+    def reach_floor_pct(self) -> float:
+        """The least tip error E any policy can reach, % of the arm length: the targets' mean distance
+        from ``problem.goals``, the nearest points the robot's tip reaches within its limits (0 where it
+        reaches every target; :meth:`RefinementProblem.reach_floor_pct
+        <octoskill.problem.RefinementProblem.reach_floor_pct>` solves for them again)."""
+        return tip_error_pct(self.problem.goals, self.targets, self.problem.arm_length)
 
     @property
     def shape_error_pct(self) -> float | None:
@@ -623,7 +641,7 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
         cells = [None]  # the model's own n_components
     # Judged above the floor no policy can beat: where a target is out of reach, what is left
     # for refinement to remove.
-    floor = 100 * float(np.linalg.norm(goals - targets, axis=1).mean()) / arm_length
+    floor = tip_error_pct(goals, targets, arm_length)
     tried = []
     for n_t_cells in cells:
         model = clone(template)
@@ -636,11 +654,10 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
     model, problem, initial_error = tried[keep]
     selection = [dict(cells=m.grid_cells_, n_components=m.n_components_, initial_tip_error_pct=err)
                  for m, _, err in tried] if len(cells) > 1 else None
-    e = np.linalg.norm(_robot_tips(robot, params) - targets, axis=1)
     return Transfer(robot=robot, problem=problem, method=method, scale=float(scale), octopus=octopus,
                     context=None if context is None else np.asarray(context, dtype=float),
                     octopus_tips=tips_oct, targets=targets, raw_params=raw, params=params,
                     n_projected=int(moved.sum()), link_surfaces=link_surfaces(params, n_links),
-                    model=model, extraction_error_pct=float(100 * e.mean() / arm_length),
+                    model=model, extraction_error_pct=tip_error_pct(_robot_tips(robot, params), targets, arm_length),
                     initial_tip_error_pct=initial_error, length_scale=by_lengths, policy_selection=selection,
                     mount=mount)
