@@ -69,6 +69,17 @@ def test_continuity_reaches_the_transfer_and_costs_the_shape(recording):
     r = sweep({**SMALL, "transfer.continuity": [0.0, 0.1]}, recordings=[recording], until="transfer")
     shape = r.column("transfer.shape_error_pct")
     assert shape[1] > shape[0] + 1.0, shape
+    assert (r.column("transfer.reach_floor_pct") == 0).all()  # the pull changes the motion, not the targets
+
+
+def test_sweep_reports_the_floor_where_targets_are_beyond_reach(recording):
+    """``transfer.reach_floor_pct``: at a third of the arm's scale the targets are beyond the robot's
+    reach with its base fixed (measured 28.7 %), and within it with the base turned."""
+    r = sweep({**SMALL, "transfer.scale": [0.3], "transfer.mount": ["fixed", "auto"]}, recordings=[recording],
+              until="transfer")
+    floor = r.column("transfer.reach_floor_pct")
+    assert floor[0] > 10 and floor[1] == 0, floor
+    assert (r.column("transfer.tip_error_pct") >= floor - 1e-9).all()
 
 
 def test_robot_settings_reach_the_transfer(recording):
@@ -81,6 +92,7 @@ def test_robot_settings_reach_the_transfer(recording):
         by_hand = o.transfer(chain, o.StiffFlop(n, 0.04), random_state=0)
         assert row["transfer.tip_error_pct"] == pytest.approx(by_hand.initial_tip_error_pct, rel=1e-12)
         assert row["transfer.shape_error_pct"] == pytest.approx(by_hand.shape_error_pct, rel=1e-12, abs=1e-12)
+        assert row["transfer.reach_floor_pct"] == by_hand.reach_floor_pct
     assert tip[0] != tip[1]
     with pytest.raises(ValueError, match="robot.bogus"):
         sweep({**SMALL, "robot.bogus": [1]}, recordings=[recording])

@@ -64,6 +64,7 @@ METRICS = (
     "imitation.rms_pct",        # DS-GMR reproduction against the smoothed arm, % of arm length
     "imitation.max_pct",
     "transfer.tip_error_pct",   # robot tip error before refinement, %
+    "transfer.reach_floor_pct",  # the least tip error within the robot's limits, % (0: every target reached)
     "transfer.shape_error_pct",  # the robot's module ends from the arm, % of arm length (NaN: one module)
     "refine.tip_error_pct",     # best tip error after the last iteration, %
     "seconds",                  # wall time of the run
@@ -216,6 +217,7 @@ def _run(spec: str, setting: dict, seed: int, until: str) -> dict:
     if STAGES.index(until) >= STAGES.index("transfer"):
         tr = transfer(chain, StiffFlop(**by_stage["robot"]), **{**by_stage["transfer"], "random_state": seed})
         row["transfer.tip_error_pct"] = float(tr.initial_tip_error_pct)
+        row["transfer.reach_floor_pct"] = tr.reach_floor_pct
         row["transfer.shape_error_pct"] = math.nan if tr.shape_error_pct is None else tr.shape_error_pct
         if until == "refine":
             res = refine(tr.problem, **{**by_stage["refine"], "random_state": seed})
