@@ -153,6 +153,22 @@ def test_tip_errors_in_the_tips_figure_are_the_rollouts(run):
     plots.plt.close(fig)
 
 
+def test_tip_error_figure_draws_the_floor_only_beyond_reach(run):
+    """``plot_errors(experiment, floor_pct)``: a dashed line at the least error any policy reaches,
+    named with it, where the targets are beyond the robot's reach; none where it reaches them."""
+    from octoskill import plots
+
+    exp = run[0]["experiment"]
+    for floor, drawn in ((0.0, False), (None, False), (2.5, True)):
+        fig = plots.plot_errors(exp, floor)
+        lines = [line for line in fig.axes[0].get_lines() if "beyond the robot's reach" in line.get_label()]
+        assert len(lines) == int(drawn)
+        if drawn:
+            assert set(lines[0].get_ydata()) == {floor} and "no policy below 2.5 %" in lines[0].get_label()
+            assert fig.axes[0].get_ylim()[1] > floor
+        plots.plt.close(fig)
+
+
 def test_scale_is_shown_against_the_length_scale():
     from octoskill.report import _scale_text
 

@@ -305,7 +305,7 @@ def _reach(args):
                    n_runs=args.runs, n_iterations=args.iterations, seed=args.seed)
     figures = [("arm_poses.png", lambda: plots.plot_arm_poses(octopus)),
                ("tips.png", lambda: plots.plot_tips(tr, best.policy)),
-               ("tip_error.png", lambda: plots.plot_errors(exp)),
+               ("tip_error.png", lambda: plots.plot_errors(exp, tr.reach_floor_pct)),
                ("workspace.png", lambda: plots.plot_workspace(
                    demonstrated, target_axes[None], end @ rb.T, labels=["octopus model"]))]
     with output_directory(out, force=args.force) as tmp:  # out changes only once all is written

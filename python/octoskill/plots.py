@@ -472,10 +472,22 @@ def plot_tips(transfer, refined_policy=None, *, instants=(0.2, 0.5, 1.0), per_mo
     return fig
 
 
-def plot_errors(experiment, *, title: str = "Self-refinement: tip error per iteration") -> Figure:
-    """Tip error (% of arm length) per iteration, mean and ±1 std band per method."""
+def plot_errors(experiment, floor_pct: float | None = None, *,
+                title: str = "Self-refinement: tip error per iteration") -> Figure:
+    """Tip error (% of arm length) per iteration, mean and ±1 std band per method.
+
+    ``floor_pct``: the least error any policy reaches (:attr:`Transfer.reach_floor_pct
+    <octoskill.robot_transfer.Transfer.reach_floor_pct>`), drawn as a dashed line where the
+    targets are beyond the robot's reach (above 0), so that a method ending on it is seen to
+    have reached what the robot can.
+    """
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
     lows, highs = [], []
+    if floor_pct is not None and floor_pct > 0:
+        ax.axhline(floor_pct, color="0.35", ls="--", lw=1,
+                   label=f"beyond the robot's reach: no policy below {floor_pct:.3g} %")
+        lows.append(floor_pct)
+        highs.append(floor_pct)
     n_runs = 0
     for m in experiment.runs:
         e = np.asarray(experiment.errors(m), dtype=float)
@@ -494,8 +506,10 @@ def plot_errors(experiment, *, title: str = "Self-refinement: tip error per iter
         ax.fill_between(it, np.maximum(lo, floor), mean + std, color=line.get_color(), alpha=0.2)
         lows.append(max(float(e.min()), floor))
         highs.append(float((mean + std).max()))
-    if lows and min(lows) > 0 and max(highs) / min(lows) > 100:
+    if lows and min(lows) > 0 and highs and max(highs) / min(lows) > 100:
         ax.set_yscale("log")
+    elif highs:
+        ax.set_ylim(0, 1.1 * max(highs))  # room above the curves, which may all lie near the top
     else:
         ax.set_ylim(bottom=0)
     ax.set_xlabel("iteration (0 = after the initial rollouts)")

@@ -464,7 +464,7 @@ _COST = {"surfaces.png": 0.6, "primitives.png": 0.55, "animation.gif": 0.4, "rob
 _INPUTS = {"smoothing.png": ("demo", "arm"), "surfaces.png": ("chain", "reproduction"),
            "arm_poses.png": ("chain",), "primitives.png": ("primitives",),
            "robot_surfaces.png": ("transfer",), "module_parameters.png": ("transfer", "experiment"),
-           "tips.png": ("transfer", "experiment"), "tip_error.png": ("experiment",),
+           "tips.png": ("transfer", "experiment"), "tip_error.png": ("transfer", "experiment"),
            "animation.gif": ("transfer", "experiment"), _VIEW: ("transfer", "experiment")}
 
 
@@ -481,7 +481,7 @@ def _job(name: str, objects: dict):
         "robot_surfaces.png": lambda: ("plot_robot_surfaces", (o["transfer"],)),
         "module_parameters.png": lambda: ("plot_module_parameters", (o["transfer"], policy)),
         "tips.png": lambda: ("plot_tips", (o["transfer"], policy)),
-        "tip_error.png": lambda: ("plot_errors", (o["experiment"],)),
+        "tip_error.png": lambda: ("plot_errors", (o["experiment"], o["transfer"].reach_floor_pct)),
         "animation.gif": lambda: ("animate", (o["transfer"], policy)),
         _VIEW: lambda: ("interactive_view", (o["transfer"], policy)),
     }
