@@ -66,6 +66,10 @@ def test_policy_roundtrip_is_bit_identical(tmp_path, transferred, refined):
     np.testing.assert_array_equal(view.octopus_tips, transferred.octopus_tips)
     np.testing.assert_array_equal(view.link_surfaces, transferred.link_surfaces)
     assert view.initial_tip_error_pct == transferred.initial_tip_error_pct
+    # What the view says of the transfer comes back: how it extracted, and what the robot cannot reach.
+    assert (view.method, view.continuity, view.scale) == (transferred.method, 0.0, transferred.scale)
+    assert view.reach_floor_pct == transferred.reach_floor_pct
+    np.testing.assert_array_equal(view.shape_error_pct, transferred.shape_error_pct)
     # A reloaded problem refines like the original.
     again = o.refine(back.problem, "rwr", n_iter=5, random_state=3)
     np.testing.assert_array_equal(again.policy, refined.policy)

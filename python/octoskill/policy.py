@@ -110,7 +110,8 @@ class RobotPolicy:
         """
         if not isinstance(tr, Transfer):
             raise TypeError(f"tr must be a Transfer (octoskill.transfer), got {type(tr).__name__}")
-        info = dict(transfer_method=tr.method, transfer_scale=tr.scale, transfer_length_scale=tr.length_scale,
+        info = dict(transfer_method=tr.method, transfer_continuity=tr.continuity,
+                    transfer_scale=tr.scale, transfer_length_scale=tr.length_scale,
                     initial_error_pct=tr.initial_tip_error_pct,
                     extraction_error_pct=tr.extraction_error_pct,
                     method=None, random_state=None, run=None, n_iter=0,
@@ -156,7 +157,7 @@ class RobotPolicy:
             link_surfaces=None if self.params is None else link_surfaces(self.params, len(p.s)),
             model=None, extraction_error_pct=self.meta.get("extraction_error_pct"),
             initial_tip_error_pct=float(p.rollouts(p.policy0)["error_pct"][0]),
-            length_scale=self.meta.get("transfer_length_scale"),
+            length_scale=self.meta.get("transfer_length_scale"), continuity=self.meta.get("transfer_continuity"),
             mount=self.mount)
 
     # -- persistence -------------------------------------------------------

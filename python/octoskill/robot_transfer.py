@@ -90,6 +90,9 @@ class Transfer:
         mount=...)``): the identity unless the base was turned. ``targets``,
         ``octopus`` and ``octopus_tips`` are in the robot's frame; ``targets
         @ mount.T`` are the same targets in the arm's.
+    continuity : float or None
+        The extraction's pull between time steps (``transfer(...,
+        continuity=...)``; 0 by default, ``None`` where unknown).
 
     The refinement aims at ``problem.goals``: the targets, or where one is
     out of reach, the nearest point the robot's tip can reach.
@@ -113,6 +116,7 @@ class Transfer:
     length_scale: float | None = None
     policy_selection: list | None = None
     mount: np.ndarray | None = None
+    continuity: float | None = None
 
     @property
     def mount_deg(self) -> float:
@@ -660,4 +664,4 @@ def transfer(chain_or_model, robot: StiffFlop | None = None, context=None, *,
                     n_projected=int(moved.sum()), link_surfaces=link_surfaces(params, n_links),
                     model=model, extraction_error_pct=tip_error_pct(_robot_tips(robot, params), targets, arm_length),
                     initial_tip_error_pct=initial_error, length_scale=by_lengths, policy_selection=selection,
-                    mount=mount)
+                    mount=mount, continuity=continuity)
