@@ -48,6 +48,7 @@ import octoskill as o
 import octoskill.primitives as prim
 import pytest
 from octoskill._validation import show
+from octoskill.extraction import module_ends
 from octoskill.persistence import save_arrays
 from octoskill.pipeline import run_demo
 from sklearn.exceptions import NotFittedError
@@ -630,8 +631,15 @@ for arg, bad, exc in [("method", "x", V), ("method", None, V), ("scale", "x", V)
                       ("n_links", 1, V),
                       ("n_links", 2.5, T), ("random_state", "x", T), ("mount", "tilted", V), ("mount", None, T),
                       ("mount", np.eye(2), V), ("mount", 2 * np.eye(3), V), ("mount", -np.eye(3), V),
-                      ("mount", np.full((3, 3), NAN), V)]:
+                      ("mount", np.full((3, 3), NAN), V), ("continuity", -0.1, V), ("continuity", NAN, V),
+                      ("continuity", True, T), ("continuity", "x", T)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.transfer(c.chain, **{a: b}), exc, arg)
+case(E, "continuity with the chord extraction", lambda c: o.transfer(c.chain, method="chord", continuity=0.1), V,
+     "continuity")
+E = "extraction.module_ends"
+for args, exc, name in [((3, 4), V, "n_modules"), ((0, 1), V, "n_links"), ((5, 0), V, "n_modules"),
+                        ((5.5, 2), T, "n_links"), ((5, True), T, "n_modules")]:
+    case(E, f"module_ends{args!r}", lambda c, a=args: module_ends(*a), exc, name)
 case(E, "gamma='x'", lambda c: o.transfer(c.chain, gamma="x"), VT, "gamma")
 for arg, bad, exc in [("n_components", 0, V), ("n_components", True, T), ("n_components", 10_000, V),
                       ("kp", 0.0, V), ("kp", -1.0, V)]:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from ._validation import as_float_array, check_choice, check_float
+from ._validation import as_float_array, check_choice, check_float, check_int
 from .defaults import EXTRACTIONS
 from .link_chain import LinkChain, euler_zyx_angles
 from .robot import StiffFlop, cc_transform
@@ -43,6 +43,10 @@ def module_ends(n_links: int, n_modules: int) -> np.ndarray:
 
     The last is the tip (``n_links``); the others are where the next module starts.
     """
+    n_links = check_int(n_links, "n_links", minimum=1)
+    n_modules = check_int(n_modules, "n_modules", minimum=1)
+    if n_modules > n_links:
+        raise ValueError(f"n_modules must be at most n_links ({n_links}): every module needs a link, got {n_modules}")
     mol = module_of_link(n_links, n_modules)
     return np.array([np.flatnonzero(mol == m)[-1] + 1 for m in range(n_modules)], dtype=int)
 
