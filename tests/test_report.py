@@ -169,6 +169,16 @@ def test_tip_error_figure_draws_the_floor_only_beyond_reach(run):
         plots.plt.close(fig)
 
 
+def test_floor_is_shown_with_the_targets_beyond_reach():
+    """The report's floor row names each target beyond the robot's reach (sim-09's gaps) and no other."""
+    from octoskill.report import _floor_text
+
+    assert _floor_text(1.64, [4.92, 0.0003, 0.0]) == "1.64 % (beyond reach at t = 0.2: 4.92 %)"
+    assert _floor_text(3.0, [4.0, 5.0, 0.0]) == "3 % (beyond reach at t = 0.2: 4 %; t = 0.5: 5 %)"
+    assert _floor_text(0.0, [0.0, 0.0, 0.0]) == "0 %"
+    assert _floor_text(None, None) == "–"  # a summary from before the floor was recorded
+
+
 def test_scale_is_shown_against_the_length_scale():
     from octoskill.report import _scale_text
 

@@ -298,7 +298,7 @@ def _reach(args):
                    demonstrated_targets_m=demonstrated.tolist(),
                    octopus_end_tip_error_pct=float(100 * np.linalg.norm(end - target) / octopus.arm_length),
                    robot_tip_error_pct_before=tr.initial_tip_error_pct,
-                   robot_reach_floor_pct=tr.reach_floor_pct,
+                   robot_reach_floor_pct=tr.reach_floor_pct, robot_reach_gaps_pct=tr.reach_gaps_pct.tolist(),
                    robot_tip_error_pct_after=float(final.min()),
                    robot_tip_error_pct_mean=float(final.mean()), robot=robot.settings(),
                    robot_mount=tr.mount.tolist(), robot_mount_deg=tr.mount_deg,
@@ -315,7 +315,7 @@ def _reach(args):
     if not args.quiet:
         print(f"octopus model ends {metrics['octopus_end_tip_error_pct']:.2f} % of arm length from the target; "
               f"robot tip error {tr.initial_tip_error_pct:.2f} % -> {best.error_pct[-1]:.3g} %"
-              f"{_floor_text(tr.reach_floor_pct)} after "
+              f"{_floor_text(tr.reach_gaps_pct)} after "
               f"{args.iterations} iterations of RWR (best of {args.runs} runs); written to {out}", file=sys.stderr)
 
 
@@ -384,9 +384,16 @@ def _heldout(args):
               file=sys.stderr)
 
 
-def _floor_text(floor_pct: float) -> str:
-    """What the one-line summaries add where a target is beyond the robot's reach (the floor of E)."""
-    return f" (beyond the robot's reach: no policy below {floor_pct:.2f} %)" if floor_pct >= 0.005 else ""
+def _floor_text(gaps_pct) -> str:
+    """What the one-line summaries add where a target is beyond the robot's reach: when, and the floor of
+    E (the gaps' mean; ``Transfer.reach_gaps_pct``)."""
+    from .problem import beyond_reach
+
+    beyond = beyond_reach(gaps_pct)
+    if not beyond:
+        return ""
+    when = ", ".join(f"{t:g}" for t, _ in beyond)
+    return f" (beyond the robot's reach at t = {when}: no policy below {sum(gaps_pct) / len(gaps_pct):.2f} %)"
 
 
 def _transfer(args):
@@ -406,7 +413,7 @@ def _transfer(args):
     policy = RobotPolicy.from_transfer(tr, result)
     policy.save(out, overwrite=args.force)
     if not args.quiet:
-        msg = f"transfer ({tr.method}) tip error {tr.initial_tip_error_pct:.2f} %{_floor_text(tr.reach_floor_pct)}"
+        msg = f"transfer ({tr.method}) tip error {tr.initial_tip_error_pct:.2f} %{_floor_text(tr.reach_gaps_pct)}"
         if result is not None:
             msg += f"; after {args.iterations} iterations of {args.refine}: {result.error_pct[-1]:.3g} %"
         print(f"{msg} of arm length; policy written to {out}", file=sys.stderr)
@@ -528,7 +535,7 @@ def _main(argv) -> int:
             if not args.quiet:
                 r = m["refinement"]
                 print(f"imitation RMS {m['imitation']['rms_pct']:.2f} % of arm length; transfer "
-                      f"{m['transfer']['initial_tip_error_pct']:.2f} %{_floor_text(m['transfer']['reach_floor_pct'])}; "
+                      f"{m['transfer']['initial_tip_error_pct']:.2f} %{_floor_text(m['transfer']['reach_gaps_pct'])}; "
                       f"after {m['n_iterations']} "
                       "iterations: " + ", ".join(
                           f"{k} {v['tip_error_pct_mean'][-1]:.2f} +- {v['tip_error_pct_std'][-1]:.2f} %"

@@ -163,6 +163,7 @@ def run_demo(data=None, out="octoskill-out", *, runs: int = EXPERIMENT["n_runs"]
         "transfer": {"initial_tip_error_pct": tr.initial_tip_error_pct,
                      "extraction_tip_error_pct": tr.extraction_error_pct,
                      "reach_floor_pct": tr.reach_floor_pct,
+                     "reach_gaps_pct": tr.reach_gaps_pct.tolist(),  # at t = 0.2, 0.5, 1
                      "shape_error_pct": tr.shape_error_pct,
                      "method": tr.method, "scale": tr.scale, "length_scale": tr.length_scale,
                      "mount": tr.mount.tolist(), "mount_deg": tr.mount_deg,

@@ -312,6 +312,16 @@ class RefinementProblem:
 #: A target this close to a reachable tip (fraction of the arm length) is reached.
 REACHED = 1e-6
 
+#: From how far beyond the robot's reach (% of the arm length) a target is said to be, in the
+#: summaries and the report (which print % to two decimals).
+SHOWN_GAP_PCT = 0.005
+
+
+def beyond_reach(gaps_pct) -> list[tuple[float, float]]:
+    """``(t, gap)`` of the :data:`EVAL_TIMES` whose target lies at least :data:`SHOWN_GAP_PCT` beyond
+    the robot's reach, given every target's gap (``Transfer.reach_gaps_pct``)."""
+    return [(t, float(g)) for t, g in zip(EVAL_TIMES, gaps_pct) if g >= SHOWN_GAP_PCT]
+
 
 def split_covariances(cov: np.ndarray):
     """First eigencomponents ``sqrt(lambda_1) v_1`` (K, D) and the remaining covariances.

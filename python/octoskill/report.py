@@ -155,6 +155,15 @@ def _pct(value) -> str:
     return _num(value, ".3g", "%")
 
 
+def _floor_text(floor, gaps) -> str:
+    """The floor of E, and the targets beyond the robot's reach with their gaps."""
+    from .problem import beyond_reach
+
+    beyond = beyond_reach(gaps or [])
+    where = "; ".join(f"t = {t:g}: {_pct(g)}" for t, g in beyond)
+    return _pct(floor) + (f" (beyond reach at {where})" if where else "")
+
+
 def _table(header, rows) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
@@ -308,7 +317,8 @@ def _html(metrics: dict, figures: list[Path], best_method, experiment=None, view
         ("module ends' mean distance from the arm (shape)", _pct(tr.get("shape_error_pct"))),
         ("tip error of the transferred policy (iteration 0 baseline)",
          _pct(tr.get("initial_tip_error_pct"))),
-        ("least tip error within the robot's limits (no policy does better)", _pct(tr.get("reach_floor_pct"))),
+        ("least tip error within the robot's limits (no policy does better)",
+         _floor_text(tr.get("reach_floor_pct"), tr.get("reach_gaps_pct"))),
         ("time steps projected onto the limits", _num(tr.get("projected_time_steps"))),
     ]))
     fig("robot_surfaces.png")

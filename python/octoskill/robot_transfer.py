@@ -70,8 +70,9 @@ class Transfer:
     extraction_error_pct : float or None
         Tip error E of ``params`` itself (before any model), % of arm length,
         with the robot between time steps where a rollout puts it.
-    reach_floor_pct : float
-        The least E any policy can reach, % of arm length (a property).
+    reach_gaps_pct, reach_floor_pct : ndarray, shape (n_eval,); float
+        How far each target lies beyond the robot's reach, and the least E
+        any policy can reach (their mean), % of arm length (properties).
     shape_error_pct : float or None
         The module ends' mean distance from the arm, % of arm length (a
         property, see there).
@@ -126,11 +127,18 @@ class Transfer:
         return float(np.degrees(np.arccos(np.clip((np.trace(self.mount) - 1) / 2, -1.0, 1.0))))
 
     @property
+    def reach_gaps_pct(self) -> np.ndarray:
+        """How far each target lies beyond the robot's reach, (n_eval,), % of the arm length: its
+        distance from ``problem.goals``, the nearest point the robot's tip reaches within its limits
+        (0 where it reaches it), at :data:`~octoskill.problem.EVAL_TIMES`."""
+        return 100 * np.linalg.norm(self.problem.goals - self.targets, axis=1) / self.problem.arm_length
+
+    @property
     def reach_floor_pct(self) -> float:
-        """The least tip error E any policy can reach, % of the arm length: the targets' mean distance
-        from ``problem.goals``, the nearest points the robot's tip reaches within its limits (0 where it
-        reaches every target; :meth:`RefinementProblem.reach_floor_pct
-        <octoskill.problem.RefinementProblem.reach_floor_pct>` solves for them again)."""
+        """The least tip error E any policy can reach, % of the arm length: the mean of
+        :attr:`reach_gaps_pct`, as E averages (0 where the robot reaches every target;
+        :meth:`RefinementProblem.reach_floor_pct <octoskill.problem.RefinementProblem.reach_floor_pct>`
+        solves for the nearest points again)."""
         return tip_error_pct(self.problem.goals, self.targets, self.problem.arm_length)
 
     @property
