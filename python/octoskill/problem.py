@@ -20,7 +20,6 @@ __all__ = ["EVAL_TIMES", "RefinementProblem", "split_covariances", "policy_vecto
 EVAL_TIMES = (0.2, 0.5, 1.0)
 
 
-
 def tip_error_pct(tips, targets, arm_length: float) -> float:
     """E in % of ``arm_length``: the mean distance of ``tips`` (n_eval, 3) from ``targets`` (n_eval, 3)."""
     return 100 * float(np.linalg.norm(np.asarray(tips) - targets, axis=1).mean()) / arm_length
