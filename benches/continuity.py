@@ -44,7 +44,7 @@ def row(name, demo, n_modules, weight):
     at_steps = np.linalg.norm(tr.robot.tip(tr.params) - tr.octopus_tips, axis=1)
     free = tr.params if weight == 0 else extract_modules(tr.octopus, n_modules, "tip", tr.robot)
     reached = np.linalg.norm(tr.robot.tip(free) - tr.octopus_tips, axis=1) < 1e-6 * tr.octopus.arm_length
-    paper = o.transfer(chain, o.StiffFlop(n_modules=n_modules), random_state=0,
+    paper = o.transfer(chain, o.StiffFlop(n_modules=n_modules), continuity=weight, random_state=0,
                        policy_model=o.SurfaceDSGMR(**{**ROBOT_MODEL, "n_components": 3, "layout": "em"}))
     length = tr.octopus.arm_length
     return dict(member=name, modules=n_modules, weight=weight, before=tr.initial_tip_error_pct,
