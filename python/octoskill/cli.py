@@ -315,7 +315,7 @@ def _reach(args):
     if not args.quiet:
         print(f"octopus model ends {metrics['octopus_end_tip_error_pct']:.2f} % of arm length from the target; "
               f"robot tip error {tr.initial_tip_error_pct:.2f} % -> {best.error_pct[-1]:.3g} %"
-              f"{_floor_text(tr.reach_gaps_pct)} after "
+              f"{_floor_text(tr.reach_gaps_pct, tr.reach_floor_pct)} after "
               f"{args.iterations} iterations of RWR (best of {args.runs} runs); written to {out}", file=sys.stderr)
 
 
@@ -384,16 +384,16 @@ def _heldout(args):
               file=sys.stderr)
 
 
-def _floor_text(gaps_pct) -> str:
-    """What the one-line summaries add where a target is beyond the robot's reach: when, and the floor of
-    E (the gaps' mean; ``Transfer.reach_gaps_pct``)."""
+def _floor_text(gaps_pct, floor_pct: float) -> str:
+    """What the one-line summaries add where a target is beyond the robot's reach: when
+    (``Transfer.reach_gaps_pct``), and the floor of E (``Transfer.reach_floor_pct``)."""
     from .problem import beyond_reach
 
     beyond = beyond_reach(gaps_pct)
     if not beyond:
         return ""
     when = ", ".join(f"{t:g}" for t, _ in beyond)
-    return f" (beyond the robot's reach at t = {when}: no policy below {sum(gaps_pct) / len(gaps_pct):.2f} %)"
+    return f" (beyond the robot's reach at t = {when}: no policy below {floor_pct:.2f} %)"
 
 
 def _transfer(args):
@@ -413,7 +413,8 @@ def _transfer(args):
     policy = RobotPolicy.from_transfer(tr, result)
     policy.save(out, overwrite=args.force)
     if not args.quiet:
-        msg = f"transfer ({tr.method}) tip error {tr.initial_tip_error_pct:.2f} %{_floor_text(tr.reach_gaps_pct)}"
+        msg = (f"transfer ({tr.method}) tip error {tr.initial_tip_error_pct:.2f} %"
+               f"{_floor_text(tr.reach_gaps_pct, tr.reach_floor_pct)}")
         if result is not None:
             msg += f"; after {args.iterations} iterations of {args.refine}: {result.error_pct[-1]:.3g} %"
         print(f"{msg} of arm length; policy written to {out}", file=sys.stderr)
@@ -533,9 +534,9 @@ def _main(argv) -> int:
                          figures=not args.no_figures, robot=_robot(args), scale=_scale(args),
                          mount=_mount(args))
             if not args.quiet:
-                r = m["refinement"]
+                r, t = m["refinement"], m["transfer"]
                 print(f"imitation RMS {m['imitation']['rms_pct']:.2f} % of arm length; transfer "
-                      f"{m['transfer']['initial_tip_error_pct']:.2f} %{_floor_text(m['transfer']['reach_gaps_pct'])}; "
+                      f"{t['initial_tip_error_pct']:.2f} %{_floor_text(t['reach_gaps_pct'], t['reach_floor_pct'])}; "
                       f"after {m['n_iterations']} "
                       "iterations: " + ", ".join(
                           f"{k} {v['tip_error_pct_mean'][-1]:.2f} +- {v['tip_error_pct_std'][-1]:.2f} %"
