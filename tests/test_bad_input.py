@@ -635,7 +635,7 @@ for arg, bad, exc in [("method", "x", V), ("method", None, V), ("scale", "x", V)
                       ("continuity", True, T), ("continuity", "x", T)]:
     case(E, f"{arg}={bad!r}", lambda c, a=arg, b=bad: o.transfer(c.chain, **{a: b}), exc, arg)
 case(E, "continuity with the chord extraction", lambda c: o.transfer(c.chain, method="chord", continuity=0.1), V,
-     "continuity")
+     "continuity applies to method='tip'")
 E = "extraction.module_ends"
 for args, exc, name in [((3, 4), V, "n_modules"), ((0, 1), V, "n_links"), ((5, 0), V, "n_modules"),
                         ((5.5, 2), T, "n_links"), ((5, True), T, "n_modules")]:

@@ -520,12 +520,6 @@ def test_transfer_bad_arguments(chain):
         o.transfer(chain, method="best")
     with pytest.raises(ValueError, match="scale"):
         o.transfer(chain, scale=-1.0)
-    with pytest.raises(ValueError, match="continuity"):
-        o.transfer(chain, continuity=-0.1)
-    with pytest.raises(TypeError, match="continuity"):
-        o.transfer(chain, continuity="smooth")
-    with pytest.raises(ValueError, match="continuity applies to method='tip'"):
-        o.transfer(chain, method="chord", continuity=0.1)
     with pytest.raises(ValueError, match="n_modules"):
         o.StiffFlop(n_modules=0)
     with pytest.raises(ValueError, match="module_length"):
