@@ -257,3 +257,52 @@ def test_figure_processes():
         FigureWork(n_jobs=0)
     with pytest.raises(TypeError, match="n_jobs"):
         FigureWork(n_jobs="2")
+
+
+def _started_work(run):
+    """A FigureWork of one worker, drawing the arm's poses."""
+    from octoskill.report import FigureWork
+
+    work = FigureWork(n_jobs=2)
+    assert work.submit_ready(chain=run[0]["chain"]) == ["arm_poses.png"]
+    return work
+
+
+def _gone(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_figure_work_block_stops_the_workers(run):
+    """A ``with`` block that ends in an error: its workers are gone and its files removed when it ends."""
+    with pytest.raises(RuntimeError, match="a step after the figures were handed out"):
+        with _started_work(run) as work:
+            pids = list(work._executor._processes)
+            staging = work._staging
+            assert pids and staging.is_dir()
+            raise RuntimeError("a step after the figures were handed out")
+    assert not staging.exists()
+    assert all(_gone(pid) for pid in pids)
+
+
+def test_figure_work_goes_when_dropped(run):
+    """Dropped mid-figure, a FigureWork is freed at once, in the thread that drops it: no cycle
+    (its futures' callbacks) leaves it to the garbage collector, which runs in whatever thread
+    allocates, loky's own among them, where stopping the executor deadlocks."""
+    import gc
+    import weakref
+
+    work = _started_work(run)
+    staging, pids, ref = work._staging, list(work._executor._processes), weakref.ref(work)
+    gc.disable()
+    try:
+        del work
+        assert ref() is None
+    finally:
+        gc.enable()
+    assert not staging.exists() and all(_gone(pid) for pid in pids)

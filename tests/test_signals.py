@@ -87,6 +87,17 @@ def _alive_in_group(pgid: int) -> list:
     return alive
 
 
+def _left_alive(pgid: int) -> list:
+    """The processes of group ``pgid`` still alive once its leader has exited and 30 s have passed.
+
+    The run's other processes (figure workers, loky's helper) go with it, not always at once.
+    """
+    deadline = time.monotonic() + 30
+    while _alive_in_group(pgid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return _alive_in_group(pgid)
+
+
 def interrupt(tmp_path: Path, moment: str, signum: int, *, force: bool = False, command=("demo",)) -> dict:
     """Run ``octoskill COMMAND --out OUT``, signal it at ``moment``; what is left (a dict)."""
     parent = tmp_path / "runs"
@@ -131,14 +142,10 @@ def interrupt(tmp_path: Path, moment: str, signum: int, *, force: bool = False, 
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
-    # the run's other processes (figure workers, loky's helper) go with it
-    deadline = time.monotonic() + 30
-    while _alive_in_group(proc.pid) and time.monotonic() < deadline:
-        time.sleep(0.1)
     return {"moment": seen, "code": code, "stderr": stderr_path.read_text(errors="replace"),
             "out": out, "before": before, "after": _snapshot(out),
             "temporaries": [p.name for p in _temporaries(parent, out)],
-            "alive": _alive_in_group(proc.pid)}
+            "alive": _left_alive(proc.pid)}
 
 
 def _check(result, signum, moment):
@@ -206,3 +213,56 @@ def test_interrupt_wrapped_by_an_import_is_still_an_interrupt(tmp_path, monkeypa
     monkeypatch.setattr(octoskill.pipeline, "run_demo", run_demo)
     assert cli.main(["demo", "--out", str(tmp_path / "out"), "--quiet"]) == code
     assert capsys.readouterr().err.splitlines() == [message]
+
+
+HANDOVER_INTERRUPTED = """
+import signal, sys, threading
+import octoskill as o
+from octoskill.report import FigureWork
+
+chain = o.decompose(o.smooth(o.synthetic_reach(seed=0)))
+work = FigureWork(n_jobs=2)
+ids = work._executor._work_ids   # where loky's submit queues a job it has registered
+put = ids.put
+
+def ctrl_c_elsewhere():
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.raise_signal(signal.SIGINT)
+
+def a_call():  # Python runs a pending signal's handler at a call
+    pass
+
+def interrupted_put(*args, **kwargs):
+    ids.put = put
+    thread = threading.Thread(target=ctrl_c_elsewhere)
+    thread.start()
+    thread.join()
+    a_call()
+    return put(*args, **kwargs)
+
+ids.put = interrupted_put
+try:
+    work.submit_ready(chain=chain)
+except KeyboardInterrupt:
+    print("interrupted")
+    sys.exit(130)
+print("not interrupted")
+"""
+
+
+def test_ctrl_c_while_a_figure_is_handed_over_lets_python_exit():
+    """A Ctrl-C that the system delivers to another thread while a figure is handed to a worker
+    (inside loky's ``submit``; seen in CI) is raised after the hand-over: the job is queued, and
+    Python, left to clean up at exit, exits. Raised mid-``submit``, it left the job registered but
+    never queued, and the exit waited for it for ever."""
+    proc = subprocess.Popen([sys.executable, "-c", HANDOVER_INTERRUPTED], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        out, err = proc.communicate(timeout=300)  # a hang, not a time: it exits in seconds
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)  # its workers with it, which hold its pipes
+            proc.communicate()
+    assert (proc.returncode, out) == (130, "interrupted\n"), err[-2000:]
+    assert _left_alive(proc.pid) == []

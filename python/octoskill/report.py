@@ -518,7 +518,8 @@ class FigureWork:
         Files drawn early wait in a temporary directory beside this path
         (``.NAME.figures.*.tmp``; the system's temporary directory if its
         folder does not exist yet). It is removed by :meth:`finish`, by
-        :meth:`cancel`, or when this object is collected or Python exits.
+        :meth:`cancel`, at the end of a ``with`` block, or when this object
+        is collected or Python exits.
     """
 
     def __init__(self, n_jobs: int | None = None, *, dpi: float | None = None, near=None):
@@ -540,10 +541,10 @@ class FigureWork:
         self._executor = None
         if self._processes > 1:
             self._executor = _executor(self._processes - 1)
-            with _deaf_to_ctrl_c():  # the workers start here
+            with _handing_over():  # the workers start here
                 warm = [self._executor.submit(_warm) for _ in range(self._processes - 1)]
             for future in warm:
-                future.add_done_callback(self._feed)
+                future.add_done_callback(_weakly(self._feed))
         # Clean up whatever way the run ends (error, interrupt, exit).
         self._cleanup = weakref.finalize(self, _remove, self._executor, str(self._staging))
 
@@ -574,19 +575,26 @@ class FigureWork:
                 name = self._waiting.pop(0)
                 function, args = _job(name, self._objects)
                 try:
-                    with _deaf_to_ctrl_c():
+                    with _handing_over():  # the job is handed over and recorded, or neither
                         future = self._executor.submit(_draw, name, function, args, str(self._staging),
                                                        self._dpi)
+                        self._futures[name] = future
                 except RuntimeError:  # shut down meanwhile (Python exiting)
                     self._stopped = True
                     break
-                self._futures[name] = future
                 busy += 1
-                future.add_done_callback(self._feed)
+                future.add_done_callback(_weakly(self._feed))
             self._lock.notify_all()
 
     def cancel(self) -> None:
         """Stop the workers at once and remove what was drawn."""
+        self._stop()
+
+    def __enter__(self) -> FigureWork:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        """Whatever way the block ends (error, interrupt), the workers stop and the drawn files go."""
         self._stop()
 
     def _stop(self) -> None:
@@ -709,24 +717,45 @@ def _executor(workers: int):
 
 
 @contextmanager
-def _deaf_to_ctrl_c():
-    """SIGINT held while worker processes are started, which keep it held from birth.
+def _handing_over():
+    """Ctrl-C and SIGTERM held while work is handed to the workers (and they start).
 
-    A Ctrl-C reaches the whole process group; a worker still starting Python
-    would die of it with a traceback of its own. A blocked signal stays
-    blocked across fork and exec, so the workers never see one (their
-    initializer ignores it too). Here it is blocked, not ignored: one that
-    arrives meanwhile is not lost but delivered (to this process's Python
-    handler, as ever) as soon as the block ends.
+    An interrupt raised inside loky's ``submit`` can leave a job registered
+    but never queued: the executor then waits for it for ever when Python
+    exits (a Ctrl-C that hangs). The signals' handlers are therefore swapped
+    meanwhile (:func:`signals_deferred`): one that arrives, whichever thread
+    the system wakes, is raised once the job is handed over. SIGINT is also
+    blocked in this thread, and a blocked signal stays blocked across fork
+    and exec: a worker started meanwhile never sees a Ctrl-C to the process
+    group (which would kill it, still starting Python, with a traceback of
+    its own), and its initializer then ignores SIGINT.
     """
     if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    with signals_deferred():
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _weakly(method):
+    """``method`` as a future's done-callback that does not keep its object alive.
+
+    A bound method held by a future that its object holds is a cycle: the
+    object would go only when the cyclic garbage collector runs, in whatever
+    thread allocates then; in loky's own, stopping the executor deadlocks.
+    """
+    ref = weakref.WeakMethod(method)
+
+    def call(*args):
+        bound = ref()
+        if bound is not None:
+            bound(*args)
+
+    return call
 
 
 def _warm():
