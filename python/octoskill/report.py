@@ -579,11 +579,11 @@ class FigureWork:
                         future = self._executor.submit(_draw, name, function, args, str(self._staging),
                                                        self._dpi)
                         self._futures[name] = future
+                        future.add_done_callback(_weakly(self._feed))
                 except RuntimeError:  # shut down meanwhile (Python exiting)
                     self._stopped = True
                     break
                 busy += 1
-                future.add_done_callback(_weakly(self._feed))
             self._lock.notify_all()
 
     def cancel(self) -> None:
@@ -730,10 +730,10 @@ def _handing_over():
     group (which would kill it, still starting Python, with a traceback of
     its own), and its initializer then ignores SIGINT.
     """
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    with signals_deferred():
+    with signals_deferred():  # in the main thread; elsewhere no handler runs
+        if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+            yield
+            return
         previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             yield
