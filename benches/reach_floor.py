@@ -102,7 +102,7 @@ def row(name, demo, n_modules, samples):
     robot = o.StiffFlop(n_modules=n_modules)
     chain = o.decompose(o.smooth(demo))
     tr = o.transfer(chain, robot, random_state=0)
-    floor = tr.problem.reach_floor_pct()
+    floor = tr.reach_floor_pct
     # The targets in the arm's own base frame (before any tilt), in arm lengths.
     targets = _at_eval_times(chain.base_positions()[:, -1]) / chain.arm_length
     rest = n_modules  # the robot's length at rest, in module lengths

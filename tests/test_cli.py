@@ -138,7 +138,6 @@ def test_mount_option_reaches_the_transfer(tmp_path):
     assert f"no policy below {fixed.reach_floor_pct:.2f} %" in said["fixed"] and fixed.reach_floor_pct > 10
     when = ", ".join(f"{t:g}" for t, gap in zip((0.2, 0.5, 1.0), fixed.reach_gaps_pct) if gap >= 0.005)
     assert f"beyond the robot's reach at t = {when}:" in said["fixed"] and when
-    assert fixed.reach_gaps_pct.mean() == pytest.approx(fixed.reach_floor_pct, rel=1e-12)
     assert "beyond the robot's reach" not in said["auto"], said["auto"]
 
 

@@ -506,7 +506,7 @@ def plot_errors(experiment, floor_pct: float | None = None, *,
         ax.fill_between(it, np.maximum(lo, floor), mean + std, color=line.get_color(), alpha=0.2)
         lows.append(max(float(e.min()), floor))
         highs.append(float((mean + std).max()))
-    if lows and min(lows) > 0 and highs and max(highs) / min(lows) > 100:
+    if lows and min(lows) > 0 and max(highs) / min(lows) > 100:
         ax.set_yscale("log")
     elif highs:
         ax.set_ylim(0, 1.1 * max(highs))  # room above the curves, which may all lie near the top

@@ -139,7 +139,7 @@ class Transfer:
         :attr:`reach_gaps_pct`, as E averages (0 where the robot reaches every target;
         :meth:`RefinementProblem.reach_floor_pct <octoskill.problem.RefinementProblem.reach_floor_pct>`
         solves for the nearest points again)."""
-        return tip_error_pct(self.problem.goals, self.targets, self.problem.arm_length)
+        return float(self.reach_gaps_pct.mean())
 
     @property
     def shape_error_pct(self) -> float | None:

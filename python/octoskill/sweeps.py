@@ -218,7 +218,8 @@ def _run(spec: str, setting: dict, seed: int, until: str) -> dict:
         tr = transfer(chain, StiffFlop(**by_stage["robot"]), **{**by_stage["transfer"], "random_state": seed})
         row["transfer.tip_error_pct"] = float(tr.initial_tip_error_pct)
         row["transfer.reach_floor_pct"] = tr.reach_floor_pct
-        row["transfer.shape_error_pct"] = math.nan if tr.shape_error_pct is None else tr.shape_error_pct
+        shape = tr.shape_error_pct  # a property that computes
+        row["transfer.shape_error_pct"] = math.nan if shape is None else shape
         if until == "refine":
             res = refine(tr.problem, **{**by_stage["refine"], "random_state": seed})
             row["refine.tip_error_pct"] = float(res.error_pct[-1])
