@@ -306,3 +306,17 @@ def test_figure_work_goes_when_dropped(run):
     finally:
         gc.enable()
     assert not staging.exists() and all(_gone(pid) for pid in pids)
+
+
+def test_figure_work_stopped_right_after_a_hand_over_stops_cleanly(run, monkeypatch):
+    """Stopped the moment a figure is handed out (a Ctrl-C then), loky's manager thread ends without
+    an error of its own, whose traceback would follow the interrupt on stderr. Before the wait for
+    it to take the job from its queue, 5 in 100 such stops failed there (a KeyError)."""
+    import threading
+
+    failed = []
+    monkeypatch.setattr(threading, "excepthook", lambda a: failed.append(f"{a.thread.name}: {a.exc_type.__name__}"))
+    for _ in range(100):
+        with _started_work(run):
+            pass
+    assert failed == []

@@ -222,6 +222,8 @@ from octoskill.report import FigureWork
 
 chain = o.decompose(o.smooth(o.synthetic_reach(seed=0)))
 work = FigureWork(n_jobs=2)
+for warm in work._warm:  # the worker started, so that the figure is handed over at once, as in a demo
+    warm.result()
 ids = work._executor._work_ids   # where loky's submit queues a job it has registered
 put = ids.put
 

@@ -18,6 +18,7 @@ import shutil
 import signal
 import tempfile
 import threading
+import time
 import weakref
 from contextlib import contextmanager
 from pathlib import Path
@@ -538,15 +539,16 @@ class FigureWork:
                                                   dir=near.parent))
         else:
             self._staging = Path(tempfile.mkdtemp(prefix="octoskill-figures-"))
-        self._executor = None
+        self._executor, self._warm = None, []
         if self._processes > 1:
             self._executor = _executor(self._processes - 1)
             with _handing_over():  # the workers start here
-                warm = [self._executor.submit(_warm) for _ in range(self._processes - 1)]
-            for future in warm:
+                self._warm = [self._executor.submit(_warm) for _ in range(self._processes - 1)]
+            for future in self._warm:
                 future.add_done_callback(_weakly(self._feed))
         # Clean up whatever way the run ends (error, interrupt, exit).
-        self._cleanup = weakref.finalize(self, _remove, self._executor, str(self._staging))
+        self._cleanup = weakref.finalize(self, _remove, self._executor, str(self._staging),
+                                         self._warm, self._futures)
 
     def submit_ready(self, **objects) -> list[str]:
         """Hand out every figure whose inputs are now all given; the names handed out.
@@ -570,7 +572,8 @@ class FigureWork:
     def _feed(self, *_) -> None:
         """Hand the next waiting figures to the workers that are free (also a done-callback)."""
         with self._lock:
-            busy = sum(not f.done() for f in self._futures.values())
+            # The workers' warm-up counts: never more jobs out than workers (see _remove).
+            busy = sum(not f.done() for f in (*self._warm, *self._futures.values()))
             while self._waiting and busy < self._processes - 1 and not self._stopped:
                 name = self._waiting.pop(0)
                 function, args = _job(name, self._objects)
@@ -672,18 +675,34 @@ class FigureWork:
         return done
 
 
-def _remove(executor, staging: str) -> None:
+def _remove(executor, staging: str, warm: list, futures: dict) -> None:
     """Stop the workers (now, mid-figure if need be) and remove the figures' temporary directory.
 
     Ctrl-C and SIGTERM wait until both are done: an interrupt here would
-    leave the directory behind.
+    leave the directory behind. ``warm`` and ``futures`` are the jobs handed
+    out (the warm-ups, the figures by name).
     """
     with signals_deferred():
         if executor is not None:
+            _until_taken([*warm, *futures.values()])
             # wait: loky's manager thread must see its workers go before this
             # process does, or it reports their end as an error of its own
             executor.shutdown(wait=True, kill_workers=True)
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def _until_taken(jobs, timeout: float = 2.0) -> None:
+    """Wait until loky's manager thread has taken every job of ``jobs`` (futures) from its queue.
+
+    Stopped with ``kill_workers`` while a job still waits there, that thread
+    fails on it (a ``KeyError``, whose traceback would follow a Ctrl-C on
+    stderr; 5 in 100 stops right after a hand-over, measured). It takes each
+    at once (it runs, or is done) while no more jobs are out than workers,
+    as :meth:`FigureWork._feed` keeps it; ``timeout`` (s) bounds the wait.
+    """
+    deadline = time.monotonic() + timeout
+    while any(not (job.running() or job.done()) for job in jobs) and time.monotonic() < deadline:
+        time.sleep(0.001)
 
 
 def _processes(n_jobs) -> int:
